@@ -1,0 +1,265 @@
+"""ArrayData, the one container every estimator reads, and the recorded-data file format.
+
+Recorded data (written by ``magbench simulate``, or by a user from a real array):
+
+- ``data.csv``: a header, then one row per sample: ``t`` (s), ``m1_x, m1_y, m1_z, ..., mK_z``
+  (nT, each sensor's own axes), and optionally ``qw, qx, qy, qz`` (body-to-world attitude
+  quaternion, scalar first). Floats are written with 17 significant digits, so a round trip
+  is exact.
+- ``truth.json`` (optional, simulated data only): T13, E13, T24, E24, per-sensor A and o, the
+  drawn sensor errors, and per sample the true fields B_true (N x K x 3, nT, body frame) and
+  the true point gradient G_true (N x 3 x 3, nT/m, body frame, array centre).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .errors import DataFileError
+
+TRUTH_FORMAT = "magbench-truth-1"
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What a simulation knows and a calibration must find.
+
+    A: (K, 3, 3) and o: (K, 3) nT, with B_m = A_k B_t + o_k (eq. 10 composed);
+    B_true: (N, K, 3) nT, the true field at each sensor in body axes;
+    G_true: (N, 3, 3) nT/m, the true point gradient dB_i/dx_j at the array centre, body frame.
+    """
+
+    A: np.ndarray
+    o: np.ndarray
+    B_true: np.ndarray | None = None
+    G_true: np.ndarray | None = None
+    sensor_errors: dict | None = None  # the drawn error terms (%, deg, nT), for the record
+
+    def relative(self):
+        """The paper's eq. (13)-(15) truth: T13 = A1 A3^-1, E13 = o1 - T13 o3, same for 2-4."""
+        from .tensor import RelativeCalibration
+
+        if self.A.shape[0] != 4:
+            raise ValueError("T13/E13/T24/E24 are defined for a 4-sensor cross")
+        T13 = self.A[0] @ np.linalg.inv(self.A[2])
+        T24 = self.A[1] @ np.linalg.inv(self.A[3])
+        return RelativeCalibration(T13, self.o[0] - T13 @ self.o[2], T24, self.o[1] - T24 @ self.o[3])
+
+
+@dataclass(frozen=True)
+class ArrayData:
+    """Readings of a K-sensor array over N samples.
+
+    measurements: (N, K, 3) nT, each sensor's own axes; positions: (K, 3) m, body frame,
+    relative to the array centre; t: (N,) s; attitudes: body-to-world Rotation of length N,
+    or None when unknown; truth: for simulated data.
+    """
+
+    measurements: np.ndarray
+    positions: np.ndarray
+    t: np.ndarray
+    attitudes: Rotation | None = None
+    truth: Truth | None = None
+    name: str = ""
+    seed: int | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        m = self.measurements
+        if m.ndim != 3 or m.shape[2] != 3:
+            raise ValueError(f"measurements must be N x K x 3, got {m.shape}")
+        if self.positions.shape != (m.shape[1], 3):
+            raise ValueError(f"positions must be {m.shape[1]} x 3, got {self.positions.shape}")
+        if self.t.shape != (m.shape[0],):
+            raise ValueError(f"t must have {m.shape[0]} samples, got {self.t.shape}")
+        if self.attitudes is not None and len(self.attitudes) != m.shape[0]:
+            raise ValueError("attitudes must have one rotation per sample")
+
+    @property
+    def n_samples(self) -> int:
+        return self.measurements.shape[0]
+
+    @property
+    def n_sensors(self) -> int:
+        return self.measurements.shape[1]
+
+    def take(self, index) -> "ArrayData":
+        """The samples `index` (an index array or slice), truth included."""
+        truth = self.truth
+        if truth is not None:
+            truth = replace(
+                truth,
+                B_true=None if truth.B_true is None else truth.B_true[index],
+                G_true=None if truth.G_true is None else truth.G_true[index],
+            )
+        return replace(
+            self,
+            measurements=self.measurements[index],
+            t=self.t[index],
+            attitudes=None if self.attitudes is None else self.attitudes[index],
+            truth=truth,
+        )
+
+
+# ----------------------------------------------------------------------------- writing
+def column_names(n_sensors: int, with_attitude: bool) -> list[str]:
+    cols = ["t"] + [f"m{k + 1}_{a}" for k in range(n_sensors) for a in "xyz"]
+    return cols + (["qw", "qx", "qy", "qz"] if with_attitude else [])
+
+
+def write_recorded(data: ArrayData, out_dir: str | Path) -> tuple[Path, Path | None]:
+    """Write data.csv (and truth.json when the data has truth) into out_dir."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cols = [data.t[:, None], data.measurements.reshape(data.n_samples, -1)]
+    if data.attitudes is not None:
+        q = data.attitudes.as_quat(scalar_first=True)
+        cols.append(q)
+    table = np.hstack(cols)
+    header = ",".join(column_names(data.n_sensors, data.attitudes is not None))
+    csv_path = out / "data.csv"
+    tmp = csv_path.with_suffix(".csv.tmp")
+    np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt="%.17g")
+    tmp.replace(csv_path)
+    truth_path = None
+    if data.truth is not None:
+        truth_path = out / "truth.json"
+        t = data.truth
+        doc = {"format": TRUTH_FORMAT, "n_samples": data.n_samples, "positions_m": data.positions.tolist(),
+               "A": t.A.tolist(), "o_nT": t.o.tolist()}
+        if t.A.shape[0] == 4:
+            rel = t.relative()
+            doc.update({"T13": rel.T13.tolist(), "E13_nT": rel.E13.tolist(),
+                        "T24": rel.T24.tolist(), "E24_nT": rel.E24.tolist()})
+        if t.sensor_errors is not None:
+            doc["sensor_errors"] = t.sensor_errors
+        if t.B_true is not None:
+            doc["B_true_nT"] = t.B_true.tolist()
+        if t.G_true is not None:
+            doc["G_true_nT_per_m"] = t.G_true.tolist()
+        tmp = truth_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(doc))  # json writes floats with repr: exact round trip
+        tmp.replace(truth_path)
+    return csv_path, truth_path
+
+
+# ----------------------------------------------------------------------------- reading
+def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str | Path | None = None,
+                  name: str = "") -> ArrayData:
+    """Read data.csv (and truth.json) back into ArrayData.
+
+    positions: (K, 3) m from the scenario's array section. Rows with NaN/Inf are dropped with a
+    warning that counts them; any other bad row raises DataFileError naming the line.
+    """
+    csv_path = Path(csv_path)
+    K = positions.shape[0]
+    try:
+        with open(csv_path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise DataFileError(f"{csv_path}: cannot read the data file ({exc.strerror})") from None
+    if not rows:
+        raise DataFileError(f"{csv_path}: the file is empty (expected a header line)")
+    header = [h.strip() for h in rows[0]]
+    need = column_names(K, False)
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise DataFileError(f"{csv_path}:1: missing column(s) {', '.join(missing)} for a {K}-sensor array")
+    quat_cols = ["qw", "qx", "qy", "qz"]
+    has_q = all(c in header for c in quat_cols)
+    if any(c in header for c in quat_cols) and not has_q:
+        raise DataFileError(f"{csv_path}:1: attitude needs all of qw, qx, qy, qz")
+    idx = [header.index(c) for c in need + (quat_cols if has_q else [])]
+    values, bad_lines = [], []
+    for line_no, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != len(header):
+            raise DataFileError(f"{csv_path}:{line_no}: {len(row)} cells, the header has {len(header)}")
+        try:
+            vals = [float(row[i]) for i in idx]
+        except ValueError:
+            cell = next(row[i] for i in idx if not _is_float(row[i]))
+            raise DataFileError(f"{csv_path}:{line_no}: not a number: '{cell.strip()}'") from None
+        if not all(math.isfinite(v) for v in vals):
+            bad_lines.append(line_no)
+            continue
+        values.append(vals)
+    if not values:
+        raise DataFileError(f"{csv_path}: no valid data rows")
+    if bad_lines:
+        warnings.warn(f"{csv_path}: dropped {len(bad_lines)} row(s) with NaN/Inf (lines "
+                      f"{', '.join(map(str, bad_lines[:5]))}{', ...' if len(bad_lines) > 5 else ''})",
+                      stacklevel=2)
+    table = np.array(values)
+    t = table[:, 0]
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        i = int(np.argmax(steps <= 0))
+        raise DataFileError(f"{csv_path}: timestamps must increase strictly: t = {t[i + 1]!r} after {t[i]!r}")
+    meas = table[:, 1:1 + 3 * K].reshape(-1, K, 3)
+    att = None
+    if has_q:
+        q = table[:, 1 + 3 * K:]
+        norms = np.linalg.norm(q, axis=1)
+        if np.any(np.abs(norms - 1) > 1e-6):
+            raise DataFileError(f"{csv_path}: attitude quaternions must have unit norm "
+                                f"(worst {norms[np.argmax(np.abs(norms - 1))]:.6g})")
+        att = Rotation.from_quat(q, scalar_first=True)
+    keep = _kept_rows(len(rows) - 1, bad_lines, rows)
+    truth = _read_truth(Path(truth_path), positions, len(rows) - 1, keep) if truth_path else None
+    return ArrayData(meas, np.asarray(positions, dtype=float), t, att, truth, name=name,
+                     meta={"dropped_rows": len(bad_lines), "source": str(csv_path)})
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _kept_rows(n_rows: int, bad_lines: list[int], rows) -> np.ndarray:
+    """Indices (0-based data rows, blank lines excluded) of the rows that were kept."""
+    data_rows = [i for i, r in enumerate(rows[1:]) if r and any(c.strip() for c in r)]
+    bad = {b - 2 for b in bad_lines}
+    return np.array([j for j, i in enumerate(data_rows) if i not in bad], dtype=int)
+
+
+def _read_truth(path: Path, positions: np.ndarray, n_rows: int, keep: np.ndarray) -> Truth:
+    try:
+        doc = json.loads(path.read_text())
+    except OSError as exc:
+        raise DataFileError(f"{path}: cannot read the truth file ({exc.strerror})") from None
+    except json.JSONDecodeError as exc:
+        raise DataFileError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    if not isinstance(doc, dict) or doc.get("format") != TRUTH_FORMAT:
+        raise DataFileError(f"{path}: format: expected '{TRUTH_FORMAT}'")
+    K = positions.shape[0]
+    try:
+        A = np.array(doc["A"], dtype=float)
+        o = np.array(doc["o_nT"], dtype=float)
+    except KeyError as exc:
+        raise DataFileError(f"{path}: {exc.args[0]}: missing value") from None
+    if A.shape != (K, 3, 3) or o.shape != (K, 3):
+        raise DataFileError(f"{path}: A/o_nT are for {A.shape[0] if A.ndim == 3 else '?'} sensors, "
+                            f"the array has {K}")
+    if "positions_m" in doc and not np.allclose(np.array(doc["positions_m"]), positions):
+        raise DataFileError(f"{path}: positions_m does not match the scenario's array")
+    per_sample = {}
+    for key, shape in (("B_true_nT", (K, 3)), ("G_true_nT_per_m", (3, 3))):
+        if key in doc:
+            a = np.array(doc[key], dtype=float)
+            if a.shape != (doc.get("n_samples", -1), *shape) or a.shape[0] != n_rows:
+                raise DataFileError(f"{path}: {key}: has {a.shape[0]} samples, data.csv has {n_rows} rows")
+            per_sample[key] = a[keep]
+    return Truth(A, o, per_sample.get("B_true_nT"), per_sample.get("G_true_nT_per_m"), doc.get("sensor_errors"))

@@ -1,0 +1,33 @@
+"""Attitude protocols: how the array is turned about its centre during calibration.
+
+Attitudes are scipy Rotations from the body frame to the world frame: v_world = R v_body.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+_AXIS = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np.array([0, 0, 1.0])}
+
+
+def axis_vector(name: str) -> np.ndarray:
+    """'-x' -> (-1, 0, 0), 'y' or '+y' -> (0, 1, 0)."""
+    sign = -1.0 if name.startswith("-") else 1.0
+    return sign * _AXIS[name.lstrip("+-")]
+
+
+def axis_turns(axes=("-x", "-y", "-z"), samples_per_turn: int = 360) -> Rotation:
+    """One full turn about each axis in turn (the paper's Fig. 4).
+
+    Sample j of a turn is at angle 2 pi j / samples_per_turn (j = 0 .. n-1), so a turn ends
+    where the next begins, at the start attitude. N = len(axes) * samples_per_turn.
+    """
+    angles = 2 * np.pi * np.arange(samples_per_turn) / samples_per_turn
+    turns = [Rotation.from_rotvec(np.outer(angles, axis_vector(a))) for a in axes]
+    return Rotation.concatenate(turns)
+
+
+def random_attitudes(samples: int, rng: np.random.Generator) -> Rotation:
+    """`samples` attitudes drawn uniformly on SO(3)."""
+    return Rotation.random(samples, random_state=rng)

@@ -1,0 +1,437 @@
+"""Scenario files: load a YAML file, check every key, return a typed `Scenario`.
+
+This is the one place where scenario input is checked. Every problem raises `ScenarioError`
+with a one-line message naming the file and the key path (e.g. ``dipole.yaml: array.baseline:
+must be > 0 m, got -0.5``). The keys are documented in ``scenarios/README.md``.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime as _dt
+import difflib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .errors import ScenarioError
+from .sensors import ERROR_TERMS
+
+MOTION_PROTOCOLS = ("axis-turns", "random", "recorded")
+AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1)}
+
+
+# ----------------------------------------------------------------------------- typed result
+@dataclass(frozen=True)
+class SourceSpec:
+    """A field source. kind 'dipole': position (m, world frame), moment (A m^2)."""
+
+    kind: str
+    position: np.ndarray | None = None
+    moment: np.ndarray | None = None
+    gradient: np.ndarray | None = None  # kind 'linear': symmetric, traceless, nT/m
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    geomagnetic_enu_nT: np.ndarray  # uniform background, world frame east-north-up, nT
+    geomagnetic_source: str  # how it was given, for the report
+    sources: tuple[SourceSpec, ...]
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    kind: str  # 'cross' or 'custom'
+    positions: np.ndarray  # (K, 3) m, body frame, relative to the array centre
+    center: np.ndarray  # (3,) m, world position of the array centre (the rotation point)
+
+
+@dataclass(frozen=True)
+class ErrorTermSpec:
+    """One term of eq. (10): 'off', a uniform range (low, high) or fixed per-sensor values."""
+
+    mode: str  # 'off' | 'uniform' | 'values'
+    low: float = 0.0
+    high: float = 0.0
+    values: np.ndarray | None = None  # (K, *shape) in the term's unit
+
+
+@dataclass(frozen=True)
+class SensorErrorSpec:
+    terms: dict[str, ErrorTermSpec]
+    noise_rms_nT: float
+
+
+@dataclass(frozen=True)
+class MotionSpec:
+    protocol: str
+    axes: tuple[str, ...] = ()
+    samples_per_turn: int = 0
+    samples: int = 0
+    path: Path | None = None  # recorded: the data CSV
+    truth: Path | None = None  # recorded: optional truth JSON
+    sample_rate_hz: float = 10.0
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """An estimator to run: a registered name or a plug-in 'package.module:Class'."""
+
+    name: str
+    options: dict[str, Any] = field(default_factory=dict)
+    where: str = ""  # for error messages: 'file: estimators[2]'
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    seed: int
+    trials: int
+    field: FieldSpec
+    array: ArraySpec
+    sensor_errors: SensorErrorSpec
+    motion: MotionSpec
+    estimators: tuple[EstimatorSpec, ...]
+    source_file: Path | None = None
+    raw: dict = field(default_factory=dict, repr=False)  # the validated YAML mapping
+
+    @property
+    def n_sensors(self) -> int:
+        return self.array.positions.shape[0]
+
+
+# ----------------------------------------------------------------------------- checking helpers
+class _Check:
+    """Typed getters that raise ScenarioError('<file>: <key>: <problem>')."""
+
+    def __init__(self, file: str):
+        self.file = file
+
+    def fail(self, key: str, msg: str):
+        raise ScenarioError(f"{self.file}: {key}: {msg}" if key else f"{self.file}: {msg}")
+
+    def mapping(self, node, key: str, allowed: tuple[str, ...], required: tuple[str, ...] = ()):
+        if not isinstance(node, dict):
+            self.fail(key, f"must be a mapping with keys {', '.join(allowed)}, got {_show(node)}")
+        for k in node:
+            if k not in allowed:
+                near = difflib.get_close_matches(str(k), allowed, n=1)
+                hint = f" (did you mean '{near[0]}'?)" if near else f" (allowed: {', '.join(allowed)})"
+                self.fail(_join(key, k), f"unknown key{hint}")
+        for k in required:
+            if k not in node:
+                self.fail(_join(key, k), "missing value")
+        return node
+
+    def number(self, value, key: str, *, lo=None, lo_open=False, hi=None) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(key, f"must be a number, got {_show(value)}")
+        x = float(value)
+        if not np.isfinite(x):
+            self.fail(key, f"must be finite, got {value}")
+        if lo is not None and (x <= lo if lo_open else x < lo):
+            self.fail(key, f"must be {'>' if lo_open else '>='} {lo}, got {value}")
+        if hi is not None and x > hi:
+            self.fail(key, f"must be <= {hi}, got {value}")
+        return x
+
+    def integer(self, value, key: str, *, lo=None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(key, f"must be an integer, got {_show(value)}")
+        if lo is not None and value < lo:
+            self.fail(key, f"must be >= {lo}, got {value}")
+        return int(value)
+
+    def string(self, value, key: str, choices: tuple[str, ...] | None = None) -> str:
+        if not isinstance(value, str):
+            self.fail(key, f"must be a string, got {_show(value)}")
+        if choices is not None and value not in choices:
+            near = difflib.get_close_matches(value, choices, n=1)
+            hint = f" (did you mean '{near[0]}'?)" if near else ""
+            self.fail(key, f"must be one of {', '.join(choices)}, got '{value}'{hint}")
+        return value
+
+    def array(self, value, key: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        """A nested list of numbers of the given shape (None: any length >= 1)."""
+        want = "x".join("N" if s is None else str(s) for s in shape)
+        try:
+            a = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            self.fail(key, f"must be a {want} array of numbers, got {_show(value)}")
+        if isinstance(value, (str, bool)) or a.ndim != len(shape) or any(
+            s is not None and n != s for n, s in zip(a.shape, shape)
+        ) or 0 in a.shape:
+            got = "x".join(map(str, a.shape)) if a.ndim else "a scalar"
+            self.fail(key, f"must be a {want} array, got shape {got}")
+        if not np.all(np.isfinite(a)):
+            self.fail(key, "must contain finite numbers only")
+        return a
+
+
+def _join(key: str, sub) -> str:
+    return f"{key}.{sub}" if key else str(sub)
+
+
+def _show(value) -> str:
+    s = repr(value)
+    return s if len(s) <= 40 else s[:37] + "..."
+
+
+# ----------------------------------------------------------------------------- sections
+def _field(c: _Check, node) -> FieldSpec:
+    c.mapping(node, "field", ("geomagnetic", "sources"), required=("geomagnetic",))
+    geo = node["geomagnetic"]
+    if geo is False or geo is None:
+        vec, how = np.zeros(3), "none"
+    else:
+        c.mapping(geo, "field.geomagnetic", ("total", "inclination", "declination", "igrf", "vector_enu"))
+        given = [k for k in ("total", "igrf", "vector_enu") if k in geo]
+        if len(given) != 1:
+            c.fail("field.geomagnetic", "give exactly one of {total, inclination, declination}, igrf or vector_enu")
+        if "total" in geo:
+            c.mapping(geo, "field.geomagnetic", ("total", "inclination", "declination"),
+                      required=("total", "inclination", "declination"))
+            total = c.number(geo["total"], "field.geomagnetic.total", lo=0)
+            inc = c.number(geo["inclination"], "field.geomagnetic.inclination", lo=-90, hi=90)
+            dec = c.number(geo["declination"], "field.geomagnetic.declination", lo=-180, hi=360)
+            from .fields import geomagnetic_enu
+
+            vec = geomagnetic_enu(total, inc, dec)
+            how = f"{total:g} nT, inclination {inc:g} deg, declination {dec:g} deg"
+        elif "vector_enu" in geo:
+            vec = c.array(geo["vector_enu"], "field.geomagnetic.vector_enu", (3,))
+            how = f"vector ENU {vec.tolist()} nT"
+        else:
+            ig = c.mapping(geo["igrf"], "field.geomagnetic.igrf", ("lat", "lon", "alt_m", "date"),
+                           required=("lat", "lon", "date"))
+            lat = c.number(ig["lat"], "field.geomagnetic.igrf.lat", lo=-90, hi=90)
+            lon = c.number(ig["lon"], "field.geomagnetic.igrf.lon", lo=-180, hi=360)
+            alt = c.number(ig.get("alt_m", 0.0), "field.geomagnetic.igrf.alt_m", lo=-1e4)
+            date = ig["date"]
+            if isinstance(date, str):
+                try:
+                    date = _dt.date.fromisoformat(date)
+                except ValueError:
+                    c.fail("field.geomagnetic.igrf.date", f"must be a date YYYY-MM-DD, got '{date}'")
+            if not isinstance(date, _dt.date):
+                c.fail("field.geomagnetic.igrf.date", f"must be a date YYYY-MM-DD, got {_show(date)}")
+            from .fields import igrf_enu
+
+            try:
+                vec = igrf_enu(lat, lon, alt, date)
+            except Exception as exc:  # ppigrf raises on dates outside its model
+                c.fail("field.geomagnetic.igrf", f"IGRF evaluation failed: {exc}")
+            how = f"IGRF at {lat:g} N, {lon:g} E, {alt:g} m, {date.isoformat()}"
+
+    sources = []
+    raw_sources = node.get("sources") or []
+    if not isinstance(raw_sources, list):
+        c.fail("field.sources", f"must be a list of sources, got {_show(raw_sources)}")
+    from .fields import SOURCE_KINDS
+
+    for i, s in enumerate(raw_sources):
+        key = f"field.sources[{i}]"
+        c.mapping(s, key, ("kind", "position", "moment", "gradient"), required=("kind",))
+        kind = c.string(s["kind"], f"{key}.kind", tuple(SOURCE_KINDS))
+        c.mapping(s, key, ("kind", *SOURCE_KINDS[kind]), required=("kind", *SOURCE_KINDS[kind]))
+        if kind == "dipole":
+            sources.append(SourceSpec(kind, position=c.array(s["position"], f"{key}.position", (3,)),
+                                      moment=c.array(s["moment"], f"{key}.moment", (3,))))
+        else:
+            g = c.array(s["gradient"], f"{key}.gradient", (3, 3))
+            scale = max(np.abs(g).max(), 1e-12)
+            if np.abs(g - g.T).max() > 1e-9 * scale or abs(np.trace(g)) > 1e-9 * scale:
+                c.fail(f"{key}.gradient", "must be symmetric and traceless (a source-free field)")
+            sources.append(SourceSpec(kind, gradient=g))
+    return FieldSpec(vec, how, tuple(sources))
+
+
+def _array(c: _Check, node) -> ArraySpec:
+    c.mapping(node, "array", ("kind", "baseline", "positions", "center"), required=("kind",))
+    kind = c.string(node["kind"], "array.kind", ("cross", "custom"))
+    center = c.array(node.get("center", [0, 0, 0]), "array.center", (3,))
+    if kind == "cross":
+        c.mapping(node, "array", ("kind", "baseline", "center"), required=("baseline",))
+        d = c.number(node["baseline"], "array.baseline", lo=0, lo_open=True)
+        from .array import cross_positions
+
+        pos = cross_positions(d)
+    else:
+        c.mapping(node, "array", ("kind", "positions", "center"), required=("positions",))
+        pos = c.array(node["positions"], "array.positions", (None, 3))
+        for i in range(len(pos)):
+            for j in range(i):
+                if np.allclose(pos[i], pos[j]):
+                    c.fail("array.positions", f"sensors {j + 1} and {i + 1} are at the same place")
+    return ArraySpec(kind, pos, center)
+
+
+def _sensor_errors(c: _Check, node, n_sensors: int) -> SensorErrorSpec:
+    allowed = (*ERROR_TERMS, "noise_rms")
+    if node is False:  # 'sensor_errors: off' -> a perfect array, no noise
+        return SensorErrorSpec({k: ErrorTermSpec("off") for k in ERROR_TERMS}, 0.0)
+    node = {} if node is None else node
+    c.mapping(node, "sensor_errors", allowed)
+    terms = {}
+    for name, info in ERROR_TERMS.items():
+        key = f"sensor_errors.{name}"
+        t = node.get(name, {"uniform": list(info.default_uniform)})
+        if t is False or t is None:
+            terms[name] = ErrorTermSpec("off")
+            continue
+        c.mapping(t, key, ("uniform", "values"))
+        if len(t) != 1:
+            c.fail(key, f"give exactly one of uniform: [low, high] ({info.unit}) or values (one per sensor)")
+        if "uniform" in t:
+            lo, hi = c.array(t["uniform"], f"{key}.uniform", (2,))
+            if lo > hi:
+                c.fail(f"{key}.uniform", f"low {lo:g} is above high {hi:g}")
+            terms[name] = ErrorTermSpec("uniform", lo, hi)
+        else:
+            vals = c.array(t["values"], f"{key}.values", (n_sensors, *info.shape))
+            terms[name] = ErrorTermSpec("values", values=vals)
+    noise = c.number(node.get("noise_rms", 0.1), "sensor_errors.noise_rms", lo=0)
+    return SensorErrorSpec(terms, noise)
+
+
+def _motion(c: _Check, node, base: Path | None) -> MotionSpec:
+    c.mapping(node, "motion", ("protocol", "axes", "samples_per_turn", "samples", "path", "truth",
+                               "sample_rate_hz"), required=("protocol",))
+    proto = c.string(node["protocol"], "motion.protocol", MOTION_PROTOCOLS)
+    rate = c.number(node.get("sample_rate_hz", 10.0), "motion.sample_rate_hz", lo=0, lo_open=True)
+    if proto == "axis-turns":
+        c.mapping(node, "motion", ("protocol", "axes", "samples_per_turn", "sample_rate_hz"))
+        axes = node.get("axes", ["-x", "-y", "-z"])
+        if not isinstance(axes, list) or not axes:
+            c.fail("motion.axes", f"must be a non-empty list like [-x, -y, -z], got {_show(axes)}")
+        for i, a in enumerate(axes):
+            if not isinstance(a, str) or a.lstrip("+-") not in AXES or len(a) > 2:
+                c.fail(f"motion.axes[{i}]", f"must be one of x, y, z with an optional sign, got {_show(a)}")
+        n = c.integer(node.get("samples_per_turn", 360), "motion.samples_per_turn", lo=1)
+        return MotionSpec(proto, axes=tuple(axes), samples_per_turn=n, sample_rate_hz=rate)
+    if proto == "random":
+        c.mapping(node, "motion", ("protocol", "samples", "sample_rate_hz"), required=("samples",))
+        n = c.integer(node["samples"], "motion.samples", lo=1)
+        return MotionSpec(proto, samples=n, sample_rate_hz=rate)
+    c.mapping(node, "motion", ("protocol", "path", "truth"), required=("path",))
+    root = base if base is not None else Path.cwd()
+    path = root / c.string(node["path"], "motion.path")
+    truth = root / c.string(node["truth"], "motion.truth") if node.get("truth") is not None else None
+    return MotionSpec(proto, path=path, truth=truth)
+
+
+def parse_estimator_list(text: str, where: str = "--estimators") -> tuple[EstimatorSpec, ...]:
+    """Parse 'vmf,ti-scipy[jac=2-point],pkg.mod:Class[opt=1]' into EstimatorSpecs.
+
+    Option values are read as YAML scalars, so 'tol=1e-9' is a float and 'init=vmf' a string.
+    """
+    specs, depth, start = [], 0, 0
+    parts = []
+    for i, ch in enumerate(text + ","):
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append(text[start:i].strip())
+            start = i + 1
+    if depth != 0:
+        raise ScenarioError(f"{where}: unbalanced brackets in '{text}'")
+    for i, part in enumerate(p for p in parts if p):
+        name, opts = part, {}
+        if "[" in part:
+            if not part.endswith("]"):
+                raise ScenarioError(f"{where}: '{part}': options go in brackets at the end, name[key=value,...]")
+            name, body = part[:-1].split("[", 1)
+            for item in filter(None, (s.strip() for s in body.split(","))):
+                if "=" not in item:
+                    raise ScenarioError(f"{where}: '{part}': option '{item}' is not key=value")
+                k, v = item.split("=", 1)
+                opts[k.strip()] = yaml.safe_load(v.strip()) if v.strip() else ""
+        specs.append(EstimatorSpec(name.strip(), opts, f"{where}[{i}] '{name.strip()}'"))
+    if not specs:
+        raise ScenarioError(f"{where}: no estimator named")
+    return tuple(specs)
+
+
+def _estimators(c: _Check, node) -> tuple[EstimatorSpec, ...]:
+    if node is None:
+        return ()
+    if not isinstance(node, list):
+        c.fail("estimators", f"must be a list, got {_show(node)}")
+    out = []
+    for i, e in enumerate(node):
+        key = f"estimators[{i}]"
+        if isinstance(e, str):
+            out.extend(parse_estimator_list(e, f"{c.file}: {key}"))
+            continue
+        c.mapping(e, key, ("name", "use", "options"))
+        if ("name" in e) == ("use" in e):
+            c.fail(key, "give exactly one of name (a registered estimator) or use ('package.module:Class')")
+        name = c.string(e.get("name", e.get("use")), f"{key}.{'name' if 'name' in e else 'use'}")
+        opts = e.get("options") or {}
+        if not isinstance(opts, dict):
+            c.fail(f"{key}.options", f"must be a mapping, got {_show(opts)}")
+        out.append(EstimatorSpec(name, dict(opts), f"{c.file}: {key}"))
+    return tuple(out)
+
+
+# ----------------------------------------------------------------------------- entry points
+TOP_KEYS = ("name", "seed", "trials", "field", "array", "sensor_errors", "motion", "estimators", "compare_with")
+
+
+def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) -> Scenario:
+    """Validate a scenario mapping (as read from YAML). `base` resolves relative data paths."""
+    c = _Check(file)
+    if not isinstance(raw, dict):
+        c.fail("", "a scenario must be a YAML mapping at the top level")
+    c.mapping(raw, "", TOP_KEYS, required=("field", "array", "motion"))
+    name = c.string(raw.get("name", Path(file).stem), "name")
+    seed = c.integer(raw.get("seed", 0), "seed", lo=0)
+    trials = c.integer(raw.get("trials", 1), "trials", lo=1)
+    if "compare_with" in raw:
+        c.string(raw["compare_with"], "compare_with", ("paper",))
+    arr = _array(c, raw["array"])
+    fld = _field(c, raw["field"])
+    for i, s in enumerate(fld.sources):
+        if s.kind != "dipole":
+            continue
+        # A source inside the array's reach makes the field singular at a sensor.
+        r = np.linalg.norm(s.position - arr.center) - np.linalg.norm(arr.positions, axis=1).max()
+        if r <= 1e-3:
+            c.fail(f"field.sources[{i}].position",
+                   f"is within {max(r, 0) * 1e3:.0f} mm of the array's reach (the dipole field is singular there)")
+    return Scenario(
+        name=name,
+        seed=seed,
+        trials=trials,
+        field=fld,
+        array=arr,
+        sensor_errors=_sensor_errors(c, raw.get("sensor_errors"), arr.positions.shape[0]),
+        motion=_motion(c, raw["motion"], base),
+        estimators=_estimators(c, raw.get("estimators")),
+        source_file=Path(file) if file != "<scenario>" else None,
+        raw=copy.deepcopy(raw),
+    )
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file. Raises ScenarioError with a one-line message."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the scenario file ({exc.strerror})") from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ScenarioError(f"{where}: YAML syntax error: {problem}") from None
+    if raw is None:
+        raise ScenarioError(f"{path}: the scenario file is empty")
+    return from_dict(raw, file=str(path), base=path.parent)

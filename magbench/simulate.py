@@ -1,0 +1,66 @@
+"""Scenario + seed -> ArrayData: field, sensors, array, motion put together.
+
+Random streams are keyed by purpose (error term, attitudes, noise) so that changing one part of
+a scenario (switching an error term off, say) leaves the other draws of the same seed unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .data import ArrayData, Truth, read_recorded
+from .fields import Field
+from .motion import axis_turns, random_attitudes
+from .scenario import Scenario, SensorErrorSpec
+from .sensors import ERROR_TERMS, SensorErrors, measure
+
+_STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE = 1, 2, 3
+
+
+def _rng(seed: int, *key: int) -> np.random.Generator:
+    return np.random.default_rng([seed, *key])
+
+
+def draw_errors(spec: SensorErrorSpec, n_sensors: int, seed: int) -> SensorErrors:
+    """Sensor error terms for one trial, in the units of ERROR_TERMS (%, deg, nT)."""
+    drawn = {}
+    for i, (name, info) in enumerate(ERROR_TERMS.items()):
+        term = spec.terms[name]
+        shape = (n_sensors, *info.shape)
+        if term.mode == "off":
+            drawn[name] = np.zeros(shape)
+        elif term.mode == "values":
+            drawn[name] = np.array(term.values, dtype=float)
+        else:
+            drawn[name] = _rng(seed, _STREAM_ERRORS, i).uniform(term.low, term.high, size=shape)
+    return SensorErrors(**drawn)
+
+
+def simulate(scn: Scenario, seed: int) -> ArrayData:
+    """Simulate one trial of a scenario (or load its recording) with the given seed."""
+    if scn.motion.protocol == "recorded":
+        return read_recorded(scn.motion.path, scn.array.positions, scn.motion.truth, name=scn.name)
+
+    if scn.motion.protocol == "axis-turns":
+        att = axis_turns(scn.motion.axes, scn.motion.samples_per_turn)
+    else:
+        att = random_attitudes(scn.motion.samples, _rng(seed, _STREAM_MOTION))
+    R = att.as_matrix()  # (N, 3, 3) body -> world
+    n = len(R)
+    pos_body = scn.array.positions
+    center = scn.array.center
+
+    field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
+    pos_world = center + np.einsum("nij,kj->nki", R, pos_body)  # (N, K, 3) m
+    B_true = np.einsum("nji,nkj->nki", R, field.B(pos_world))  # world -> body: R^T B
+    G_world = field.gradient(center)
+    G_true = np.einsum("nji,jk,nkl->nil", R, G_world, R)  # R^T G R
+
+    errors = draw_errors(scn.sensor_errors, len(pos_body), seed)
+    A, o = errors.matrices()
+    noise = scn.sensor_errors.noise_rms_nT * _rng(seed, _STREAM_NOISE).standard_normal(B_true.shape)
+    meas = measure(A, o, B_true) + noise
+
+    t = np.arange(n) / scn.motion.sample_rate_hz
+    truth = Truth(A, o, B_true, G_true, errors.as_dict())
+    return ArrayData(meas, pos_body.copy(), t, att, truth, name=scn.name, seed=seed)
