@@ -1,0 +1,97 @@
+"""magbench command line: run, simulate.
+
+Bad input (a scenario, a data file, an option) prints one line on stderr and exits with 2;
+--debug shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from . import __version__
+from .errors import MagbenchInputError
+
+
+def _progress(done: int, total: int, elapsed: float) -> None:
+    eta = elapsed / done * (total - done)
+    print(f"\r  trials {done}/{total}  elapsed {elapsed:5.1f} s  ETA {eta:5.1f} s", end="", file=sys.stderr,
+          flush=True)
+    if done == total:
+        print(file=sys.stderr)
+
+
+def cmd_run(args) -> int:
+    from . import report, runner, scenario
+
+    scn = scenario.load(args.scenario)
+    specs = scenario.parse_estimator_list(args.estimators) if args.estimators else scn.estimators
+    seeds = args.seeds if args.seeds is not None else scn.trials
+    if seeds < 1:
+        raise MagbenchInputError(f"--seeds: must be >= 1, got {seeds}")
+    show = sys.stderr.isatty() and not args.quiet
+    result = runner.run(scn, seeds=seeds, estimators=specs, jobs=args.jobs, progress=_progress if show else None)
+    out = report.write(result, args.out, seeds)
+    tables, timing = report.render(result, seeds)
+    if not args.quiet:
+        print(tables)
+        print(timing)
+    print(f"wrote {out}/trials.csv, estimates.json, tables.md, timing.md", file=sys.stderr)
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from . import scenario, simulate
+    from .data import write_recorded
+
+    scn = scenario.load(args.scenario)
+    if scn.motion.protocol == "recorded":
+        raise MagbenchInputError(f"{args.scenario}: motion.protocol: 'recorded' has nothing to simulate")
+    seed = scn.seed if args.seed is None else args.seed
+    csv_path, truth_path = write_recorded(simulate.simulate(scn, seed), args.out)
+    print(f"wrote {csv_path}" + (f" and {truth_path}" if truth_path else ""), file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="magbench", description="Benchmarks for magnetometer-array calibration.")
+    p.add_argument("--version", action="version", version=f"magbench {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run a scenario's Monte Carlo trials and print the tables")
+    r.add_argument("scenario", help="scenario YAML file")
+    r.add_argument("--seeds", type=int, help="number of trials (overrides the scenario's 'trials')")
+    r.add_argument("--estimators", help='e.g. "vmf,ti-scipy[jac=2-point],ti-casadi" or "pkg.mod:Class"')
+    r.add_argument("--out", default="results", help="output directory (default: results)")
+    r.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    r.add_argument("--quiet", action="store_true", help="print no tables and no progress")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("simulate", help="write one trial as recorded data (data.csv, truth.json)")
+    s.add_argument("scenario")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--seed", type=int, help="seed (default: the scenario's base seed)")
+    s.set_defaults(func=cmd_simulate)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.formatwarning = lambda msg, cat, *a, **k: f"magbench: warning: {msg}\n"
+            return args.func(args)
+    except MagbenchInputError as exc:
+        if args.debug:
+            raise
+        print(f"magbench: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

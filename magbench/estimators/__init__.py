@@ -1,0 +1,55 @@
+"""Estimators: one file each, one contract (base.Estimator -> base.CalibrationResult).
+
+Registered by CLI name below; any other class is used as 'package.module:ClassName'.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import inspect
+
+from ..errors import MagbenchInputError
+from .base import CalibrationResult, Estimator, EstimatorInputError
+
+REGISTRY: dict[str, str] = {
+    "vmf": "magbench.estimators.vmf:VMF",
+    "ti-scipy": "magbench.estimators.ti_scipy:TIScipy",
+    "ti-casadi": "magbench.estimators.ti_casadi:TICasadi",
+}
+
+__all__ = ["REGISTRY", "CalibrationResult", "Estimator", "EstimatorInputError", "make_estimator", "resolve"]
+
+
+def resolve(name: str, where: str = "estimator") -> type:
+    """The estimator class for a registered name or 'package.module:ClassName'."""
+    target = REGISTRY.get(name)
+    if target is None and ":" not in name:
+        near = difflib.get_close_matches(name, REGISTRY, n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else f" (registered: {', '.join(REGISTRY)})"
+        raise MagbenchInputError(f"{where}: unknown estimator '{name}'{hint}")
+    module_name, _, attr = (target or name).partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:
+        raise MagbenchInputError(f"{where}: cannot import '{module_name}': {exc}") from None
+    cls = getattr(module, attr, None)
+    if not (inspect.isclass(cls) and issubclass(cls, Estimator)):
+        raise MagbenchInputError(f"{where}: '{name}' is not a magbench Estimator class")
+    return cls
+
+
+def make_estimator(name: str, options: dict | None = None, where: str = "estimator") -> Estimator:
+    """Instantiate an estimator; unknown or bad options give a one-line MagbenchInputError."""
+    cls = resolve(name, where)
+    options = dict(options or {})
+    params = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    for key in options:
+        if key not in params:
+            near = difflib.get_close_matches(key, params, n=1)
+            hint = f" (did you mean '{near[0]}'?)" if near else f" (options: {', '.join(params) or 'none'})"
+            raise MagbenchInputError(f"{where}: {name}: unknown option '{key}'{hint}")
+    try:
+        return cls(**options)
+    except (TypeError, ValueError) as exc:
+        raise MagbenchInputError(f"{where}: {name}: {exc}") from None

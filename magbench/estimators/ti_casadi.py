@@ -1,0 +1,105 @@
+"""TI in CasADi, solved with IPOPT: the same residual as ti-scipy (ti_model), another solver.
+
+The data enter the NLP as a parameter (a 12 x N matrix), so one built solver serves every trial
+with N samples; solvers are cached per (N, options) in this process. The Hessian given to IPOPT
+is the Gauss-Newton one, J^T J through nlpsol's `hess_lag`: exact second
+derivatives of a sum of squares are not needed near a small-residual solution and cost a much
+slower build.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .base import CalibrationResult, Estimator
+from .ti_model import GAUGES, N_UNKNOWNS, data_matrix, free_basis, sample_functions, start_point, to_physical
+
+_SOLVERS: dict[tuple, ca.Function] = {}
+
+
+def _build(n: int, n_free: int, tol: float, max_iter: int) -> ca.Function:
+    _, f_rj = sample_functions()
+    w = ca.MX.sym("w", n_free)  # free coordinates: z = z0 + B w
+    D = ca.MX.sym("D", 12, n)
+    q = ca.MX.sym("q", 2)  # 1/d13, 1/d24 (1/m)
+    B = ca.MX.sym("B", N_UNKNOWNS, n_free)
+    z0 = ca.MX.sym("z0", N_UNKNOWNS)
+    p = ca.vertcat(ca.vec(D), q, ca.vec(B), z0)
+    r, Jrow = f_rj.map(n)(z0 + ca.mtimes(B, w), D, q)
+    Jw = ca.mtimes(B.T, ca.reshape(Jrow, N_UNKNOWNS, n))  # column i: gradient of residual i in w
+    f = 0.5 * ca.sumsqr(r)
+    lam_f = ca.MX.sym("lam_f")
+    H = lam_f * ca.mtimes(Jw, Jw.T)
+    hess = ca.Function("gn_hess", [w, p, lam_f, ca.MX.sym("lam_g", 0)], [ca.triu(H)],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    opts = {
+        "hess_lag": hess,
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.tol": tol,
+        "ipopt.max_iter": max_iter,
+        "ipopt.acceptable_iter": 0,  # no early stop at the 'acceptable' level: the valley is flat
+    }
+    return ca.nlpsol(f"ti_ipopt_{n}", "ipopt", {"x": w, "p": p, "f": f}, opts)
+
+
+def solver(n: int, n_free: int, tol: float, max_iter: int) -> tuple[ca.Function, float]:
+    """The cached solver for N samples, and the time spent building it now (0 if cached)."""
+    key = (n, n_free, tol, max_iter)
+    if key in _SOLVERS:
+        return _SOLVERS[key], 0.0
+    t0 = time.perf_counter()
+    _SOLVERS[key] = _build(*key)
+    return _SOLVERS[key], time.perf_counter() - t0
+
+
+class TICasadi(Estimator):
+    """Tensor-invariant calibration (eq. 19-20) with CasADi + IPOPT (MUMPS).
+
+    init: start point, 'vmf' or 'identity'; gauge: directions held at the start point,
+    'bxy-split' or 'exact' (see ti_model); tol: IPOPT's convergence tolerance (scaled NLP
+    error); max_iter: IPOPT iterations before giving up (status not_converged).
+    """
+
+    name = "ti-casadi"
+    n_unknowns = N_UNKNOWNS
+
+    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", tol: float = 1e-10, max_iter: int = 300):
+        if init not in ("vmf", "identity"):
+            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
+        if gauge not in GAUGES:
+            raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
+        self.init = init
+        self.gauge = gauge
+        self.tol = tol
+        self.max_iter = max_iter
+
+    def _fit(self, data, d13, d24):
+        B = free_basis(d13, d24, self.gauge)
+        S, build_s = solver(data.n_samples, B.shape[1], self.tol, self.max_iter)
+        t0 = time.perf_counter()
+        z0 = start_point(data, self.init, d13, d24)
+        p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
+                            B.ravel(order="F"), z0])
+        sol = S(x0=np.zeros(B.shape[1]), p=p)
+        fit_s = time.perf_counter() - t0
+        stats = S.stats()
+        z = z0 + B @ np.asarray(sol["x"]).ravel()
+        cal, c = to_physical(z)
+        ret = stats.get("return_status", "")
+        if stats.get("success", False) and np.all(np.isfinite(z)):
+            status = "converged"
+        elif ret in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Solved_To_Acceptable_Level"):
+            status = "not_converged"
+        else:
+            status = "failed"
+        return CalibrationResult(
+            estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
+            message=ret, iterations=int(stats.get("iter_count", 0)),
+            nfev=int(stats.get("n_call_nlp_f", 0)), fit_s=fit_s, build_s=build_s, x=z,
+            extra={"cost": float(sol["f"])},
+        )

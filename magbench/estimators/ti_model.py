@@ -1,0 +1,152 @@
+"""The TI residual of eq. (19)-(20), written once in CasADi and shared by every TI solver.
+
+Unknowns (25): T13 (9, row-major), E13 (3, nT), T24 (9), E24 (3, nT), c (nT^2/m^2). For one
+sample with readings m1..m4 (nT), the calibrated columns are
+
+    dB/dx = (m1 - T13 m3 - E13) / d13,   dB/dy = (m2 - T24 m4 - E24) / d24      (eq. 13-14)
+
+the symmetric, traceless tensor is built from them with B_xy averaged, and the residual is
+r = (I1 - c) / RESIDUAL_SCALE. Scaling: the solvers see E in units of E_SCALE nT and c in units
+of C_SCALE nT^2/m^2, so that the Jacobian columns are within a few decades of each other.
+
+Gauge. With B_xy averaged, I1 depends on E13_y and E24_x only through E13_y/d13 + E24_x/d24;
+the other combination, E13_y/d13 - E24_x/d24 (nT/m), is invisible to TI. The same holds, up to
+terms in (m3 - m4), for the rows T13[1, :] and T24[0, :]. We hold these combinations at their
+start values by solving in the null space of those rows, z = z0 + B w with Q B = 0 and B
+orthonormal (see gauge_rows, free_basis), so that the solution is unique and reproducible; TI cannot tell how the B_xy calibration splits between
+the two pairs, and the report says so.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ..tensor import RelativeCalibration, array_tensor, invariants
+
+N_UNKNOWNS = 25
+E_SCALE = 100.0  # nT per internal unit
+C_SCALE = 1.0e4  # nT^2/m^2 per internal unit
+RESIDUAL_SCALE = 1.0e4  # nT^2/m^2 per residual unit
+
+# Internal vector z = x_phys / SCALES (elementwise).
+SCALES = np.concatenate([np.ones(9), np.full(3, E_SCALE), np.ones(9), np.full(3, E_SCALE), [C_SCALE]])
+
+
+def to_physical(z) -> tuple[RelativeCalibration, float]:
+    x = np.asarray(z, dtype=float) * SCALES
+    return RelativeCalibration.from_vector(x[:24]), float(x[24])
+
+
+def to_internal(cal: RelativeCalibration, c: float) -> np.ndarray:
+    return np.concatenate([cal.as_vector(), [c]]) / SCALES
+
+
+GAUGES = ("bxy-split", "exact")
+
+
+def gauge_rows(d13: float, d24: float, gauge: str) -> np.ndarray:
+    """Rows Q (k, 25) such that Q z holds the gauge combinations fixed during the fit.
+
+    'exact': E13_y/d13 - E24_x/d24 only (nT/m), the one direction I1 cannot see at all.
+    'bxy-split': also T13[1, :]/d13 - T24[0, :]/d24, the split between the two pairs of the
+    calibration of B_xy. These three enter I1 only through (m3 - m4), which is small next to
+    the field, so TI determines them from noise-level effects (flat valleys, several minima).
+    """
+    if gauge not in GAUGES:
+        raise ValueError(f"gauge must be one of {GAUGES}, got {gauge!r}")
+    x_rows = []
+    pairs = [(10, 21, E_SCALE)] + ([(3 + j, 12 + j, 1.0) for j in range(3)] if gauge == "bxy-split" else [])
+    for i13, i24, scale in pairs:
+        row = np.zeros(N_UNKNOWNS)
+        row[i13] = scale / d13
+        row[i24] = -scale / d24
+        x_rows.append(row)
+    return np.array(x_rows)
+
+
+def free_basis(d13: float, d24: float, gauge: str) -> np.ndarray:
+    """Orthonormal B (25, 25 - k) spanning the directions the fit may move in: Q B = 0."""
+    from scipy.linalg import null_space
+
+    return null_space(gauge_rows(d13, d24, gauge))
+
+
+def gauge_value(cal: RelativeCalibration, d13: float, d24: float) -> float:
+    """g = E13_y/d13 - E24_x/d24 in nT/m: the combination of E that TI cannot see."""
+    return float(cal.E13[1] / d13 - cal.E24[0] / d24)
+
+
+def data_matrix(measurements: np.ndarray) -> np.ndarray:
+    """(12, N) column per sample: m1, m2, m3, m4 stacked (nT), the layout the maps expect."""
+    return np.ascontiguousarray(measurements.reshape(measurements.shape[0], 12).T)
+
+
+@lru_cache(maxsize=None)
+def sample_functions() -> tuple[ca.Function, ca.Function]:
+    """Per-sample SX functions: r(z, m, q) and (r, dr/dz)(z, m, q); q = (1/d13, 1/d24) in 1/m."""
+    z = ca.SX.sym("z", N_UNKNOWNS)
+    m = ca.SX.sym("m", 12)
+    q = ca.SX.sym("q", 2)
+    x = z * ca.DM(SCALES)
+    T13 = ca.reshape(x[0:9], 3, 3).T  # row-major -> matrix
+    E13 = x[9:12]
+    T24 = ca.reshape(x[12:21], 3, 3).T
+    E24 = x[21:24]
+    c = x[24]
+    gx = (m[0:3] - ca.mtimes(T13, m[6:9]) - E13) * q[0]
+    gy = (m[3:6] - ca.mtimes(T24, m[9:12]) - E24) * q[1]
+    bxx, byy = gx[0], gy[1]
+    bzz = -(bxx + byy)
+    bxy = 0.5 * (gx[1] + gy[0])
+    I1 = bxx * byy + byy * bzz + bzz * bxx - bxy**2 - gx[2] ** 2 - gy[2] ** 2
+    r = (I1 - c) / RESIDUAL_SCALE
+    f_r = ca.Function("ti_r", [z, m, q], [r], ["z", "m", "q"], ["r"])
+    f_rj = ca.Function("ti_rj", [z, m, q], [r, ca.jacobian(r, z)], ["z", "m", "q"], ["r", "J"])
+    return f_r, f_rj
+
+
+def start_point(data, init: str, d13: float, d24: float) -> np.ndarray:
+    """Internal start vector z0 for init 'vmf' or 'identity' (the gauge is held at z0)."""
+    if init == "vmf":
+        from .vmf import VMF
+
+        cal = VMF()._fit(data, d13, d24).params
+    elif init == "identity":
+        cal = RelativeCalibration.identity()
+    else:
+        raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
+    _, I1, _ = invariants(array_tensor(data.measurements, data.positions, cal))
+    return to_internal(cal, float(np.mean(I1)))
+
+
+class NumpyResidual:
+    """r(w) and J(w) as numpy arrays for one data set (SciPy solvers), z = z0 + B w."""
+
+    def __init__(self, data, d13: float, d24: float, z0: np.ndarray, gauge: str):
+        f_r, f_rj = sample_functions()
+        n = data.n_samples
+        self._n = n
+        self._F = f_r.map(n)
+        self._FJ = f_rj.map(n)
+        self._D = ca.DM(data_matrix(data.measurements))  # converted once
+        self._q = ca.DM([1.0 / d13, 1.0 / d24])
+        self.z0 = np.asarray(z0, dtype=float)
+        self.B = free_basis(d13, d24, gauge)
+        self.nfev = 0
+        self.njev = 0
+
+    def z(self, w) -> np.ndarray:
+        return self.z0 + self.B @ w
+
+    def residual(self, w) -> np.ndarray:
+        self.nfev += 1
+        return np.asarray(self._F(self.z(w), self._D, self._q)).ravel()
+
+    def jacobian(self, w) -> np.ndarray:
+        self.njev += 1
+        _, J = self._FJ(self.z(w), self._D, self._q)
+        # The map concatenates the per-sample 1 x 25 rows horizontally.
+        return np.asarray(J).reshape(self._n, N_UNKNOWNS) @ self.B

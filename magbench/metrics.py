@@ -1,0 +1,55 @@
+"""Per-trial metrics: truth-based parameter and tensor errors, and C_T statistics.
+
+C_T constancy alone does not tell a good calibration from a bad one, so next to the paper's
+C_T mean/RMS (Table 3) we report errors against the truth: the L2 (Frobenius) norms of
+estimate - truth for T13, E13, T24, E24 (Table 4's convention), and tensor_rmse, the RMS over
+samples of ||G_est - G_true||_F (nT/m) against the true point gradient at the array centre.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .data import ArrayData
+from .tensor import array_tensor, c_t, ct_stats
+
+NAN = math.nan
+
+
+def reference_ct(data: ArrayData) -> dict[str, float]:
+    """C_T mean/RMS (nT/m) of the theory (true fields, no errors) and of the raw readings."""
+    raw_mean, raw_rms = ct_stats(c_t(array_tensor(data.measurements, data.positions)))
+    out = {"ct_theory_mean": NAN, "ct_theory_rms": NAN, "ct_raw_mean": raw_mean, "ct_raw_rms": raw_rms}
+    if data.truth is not None and data.truth.B_true is not None:
+        out["ct_theory_mean"], out["ct_theory_rms"] = ct_stats(c_t(array_tensor(data.truth.B_true, data.positions)))
+    return out
+
+
+def tensor_rmse(G_est: np.ndarray, G_true: np.ndarray) -> float:
+    """RMS over samples of the Frobenius norm of G_est - G_true, nT/m."""
+    return float(np.sqrt(np.mean(np.einsum("nij,nij->n", G_est - G_true, G_est - G_true))))
+
+
+def evaluate(result, data: ArrayData) -> dict[str, float]:
+    """Accuracy of one calibration on its own data (NaN where the truth is unknown)."""
+    G = result.tensor(data)
+    ct_mean, ct_rms = ct_stats(c_t(G))
+    out = {"err_T13": NAN, "err_E13": NAN, "err_T24": NAN, "err_E24": NAN,
+           "ct_mean": ct_mean, "ct_rms": ct_rms, "tensor_rmse": NAN}
+    if data.truth is not None:
+        truth = data.truth.relative()
+        for key in ("T13", "E13", "T24", "E24"):
+            out[f"err_{key}"] = float(np.linalg.norm(getattr(result.params, key) - getattr(truth, key)))
+        if data.truth.G_true is not None:
+            out["tensor_rmse"] = tensor_rmse(G, data.truth.G_true)
+    return out
+
+
+def truth_tensor_rmse(data: ArrayData) -> float:
+    """tensor_rmse of the true T/E parameters: the floor set by the reference sensors' own
+    errors and by first-order differences, which no relative calibration can go below."""
+    if data.truth is None or data.truth.G_true is None:
+        return NAN
+    return tensor_rmse(array_tensor(data.measurements, data.positions, data.truth.relative()), data.truth.G_true)

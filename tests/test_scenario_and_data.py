@@ -1,0 +1,126 @@
+"""Scenario validation (one-line errors naming file and key), recorded-data round trip, CLI."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from magbench import scenario
+from magbench.cli import main
+from magbench.data import read_recorded, write_recorded
+from magbench.errors import DataFileError, ScenarioError
+from magbench.simulate import simulate
+
+from magbench.testing import SCENARIOS, with_changes
+
+
+def write_yaml(tmp_path, raw, name="s.yaml"):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(raw))
+    return p
+
+
+@pytest.mark.parametrize("change, key, words", [
+    ({"arrray": {"kind": "cross", "baseline": 0.5}}, "arrray", "did you mean 'array'"),
+    ({"array": {"kind": "cross", "baseline": -0.5}}, "array.baseline", "must be > 0"),
+    ({"array": {"kind": "cross"}}, "array.baseline", "missing value"),
+    ({"array": {"kind": "cross", "baseline": "half"}}, "array.baseline", "must be a number"),
+    ({"field": {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5},
+                "sources": [{"kind": "dipole", "position": [4.4, 1.5], "moment": [1, 2, 3]}]}},
+     "field.sources[0].position", "must be a 3 array"),
+    ({"field": {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5},
+                "sources": [{"kind": "dipole", "position": [0, 0, 0], "moment": [1, 2, 3]}]}},
+     "field.sources[0].position", "singular"),
+    ({"sensor_errors": {"noise_rms": -1}}, "sensor_errors.noise_rms", "must be >= 0"),
+    ({"sensor_errors": {"scale": {"uniform": [1, -1]}}}, "sensor_errors.scale.uniform", "above high"),
+    ({"sensor_errors": {"offset": {"values": [[1, 2, 3]]}}}, "sensor_errors.offset.values", "must be a 4x3"),
+    ({"motion": {"protocol": "axis-turn"}}, "motion.protocol", "did you mean 'axis-turns'"),
+    ({"motion": {"protocol": "axis-turns", "axes": ["-w"]}}, "motion.axes[0]", "must be one of x, y, z"),
+    ({"trials": 0}, "trials", "must be >= 1"),
+])
+def test_bad_scenarios_give_one_line_errors_naming_file_and_key(tmp_path, change, key, words):
+    path = write_yaml(tmp_path, with_changes(SCENARIOS / "dipole.yaml", **change))
+    with pytest.raises(ScenarioError) as err:
+        scenario.load(path)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{path}: {key}: ") and words in msg
+
+
+def test_yaml_syntax_error_names_line_and_column(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("name: x\narray: {kind: cross, baseline: 0.5\nmotion: {}\n")
+    with pytest.raises(ScenarioError, match=r"bad.yaml:\d+:\d+: YAML syntax error"):
+        scenario.load(p)
+
+
+def test_cli_exits_2_with_one_line_and_no_traceback(tmp_path):
+    path = write_yaml(tmp_path, with_changes(SCENARIOS / "dipole.yaml", array={"kind": "cross", "baseline": 0}))
+    proc = subprocess.run([sys.executable, "-m", "magbench.cli", "run", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+    assert "array.baseline" in proc.stderr
+
+
+def test_committed_scenarios_are_the_papers_setup(dipole, geomagnetic):
+    assert np.linalg.norm(dipole.field.geomagnetic_enu_nT) == pytest.approx(55000)
+    (src,) = dipole.field.sources
+    assert src.position.tolist() == [4.4, 1.5, 2.2] and src.moment.tolist() == [106, 128, 163]
+    assert np.allclose(dipole.array.positions[:, :2], [[0.25, 0], [0, 0.25], [-0.25, 0], [0, -0.25]])
+    assert dipole.motion.axes == ("-x", "-y", "-z") and dipole.motion.samples_per_turn == 360
+    assert dipole.sensor_errors.noise_rms_nT == 0.1
+    terms = dipole.sensor_errors.terms
+    assert (terms["misalignment"].low, terms["misalignment"].high) == (-2, 2)
+    assert (terms["hard_iron"].low, terms["hard_iron"].high) == (-15, 15)
+    assert geomagnetic.field.sources == ()
+
+
+def test_recorded_round_trip_is_exact(tmp_path, dipole):
+    data = simulate(dipole, 5)
+    write_recorded(data, tmp_path)
+    raw = with_changes(SCENARIOS / "dipole.yaml", motion={"protocol": "recorded", "path": "data.csv",
+                                                         "truth": "truth.json"})
+    scn = scenario.load(write_yaml(tmp_path, raw))
+    back = simulate(scn, 0)
+    assert np.array_equal(back.measurements, data.measurements)
+    assert np.array_equal(back.t, data.t)
+    assert np.allclose(back.attitudes.as_matrix(), data.attitudes.as_matrix(), atol=1e-15)
+    assert np.array_equal(back.truth.A, data.truth.A) and np.array_equal(back.truth.G_true, data.truth.G_true)
+    assert np.array_equal(back.truth.relative().E13, data.truth.relative().E13)
+
+
+def test_recorded_bad_rows_are_reported_by_line(tmp_path, dipole):
+    data = simulate(dipole, 5).take(slice(0, 30))
+    csv_path, _ = write_recorded(data, tmp_path)
+    lines = csv_path.read_text().splitlines()
+    lines[3] = lines[3].replace(lines[3].split(",")[2], "nan", 1)
+    csv_path.write_text("\n".join(lines) + "\n")
+    with pytest.warns(UserWarning, match="dropped 1 row"):
+        back = read_recorded(csv_path, data.positions)
+    assert back.n_samples == 29 and back.meta["dropped_rows"] == 1
+    lines[5] = lines[5] + ",1.0"
+    csv_path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFileError, match=r"data.csv:6: "):
+        read_recorded(csv_path, data.positions)
+    lines[5] = lines[5].rsplit(",", 1)[0].replace(lines[5].split(",")[1], "abc", 1)
+    csv_path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFileError, match=r"data.csv:6: not a number: 'abc'"):
+        read_recorded(csv_path, data.positions)
+
+
+def test_magbench_run_prints_theory_and_raw_ct(tmp_path, capsys):
+    rc = main(["run", str(SCENARIOS / "dipole.yaml"), "--seeds", "1", "--estimators", "vmf", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    theory = next(line for line in out.splitlines() if line.startswith("| theory"))
+    assert "221.0" in theory and "0.720" in theory
+    assert any(line.startswith("| raw (uncalibrated)") for line in out.splitlines())
+    assert (tmp_path / "dipole" / "trials.csv").exists()
+
+
+def test_simulate_command_writes_the_recorded_format(tmp_path):
+    assert main(["simulate", str(SCENARIOS / "geomagnetic.yaml"), "--out", str(tmp_path)]) == 0
+    header = (tmp_path / "data.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["t", "m1_x", "m1_y", "m1_z"] and header[-4:] == ["qw", "qx", "qy", "qz"]
+    assert len(header) == 1 + 12 + 4
