@@ -323,10 +323,21 @@ def _motion(c: _Check, node, base: Path | None) -> MotionSpec:
     return MotionSpec(proto, path=path, truth=truth)
 
 
+def _scalar(text: str):
+    """'3' -> 3, '1e-9' -> 1e-9 (YAML 1.1 would keep it a string), 'true' -> True, else the text."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    value = yaml.safe_load(text) if text else ""
+    return value if isinstance(value, (bool, str)) or value is None else text
+
+
 def parse_estimator_list(text: str, where: str = "--estimators") -> tuple[EstimatorSpec, ...]:
     """Parse 'vmf,ti-scipy[jac=2-point],pkg.mod:Class[opt=1]' into EstimatorSpecs.
 
-    Option values are read as YAML scalars, so 'tol=1e-9' is a float and 'init=vmf' a string.
+    Option values are numbers where they parse as such ('tol=1e-9'), booleans, or strings.
     """
     specs, depth, start = [], 0, 0
     parts = []
@@ -350,7 +361,7 @@ def parse_estimator_list(text: str, where: str = "--estimators") -> tuple[Estima
                 if "=" not in item:
                     raise ScenarioError(f"{where}: '{part}': option '{item}' is not key=value")
                 k, v = item.split("=", 1)
-                opts[k.strip()] = yaml.safe_load(v.strip()) if v.strip() else ""
+                opts[k.strip()] = _scalar(v.strip())
         specs.append(EstimatorSpec(name.strip(), opts, f"{where}[{i}] '{name.strip()}'"))
     if not specs:
         raise ScenarioError(f"{where}: no estimator named")

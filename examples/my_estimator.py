@@ -1,0 +1,56 @@
+"""A plug-in estimator: usable without editing magbench.
+
+    magbench run scenarios/geomagnetic.yaml --estimators "vmf,examples.my_estimator:RobustVMF"
+
+(run from the repository root, or put this module anywhere on PYTHONPATH). It follows the
+contract of magbench.estimators.base: options as explicit keyword arguments with defaults,
+metadata as class attributes, fit(data) -> CalibrationResult. This one is VMF (eq. 15) with a
+robust loss, so that a few spikes in the readings do not pull the fit.
+"""
+
+import time
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from magbench.estimators.base import CalibrationResult, Estimator
+from magbench.estimators.vmf import pair_least_squares
+from magbench.tensor import RelativeCalibration
+
+
+class RobustVMF(Estimator):
+    """B_m1 ~ T13 B_m3 + E13 (and 2-4) with a robust loss, started from plain VMF.
+
+    loss: scipy's 'soft_l1', 'huber' or 'cauchy'; f_scale_nT: residual size (nT) beyond which
+    the loss stops growing quadratically.
+    """
+
+    name = "robust-vmf"
+    n_unknowns = 12
+    assumes_uniform_field = True
+
+    def __init__(self, loss: str = "soft_l1", f_scale_nT: float = 1.0):
+        self.loss = loss
+        self.f_scale_nT = f_scale_nT
+
+    def _fit(self, data, d13, d24):
+        t0 = time.perf_counter()
+        m = data.measurements
+        fits, nfev, ok = [], 0, True
+        for ref, other in ((m[:, 0], m[:, 2]), (m[:, 1], m[:, 3])):
+            T0, E0, _ = pair_least_squares(ref, other)
+
+            def resid(p):
+                return (ref - other @ p[:9].reshape(3, 3).T - p[9:]).ravel()
+
+            res = least_squares(resid, np.concatenate([T0.ravel(), E0]), loss=self.loss,
+                                f_scale=self.f_scale_nT, x_scale="jac")
+            fits.append((res.x[:9].reshape(3, 3), res.x[9:]))
+            nfev += res.nfev
+            ok = ok and res.status > 0
+        (T13, E13), (T24, E24) = fits
+        return CalibrationResult(
+            estimator=self.name, params=RelativeCalibration(T13, E13, T24, E24), success=ok,
+            status="converged" if ok else "not_converged", message=f"robust least squares ({self.loss})",
+            iterations=nfev, nfev=nfev, fit_s=time.perf_counter() - t0,
+        )
