@@ -8,6 +8,8 @@ from __future__ import annotations
 import difflib
 import importlib
 import inspect
+import os
+import sys
 
 from ..errors import MagbenchInputError
 from .base import CalibrationResult, Estimator, EstimatorInputError
@@ -29,6 +31,8 @@ def resolve(name: str, where: str = "estimator") -> type:
         hint = f" (did you mean '{near[0]}'?)" if near else f" (registered: {', '.join(REGISTRY)})"
         raise MagbenchInputError(f"{where}: unknown estimator '{name}'{hint}")
     module_name, _, attr = (target or name).partition(":")
+    if target is None and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # plug-ins next to the user's scenario, as `python -m` would find them
     try:
         module = importlib.import_module(module_name)
     except Exception as exc:
