@@ -15,12 +15,16 @@ import casadi as ca
 import numpy as np
 
 from .base import CalibrationResult, Estimator
-from .ti_model import GAUGES, N_UNKNOWNS, data_matrix, free_basis, sample_functions, start_point, to_physical
+from .ti_model import (GAUGES, N_UNKNOWNS, curvature_map, data_matrix, free_basis, sample_functions, start_point,
+                       to_physical)
+
+HESSIANS = ("gauss-newton", "exact")
 
 _SOLVERS: dict[tuple, ca.Function] = {}
 
 
-def _build(n: int, n_free: int, tol: float, max_iter: int) -> ca.Function:
+def _build(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float, max_iter: int,
+           jit: bool) -> ca.Function:
     _, f_rj = sample_functions()
     w = ca.MX.sym("w", n_free)  # free coordinates: z = z0 + B w
     D = ca.MX.sym("D", 12, n)
@@ -28,11 +32,20 @@ def _build(n: int, n_free: int, tol: float, max_iter: int) -> ca.Function:
     B = ca.MX.sym("B", N_UNKNOWNS, n_free)
     z0 = ca.MX.sym("z0", N_UNKNOWNS)
     p = ca.vertcat(ca.vec(D), q, ca.vec(B), z0)
-    r, Jrow = f_rj.map(n)(z0 + ca.mtimes(B, w), D, q)
-    Jw = ca.mtimes(B.T, ca.reshape(Jrow, N_UNKNOWNS, n))  # column i: gradient of residual i in w
+    z = z0 + ca.mtimes(B, w)
+    r, Jrow = f_rj.map(n)(z, D, q)
     f = 0.5 * ca.sumsqr(r)
     lam_f = ca.MX.sym("lam_f")
-    H = lam_f * ca.mtimes(Jw, Jw.T)
+    Jw = ca.mtimes(B.T, ca.reshape(Jrow, N_UNKNOWNS, n))  # column i: gradient of residual i in w
+    H = ca.mtimes(Jw, Jw.T)
+    if hessian == "exact":
+        # sum_i r_i d2r_i/dz2 from the 8 x 8 r-weighted moment of [m3, 1, m4, 1] (ti_model).
+        one = ca.DM.ones(1, n)
+        U = ca.vertcat(D[6:9, :], one, D[9:12, :], one)
+        M = ca.mtimes(U * ca.repmat(r, 8, 1), U.T)
+        H2 = ca.reshape(ca.mtimes(ca.DM(ca.sparsify(ca.DM(curvature_map(d13, d24)))), ca.vec(M)), N_UNKNOWNS, N_UNKNOWNS)
+        H = H + ca.mtimes([B.T, H2, B])
+    H = lam_f * H
     hess = ca.Function("gn_hess", [w, p, lam_f, ca.MX.sym("lam_g", 0)], [ca.triu(H)],
                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     opts = {
@@ -44,43 +57,68 @@ def _build(n: int, n_free: int, tol: float, max_iter: int) -> ca.Function:
         "ipopt.max_iter": max_iter,
         "ipopt.acceptable_iter": 0,  # no early stop at the 'acceptable' level: the valley is flat
     }
+    if jit:
+        # C code for f, grad f and the Hessian, compiled by the system compiler.
+        opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False})
+        hess_jit = ca.Function("gn_hess", [w, p, lam_f, ca.MX.sym("lam_g", 0)], [ca.triu(H)],
+                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"],
+                               {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
+        opts["hess_lag"] = hess_jit
     return ca.nlpsol(f"ti_ipopt_{n}", "ipopt", {"x": w, "p": p, "f": f}, opts)
 
 
-def solver(n: int, n_free: int, tol: float, max_iter: int) -> tuple[ca.Function, float]:
-    """The cached solver for N samples, and the time spent building it now (0 if cached)."""
-    key = (n, n_free, tol, max_iter)
+def solver(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float, max_iter: int,
+           jit: bool) -> tuple[ca.Function, float, bool]:
+    """The cached solver for N samples, the time spent building it now (0 if cached), and
+    whether it is JIT-compiled (False when jit was asked for but no compiler worked)."""
+    key = (n, n_free, d13, d24, hessian, tol, max_iter, jit)
     if key in _SOLVERS:
-        return _SOLVERS[key], 0.0
+        return (*_SOLVERS[key][:1], 0.0, _SOLVERS[key][1])
     t0 = time.perf_counter()
-    _SOLVERS[key] = _build(*key)
-    return _SOLVERS[key], time.perf_counter() - t0
+    compiled = jit
+    try:
+        S = _build(*key)
+    except Exception:
+        if not jit:
+            raise
+        S, compiled = _build(*key[:-1], False), False  # no working C compiler: interpreted fallback
+    _SOLVERS[key] = (S, compiled)
+    return S, time.perf_counter() - t0, compiled
 
 
 class TICasadi(Estimator):
     """Tensor-invariant calibration (eq. 19-20) with CasADi + IPOPT (MUMPS).
 
     init: start point, 'vmf' or 'identity'; gauge: directions held at the start point,
-    'bxy-split' or 'exact' (see ti_model); tol: IPOPT's convergence tolerance (scaled NLP
-    error); max_iter: IPOPT iterations before giving up (status not_converged).
+    'bxy-split' or 'exact' (see ti_model); hessian: 'exact' or 'gauss-newton'; tol: IPOPT's
+    convergence tolerance on the scaled NLP error (at 1e-10 IPOPT stalls in line searches at
+    round-off level after reaching ~1e-9 on dipole.yaml, so 1e-8 is the default); max_iter: IPOPT iterations before giving up
+    (status not_converged); jit: compile the NLP functions to C with the system compiler
+    (seconds of build per size; falls back to the interpreter when no compiler works).
     """
 
     name = "ti-casadi"
     n_unknowns = N_UNKNOWNS
 
-    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", tol: float = 1e-10, max_iter: int = 300):
+    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", hessian: str = "gauss-newton", tol: float = 1e-8,
+                 max_iter: int = 300, jit: bool = False):
         if init not in ("vmf", "identity"):
             raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
         if gauge not in GAUGES:
             raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
+        if hessian not in HESSIANS:
+            raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
         self.init = init
         self.gauge = gauge
+        self.hessian = hessian
         self.tol = tol
         self.max_iter = max_iter
+        self.jit = bool(jit)
 
     def _fit(self, data, d13, d24):
         B = free_basis(d13, d24, self.gauge)
-        S, build_s = solver(data.n_samples, B.shape[1], self.tol, self.max_iter)
+        S, build_s, compiled = solver(data.n_samples, B.shape[1], d13, d24, self.hessian, self.tol, self.max_iter,
+                                      self.jit)
         t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
         p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
@@ -101,5 +139,5 @@ class TICasadi(Estimator):
             estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
             message=ret, iterations=int(stats.get("iter_count", 0)),
             nfev=int(stats.get("n_call_nlp_f", 0)), fit_s=fit_s, build_s=build_s, x=z,
-            extra={"cost": float(sol["f"])},
+            extra={"cost": float(sol["f"]), "jit": compiled},
         )

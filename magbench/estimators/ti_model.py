@@ -84,6 +84,14 @@ def data_matrix(measurements: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(measurements.reshape(measurements.shape[0], 12).T)
 
 
+def _I1_of_columns(gx, gy):
+    """I1 (eq. 17) of the symmetric, traceless tensor built from the columns dB/dx, dB/dy."""
+    bxx, byy = gx[0], gy[1]
+    bzz = -(bxx + byy)
+    bxy = 0.5 * (gx[1] + gy[0])
+    return bxx * byy + byy * bzz + bzz * bxx - bxy**2 - gx[2] ** 2 - gy[2] ** 2
+
+
 @lru_cache(maxsize=None)
 def sample_functions() -> tuple[ca.Function, ca.Function]:
     """Per-sample SX functions: r(z, m, q) and (r, dr/dz)(z, m, q); q = (1/d13, 1/d24) in 1/m."""
@@ -95,17 +103,64 @@ def sample_functions() -> tuple[ca.Function, ca.Function]:
     E13 = x[9:12]
     T24 = ca.reshape(x[12:21], 3, 3).T
     E24 = x[21:24]
-    c = x[24]
     gx = (m[0:3] - ca.mtimes(T13, m[6:9]) - E13) * q[0]
     gy = (m[3:6] - ca.mtimes(T24, m[9:12]) - E24) * q[1]
-    bxx, byy = gx[0], gy[1]
-    bzz = -(bxx + byy)
-    bxy = 0.5 * (gx[1] + gy[0])
-    I1 = bxx * byy + byy * bzz + bzz * bxx - bxy**2 - gx[2] ** 2 - gy[2] ** 2
-    r = (I1 - c) / RESIDUAL_SCALE
+    r = (_I1_of_columns(gx, gy) - x[24]) / RESIDUAL_SCALE
     f_r = ca.Function("ti_r", [z, m, q], [r], ["z", "m", "q"], ["r"])
     f_rj = ca.Function("ti_rj", [z, m, q], [r, ca.jacobian(r, z)], ["z", "m", "q"], ["r", "J"])
     return f_r, f_rj
+
+
+@lru_cache(maxsize=None)
+def sample_hessian() -> ca.Function:
+    """Per-sample Hessian of 0.5 r^2 in z, (25, 25): J^T J + r d2r/dz2. A reference for tests;
+    the solvers use the structured form of curvature_map."""
+    f_r, _ = sample_functions()
+    z, m, q = ca.SX.sym("z", N_UNKNOWNS), ca.SX.sym("m", 12), ca.SX.sym("q", 2)
+    H, _ = ca.hessian(0.5 * f_r(z, m, q) ** 2, z)
+    return ca.Function("ti_h", [z, m, q], [H], ["z", "m", "q"], ["H"])
+
+
+def features(measurements: np.ndarray) -> np.ndarray:
+    """(N, 8) = [m3, 1, m4, 1] per sample (nT, 1): the data the curvature term depends on."""
+    n = measurements.shape[0]
+    one = np.ones((n, 1))
+    return np.hstack([measurements[:, 2], one, measurements[:, 3], one])
+
+
+def curvature_map(d13: float, d24: float) -> np.ndarray:
+    """L (625, 64) with vec(sum_i r_i d2r_i/dz2) = L vec(M), M = U^T diag(r) U, U = features.
+
+    r_i = (I1(g_i) - c)/RESIDUAL_SCALE with g_i = (dB/dx, dB/dy) affine in z, so its Hessian is
+    B_i^T C B_i / RESIDUAL_SCALE with C = d2 I1/dg2 constant and dg/dz built from [m3, 1] and
+    [m4, 1]. Summed over samples it needs only the 8 x 8 weighted moment M: O(N) work with
+    BLAS instead of N per-sample 25 x 25 Hessians.
+    """
+    g = ca.SX.sym("g", 6)
+    C = np.array(ca.DM(ca.evalf(ca.hessian(_I1_of_columns(g[0:3], g[3:6]), g)[0])))
+
+    def dgdz(pair: int, comp: int, j: int) -> tuple[int, float]:
+        """(index in z, coefficient of feature j) of d g_(pair, comp) / dz."""
+        if pair == 0:
+            idx = 3 * comp + j if j < 3 else 9 + comp
+            return idx, -SCALES[idx] / d13
+        idx = 12 + 3 * comp + j if j < 3 else 21 + comp
+        return idx, -SCALES[idx] / d24
+
+    L = np.zeros((N_UNKNOWNS, N_UNKNOWNS, 8, 8))
+    for k in range(6):
+        for l in range(6):
+            if C[k, l] == 0:
+                continue
+            P, a = divmod(k, 3)
+            Q, b = divmod(l, 3)
+            for j in range(4):
+                p_idx, p_coef = dgdz(P, a, j)
+                for jj in range(4):
+                    q_idx, q_coef = dgdz(Q, b, jj)
+                    L[p_idx, q_idx, 4 * P + j, 4 * Q + jj] += C[k, l] * p_coef * q_coef / RESIDUAL_SCALE
+    # Column-major vec on both sides, as casadi's vec/reshape use.
+    return L.transpose(1, 0, 3, 2).reshape(N_UNKNOWNS * N_UNKNOWNS, 64)
 
 
 def start_point(data, init: str, d13: float, d24: float) -> np.ndarray:

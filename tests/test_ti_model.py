@@ -1,0 +1,64 @@
+"""The shared TI residual: its derivatives, the structured curvature term, gauge handling."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from magbench.estimators import make_estimator
+from magbench.estimators.ti_model import (curvature_map, data_matrix, features, free_basis, gauge_rows,
+                                          sample_functions, sample_hessian, start_point, to_physical)
+from magbench.simulate import simulate
+from magbench.tensor import array_tensor, invariants
+
+
+@pytest.fixture(scope="module")
+def small(dipole):
+    return simulate(dipole, 1).take(slice(0, 1080, 20))  # 54 samples spread over the 3 turns
+
+
+def test_residual_is_I1_minus_c_of_the_tensor_module(small):
+    z = start_point(small, "vmf", 0.5, 0.5)
+    f_r, _ = sample_functions()
+    r = np.asarray(f_r.map(small.n_samples)(z, ca.DM(data_matrix(small.measurements)), [2, 2])).ravel()
+    cal, c = to_physical(z)
+    _, I1, _ = invariants(array_tensor(small.measurements, small.positions, cal))
+    assert np.allclose(r * 1e4, I1 - c, rtol=1e-12, atol=1e-6)
+
+
+def test_structured_curvature_equals_the_per_sample_hessians(small):
+    n = small.n_samples
+    z = start_point(small, "vmf", 0.5, 0.5) + np.random.default_rng(0).normal(size=25) * 1e-3
+    _, f_rj = sample_functions()
+    r, J = f_rj.map(n)(z, ca.DM(data_matrix(small.measurements)), [2, 2])
+    r, J = np.asarray(r).ravel(), np.asarray(J).reshape(n, 25)
+    h = sample_hessian()
+    full = sum(np.asarray(h(z, small.measurements[i].reshape(12), [2, 2])) for i in range(n))
+    U = features(small.measurements)
+    H2 = (curvature_map(0.5, 0.5) @ ((U * r[:, None]).T @ U).ravel(order="F")).reshape(25, 25, order="F")
+    assert np.allclose(J.T @ J + H2, full, rtol=1e-12, atol=1e-12 * np.abs(full).max())
+
+
+def test_gauge_rows_are_invisible_to_I1_exactly_for_E(small):
+    # Moving along the exact gauge direction leaves every residual unchanged.
+    z = start_point(small, "vmf", 0.5, 0.5)
+    f_r, _ = sample_functions()
+    D = ca.DM(data_matrix(small.measurements))
+    step = gauge_rows(0.5, 0.5, "exact")[0]
+    r0 = np.asarray(f_r.map(small.n_samples)(z, D, [2, 2])).ravel()
+    r1 = np.asarray(f_r.map(small.n_samples)(z + 0.3 * step / np.linalg.norm(step), D, [2, 2])).ravel()
+    assert np.allclose(r0, r1, rtol=0, atol=1e-9 * np.abs(r0).max())
+    B = free_basis(0.5, 0.5, "bxy-split")
+    assert B.shape == (25, 21) and np.allclose(gauge_rows(0.5, 0.5, "bxy-split") @ B, 0)
+
+
+def test_hessian_choices_and_jit_reach_the_same_minimum(dipole):
+    data = simulate(dipole, 2)
+    gn = make_estimator("ti-casadi").fit(data)
+    ex = make_estimator("ti-casadi", {"hessian": "exact"}).fit(data)
+    jit = make_estimator("ti-casadi", {"jit": True}).fit(data)
+    assert gn.success and ex.success and jit.success
+    # One minimum. Measured on seeds 2-3: costs equal to 1e-11 relative, T13 to 3e-9, E13 to
+    # 2.5e-4 nT (the solver tolerance along the flat valley); JIT code is bit-identical.
+    assert ex.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
+    assert np.allclose(ex.params.T13, gn.params.T13, atol=1e-7) and np.allclose(ex.params.E13, gn.params.E13, atol=1e-3)
+    assert np.allclose(jit.params.as_vector(), gn.params.as_vector(), rtol=1e-12, atol=1e-12)
