@@ -1,0 +1,19 @@
+import pytest
+
+from magbench import scenario
+from magbench.simulate import simulate
+from magbench.testing import SCENARIOS
+
+
+@pytest.fixture(scope="session")
+def dipole_data():
+    """dipole.yaml, seed 1: the paper's protocol, N = 1080."""
+    return simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
+
+
+def random_data(n: int, seed: int = 1):
+    """The paper's field and errors under n random attitudes."""
+    from dataclasses import replace
+
+    scn = scenario.load(SCENARIOS / "dipole-random.yaml")
+    return simulate(replace(scn, motion=scenario.MotionSpec("random", samples=n)), seed)

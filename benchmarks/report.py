@@ -1,0 +1,46 @@
+"""Turn a pytest-benchmark JSON into results/performance.md.
+
+    pytest benchmarks/ --benchmark-only --benchmark-json=/tmp/bench.json
+    python benchmarks/report.py /tmp/bench.json > results/performance.md
+"""
+
+import json
+import platform
+import sys
+
+BASELINE = "ti-scipy[jac=2-point]"
+
+
+def main(path: str) -> None:
+    doc = json.load(open(path))
+    rows = {}
+    scaling = []
+    for b in doc["benchmarks"]:
+        info, st = b["extra_info"], b["stats"]
+        if "n" in info:
+            scaling.append((info["label"], info["n"], st["median"], info.get("status"), info.get("iterations")))
+        else:
+            rows[info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info.get("status"),
+                                   info.get("iterations"))
+    m = doc["machine_info"]
+    print("# Performance (measured; indicative for this machine only)\n")
+    print(f"Machine: {m.get('cpu', {}).get('brand_raw', platform.processor())}, "
+          f"{m.get('cpu', {}).get('count', '?')} cores, Python {m.get('python_version')}, "
+          f"{doc.get('datetime', '')[:10]}. All rows in one process, one after the other; solvers "
+          "built before timing (a second trial of the same size builds nothing).\n")
+    print("## dipole.yaml, seed 1, N = 1080 (the paper's three turns)\n")
+    print(f"| estimator | median solve (ms) | min – max (ms) | rounds | status | iterations | speed-up vs {BASELINE} |")
+    print("|---|---|---|---|---|---|---|")
+    base = rows.get(BASELINE, (float("nan"),))[0]
+    for label, (med, lo, hi, rounds, status, it) in rows.items():
+        print(f"| {label} | {med * 1e3:.2f} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | {rounds} | {status} | {it} | "
+              f"{base / med:.1f}× |")
+    print("\n## Scaling with N (random attitudes)\n")
+    print("| estimator | N | median solve (s) | µs per sample | status | iterations |")
+    print("|---|---|---|---|---|---|")
+    for label, n, med, status, it in sorted(scaling):
+        print(f"| {label} | {n} | {med:.4f} | {med / n * 1e6:.2f} | {status} | {it} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

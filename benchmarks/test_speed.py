@@ -1,0 +1,48 @@
+"""Speed, side by side in one process: `pytest benchmarks/ --benchmark-only`.
+
+Every estimator on dipole.yaml (N = 1080), and ti-casadi's scaling with N under random
+attitudes. Solvers are built before timing (a cached build is what every later trial of the
+same size gets); `build_s` is reported by the runner separately. Set MAGBENCH_BENCH_1E6=1 to add
+N = 10^6 (about a minute and 1-2 GB).
+"""
+
+import os
+
+import pytest
+
+from magbench.estimators import make_estimator
+from magbench.scenario import parse_estimator_list
+
+from .conftest import random_data
+
+AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-casadi", "ti-casadi[jit=true]",
+           "ti-casadi[hessian=exact]", "ti-casadi[hessian=exact,jit=true]"]
+
+
+@pytest.mark.parametrize("label", AT_1080)
+def test_fit_dipole_1080(benchmark, dipole_data, label):
+    (spec,) = parse_estimator_list(label)
+    est = make_estimator(spec.name, spec.options)
+    est.fit(dipole_data)  # build and cache
+    benchmark.group = "dipole.yaml, N = 1080"
+    benchmark.extra_info["label"] = label
+    slow = "2-point" in label or label == "ti-scipy"
+    res = benchmark.pedantic(est.fit, args=(dipole_data,), rounds=3 if slow else 10, iterations=1)
+    benchmark.extra_info.update(status=res.status, iterations=res.iterations)
+
+
+SIZES = [1_000, 10_000, 100_000] + ([1_000_000] if os.environ.get("MAGBENCH_BENCH_1E6") else [])
+
+
+@pytest.mark.parametrize("n", SIZES)
+@pytest.mark.parametrize("label", ["ti-casadi", "ti-casadi[jit=true]", "vmf"])
+def test_scaling_random(benchmark, n, label):
+    (spec,) = parse_estimator_list(label)
+    data = random_data(n)
+    est = make_estimator(spec.name, spec.options)
+    est.fit(data)
+    benchmark.group = f"scaling, {label}"
+    benchmark.extra_info["label"] = label
+    benchmark.extra_info["n"] = n
+    res = benchmark.pedantic(est.fit, args=(data,), rounds=3 if n >= 100_000 else 5, iterations=1)
+    benchmark.extra_info.update(status=res.status, iterations=res.iterations)
