@@ -20,6 +20,7 @@ from .ti_model import (GAUGES, N_UNKNOWNS, curvature_map, data_matrix, free_basi
 
 HESSIANS = ("gauss-newton", "exact")
 
+JIT_OPTIONS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
 _SOLVERS: dict[tuple, ca.Function] = {}
 
 
@@ -36,34 +37,35 @@ def _build(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float
     r, Jrow = f_rj.map(n)(z, D, q)
     f = 0.5 * ca.sumsqr(r)
     lam_f = ca.MX.sym("lam_f")
-    Jw = ca.mtimes(B.T, ca.reshape(Jrow, N_UNKNOWNS, n))  # column i: gradient of residual i in w
-    H = ca.mtimes(Jw, Jw.T)
+    Jz = ca.reshape(Jrow, N_UNKNOWNS, n)  # column i: gradient of residual i in z
+    # Gradient and Gauss-Newton Hessian from the forward Jacobian of the map, projected onto the
+    # free directions after the sum over samples (cheaper than reverse AD through the map).
+    grad_f = ca.mtimes(B.T, ca.mtimes(Jz, r.T))
+    H_z = ca.mtimes(Jz, Jz.T)
     if hessian == "exact":
         # sum_i r_i d2r_i/dz2 from the 8 x 8 r-weighted moment of [m3, 1, m4, 1] (ti_model).
         one = ca.DM.ones(1, n)
         U = ca.vertcat(D[6:9, :], one, D[9:12, :], one)
         M = ca.mtimes(U * ca.repmat(r, 8, 1), U.T)
         H2 = ca.reshape(ca.mtimes(ca.DM(ca.sparsify(ca.DM(curvature_map(d13, d24)))), ca.vec(M)), N_UNKNOWNS, N_UNKNOWNS)
-        H = H + ca.mtimes([B.T, H2, B])
-    H = lam_f * H
+        H_z = H_z + H2
+    H = lam_f * ca.mtimes([B.T, H_z, B])
+    # JIT: C code for f, grad f and the Hessian, compiled by the system compiler.
+    fopts = dict(JIT_OPTIONS) if jit else {}
     hess = ca.Function("gn_hess", [w, p, lam_f, ca.MX.sym("lam_g", 0)], [ca.triu(H)],
-                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"], fopts)
+    grad = ca.Function("ti_grad_f", [w, p], [f, grad_f], ["x", "p"], ["f", "grad_f_x"], fopts)
     opts = {
         "hess_lag": hess,
+        "grad_f": grad,
         "print_time": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.tol": tol,
         "ipopt.max_iter": max_iter,
         "ipopt.acceptable_iter": 0,  # no early stop at the 'acceptable' level: the valley is flat
+        **fopts,
     }
-    if jit:
-        # C code for f, grad f and the Hessian, compiled by the system compiler.
-        opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False})
-        hess_jit = ca.Function("gn_hess", [w, p, lam_f, ca.MX.sym("lam_g", 0)], [ca.triu(H)],
-                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"],
-                               {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
-        opts["hess_lag"] = hess_jit
     return ca.nlpsol(f"ti_ipopt_{n}", "ipopt", {"x": w, "p": p, "f": f}, opts)
 
 

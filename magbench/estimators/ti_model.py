@@ -178,18 +178,36 @@ def start_point(data, init: str, d13: float, d24: float) -> np.ndarray:
 
 
 class NumpyResidual:
-    """r(w) and J(w) as numpy arrays for one data set (SciPy solvers), z = z0 + B w."""
+    """r(w) and J(w) as numpy arrays for one data set (SciPy solvers), z = z0 + B w.
+
+    CasADi writes straight into numpy memory through Function.buffer(): converting a DM of
+    25 N numbers to numpy costs ~65 ns per number, more than evaluating it.
+    """
 
     def __init__(self, data, d13: float, d24: float, z0: np.ndarray, gauge: str):
         f_r, f_rj = sample_functions()
         n = data.n_samples
         self._n = n
-        self._F = f_r.map(n)
-        self._FJ = f_rj.map(n)
-        self._D = ca.DM(data_matrix(data.measurements))  # converted once
-        self._q = ca.DM([1.0 / d13, 1.0 / d24])
         self.z0 = np.asarray(z0, dtype=float)
         self.B = free_basis(d13, d24, gauge)
+        # Inputs and outputs live as long as this object: the buffers point into them.
+        self._z = np.zeros(N_UNKNOWNS)
+        self._D = np.asfortranarray(data_matrix(data.measurements)).ravel(order="F")
+        self._q = np.array([1.0 / d13, 1.0 / d24])
+        self._r = np.zeros(n)
+        self._J = np.zeros(N_UNKNOWNS * n)
+        self._bufs = []
+        # Wrap the maps so that z and q enter once, not repeated N times.
+        zs, Ds, qs = ca.MX.sym("z", N_UNKNOWNS), ca.MX.sym("D", 12, n), ca.MX.sym("q", 2)
+        F_r = ca.Function("ti_r_map", [zs, Ds, qs], [f_r.map(n)(zs, Ds, qs)])
+        F_rj = ca.Function("ti_rj_map", [zs, Ds, qs], list(f_rj.map(n)(zs, Ds, qs)))
+        for f, outs in ((F_r, (self._r,)), (F_rj, (self._r, self._J))):
+            buf, trigger = f.buffer()
+            for i, a in enumerate((self._z, self._D, self._q)):
+                buf.set_arg(i, memoryview(a))
+            for i, a in enumerate(outs):
+                buf.set_res(i, memoryview(a))
+            self._bufs.append((buf, trigger))
         self.nfev = 0
         self.njev = 0
 
@@ -198,10 +216,13 @@ class NumpyResidual:
 
     def residual(self, w) -> np.ndarray:
         self.nfev += 1
-        return np.asarray(self._F(self.z(w), self._D, self._q)).ravel()
+        self._z[:] = self.z(w)
+        self._bufs[0][1]()
+        return self._r.copy()
 
     def jacobian(self, w) -> np.ndarray:
         self.njev += 1
-        _, J = self._FJ(self.z(w), self._D, self._q)
+        self._z[:] = self.z(w)
+        self._bufs[1][1]()
         # The map concatenates the per-sample 1 x 25 rows horizontally.
-        return np.asarray(J).reshape(self._n, N_UNKNOWNS) @ self.B
+        return self._J.reshape(self._n, N_UNKNOWNS) @ self.B
