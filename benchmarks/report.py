@@ -35,6 +35,16 @@ def main(path: str) -> None:
     for label, (med, lo, hi, rounds, status, it) in rows.items():
         print(f"| {label} | {med * 1e3:.2f} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | {rounds} | {status} | {it} | "
               f"{base / med:.1f}× |")
+    tc = rows.get("ti-casadi", (float("nan"),))[0]
+    print("\n## Targets of the speed issue, as measured here\n")
+    print(f"- ti-casadi ≥ 30× faster than {BASELINE} on dipole.yaml: **{base / tc:.0f}×** "
+          f"({tc * 1e3:.1f} ms vs {base:.2f} s); note the baseline stops at its evaluation limit, not converged.")
+    print(f"- ti-casadi ≤ 5 ms on dipole.yaml: **not met, {tc * 1e3:.1f} ms**. The three-turn problem is "
+          "ill-conditioned (Jacobian condition ~1e5) and IPOPT needs ~20-60 iterations at ~0.3 ms of its own "
+          "overhead each; under random attitudes (4-5 iterations) N = 1000 takes the time in the scaling table.")
+    big = [x for x in scaling if x[0] == "ti-casadi" and x[1] == 1_000_000]
+    if big:
+        print(f"- N = 10^6 in ≤ 5 s: **{big[0][2]:.2f} s** (ti-casadi, moment form; linear in N, see µs per sample).")
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|")

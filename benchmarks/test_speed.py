@@ -3,7 +3,7 @@
 Every estimator on dipole.yaml (N = 1080), and ti-casadi's scaling with N under random
 attitudes. Solvers are built before timing (a cached build is what every later trial of the
 same size gets); `build_s` is reported by the runner separately. Set MAGBENCH_BENCH_1E6=1 to add
-N = 10^6 (about a minute and 1-2 GB).
+N = 10^6 (about a minute; simulating it needs ~1 GB).
 """
 
 import os
@@ -15,8 +15,9 @@ from magbench.scenario import parse_estimator_list
 
 from .conftest import random_data
 
-AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-casadi", "ti-casadi[jit=true]",
-           "ti-casadi[hessian=exact]", "ti-casadi[hessian=exact,jit=true]"]
+AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-casadi", "ti-casadi[hessian=exact]",
+           "ti-casadi[formulation=samples]", "ti-casadi[formulation=samples,jit=true]",
+           "ti-casadi[formulation=samples,hessian=exact,jit=true]"]
 
 
 @pytest.mark.parametrize("label", AT_1080)
@@ -35,7 +36,7 @@ SIZES = [1_000, 10_000, 100_000] + ([1_000_000] if os.environ.get("MAGBENCH_BENC
 
 
 @pytest.mark.parametrize("n", SIZES)
-@pytest.mark.parametrize("label", ["ti-casadi", "ti-casadi[jit=true]", "vmf"])
+@pytest.mark.parametrize("label", ["ti-casadi", "ti-casadi[formulation=samples,jit=true]", "vmf"])
 def test_scaling_random(benchmark, n, label):
     (spec,) = parse_estimator_list(label)
     data = random_data(n)

@@ -53,12 +53,52 @@ def test_gauge_rows_are_invisible_to_I1_exactly_for_E(small):
 
 def test_hessian_choices_and_jit_reach_the_same_minimum(dipole):
     data = simulate(dipole, 2)
-    gn = make_estimator("ti-casadi").fit(data)
-    ex = make_estimator("ti-casadi", {"hessian": "exact"}).fit(data)
-    jit = make_estimator("ti-casadi", {"jit": True}).fit(data)
-    assert gn.success and ex.success and jit.success
+    gn = make_estimator("ti-casadi", {"formulation": "samples"}).fit(data)
+    ex = make_estimator("ti-casadi", {"formulation": "samples", "hessian": "exact"}).fit(data)
+    jit = make_estimator("ti-casadi", {"formulation": "samples", "jit": True}).fit(data)
+    mom = make_estimator("ti-casadi").fit(data)
+    mom_ex = make_estimator("ti-casadi", {"hessian": "exact"}).fit(data)
+    assert gn.success and ex.success and jit.success and mom.success and mom_ex.success
     # One minimum. Measured on seeds 2-3: costs equal to 1e-11 relative, T13 to 3e-9, E13 to
     # 2.5e-4 nT (the solver tolerance along the flat valley); JIT code is bit-identical.
     assert ex.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
     assert np.allclose(ex.params.T13, gn.params.T13, atol=1e-7) and np.allclose(ex.params.E13, gn.params.E13, atol=1e-3)
     assert np.allclose(jit.params.as_vector(), gn.params.as_vector(), rtol=1e-12, atol=1e-12)
+    for m in (mom, mom_ex):
+        assert m.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
+        assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7) and np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
+
+
+def test_moment_objective_equals_the_per_sample_objective(dipole):
+    from magbench.estimators import ti_moments
+
+    data = simulate(dipole, 4)
+    z0 = start_point(data, "vmf", 0.5, 0.5)
+    B = free_basis(0.5, 0.5, "bxy-split")
+    w, p, f, grad, hess = ti_moments.nlp_functions(B.shape[1], "exact")
+    F = ca.Function("f", [w, p], [f, grad, hess])
+    pv = ti_moments.parameters(ti_moments.moments(data.measurements, z0), 0.5, 0.5, z0, B)
+    f_r, f_rj = sample_functions()
+    D = ca.DM(data_matrix(data.measurements))
+    for scale in (0.0, 1e-3, 1e-1):  # at the start, near it and far away
+        wv = np.random.default_rng(5).normal(size=B.shape[1]) * scale
+        fm, gm, Hm = (np.asarray(a) for a in F(wv, pv))
+        r, J = f_rj.map(data.n_samples)(z0 + B @ wv, D, [2, 2])
+        r, J = np.asarray(r).ravel(), np.asarray(J).reshape(-1, 25) @ B
+        # Measured agreement ~1e-14 relative; the centred moments keep it there.
+        assert fm.item() == pytest.approx(0.5 * r @ r, rel=1e-10)
+        assert np.allclose(gm.ravel(), J.T @ r, rtol=1e-8, atol=1e-10 * np.abs(J.T @ r).max())
+
+
+def test_moments_are_chunk_independent(dipole, monkeypatch):
+    from magbench.estimators import ti_moments
+
+    data = simulate(dipole, 4)
+    z0 = start_point(data, "vmf", 0.5, 0.5)
+    whole = ti_moments.moments(data.measurements, z0)
+    monkeypatch.setattr(ti_moments, "CHUNK", 100)  # 11 blocks, the last one short
+    blocks = ti_moments.moments(data.measurements, z0)
+    # sigma comes from the first block, so compare the scale-free objective ingredients.
+    scale = np.outer(*(2 * [blocks.sigma[ti_moments._IU[0]] * blocks.sigma[ti_moments._IU[1]]]))
+    ref = np.outer(*(2 * [whole.sigma[ti_moments._IU[0]] * whole.sigma[ti_moments._IU[1]]]))
+    assert np.allclose(blocks.S_c * scale, whole.S_c * ref, rtol=1e-9, atol=1e-9 * np.abs(whole.S_c * ref).max())

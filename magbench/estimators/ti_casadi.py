@@ -1,10 +1,22 @@
-"""TI in CasADi, solved with IPOPT: the same residual as ti-scipy (ti_model), another solver.
+"""TI in CasADi, solved with IPOPT: the same objective as ti-scipy (ti_model), another solver.
 
-The data enter the NLP as a parameter (a 12 x N matrix), so one built solver serves every trial
-with N samples; solvers are cached per (N, options) in this process. The Hessian given to IPOPT
-is the Gauss-Newton one, J^T J through nlpsol's `hess_lag`: exact second
-derivatives of a sum of squares are not needed near a small-residual solution and cost a much
-slower build.
+Two exact formulations of the same objective 0.5 sum_i r_i^2 (tests check they agree):
+
+- formulation='moments' (default, ti_moments): the data enter only through a 91 x 91 centred
+  moment matrix of products of [e13, m3, e24, m4, 1], computed once in O(N) with BLAS; the NLP
+  has 92 pseudo-residuals whatever N is, so one built solver serves every data set and an
+  iteration costs microseconds. This is what makes N = 10^6 a matter of seconds.
+- formulation='samples': the per-sample SX residual mapped over the 12 x N data parameter.
+  Solvers are cached per (N, options) in this process; jit=True compiles them to C.
+
+The Hessian is handed to IPOPT through nlpsol's `hess_lag`:
+
+- hessian='gauss-newton' (default): J^T J, positive semi-definite.
+- hessian='exact': J^T J + sum_i r_i d2r_i/dz2 (from an 8 x 8 weighted data moment in the
+  sample form, ti_model.curvature_map; from the constant second derivatives of kappa in the
+  moment form). On dipole.yaml seeds 1-5 both reach the same minimum (costs equal to 10
+  digits); the exact one is indefinite far from it, so IPOPT regularises and needs 46-76
+  iterations against 19-64 for Gauss-Newton.
 """
 
 from __future__ import annotations
@@ -15,10 +27,12 @@ import casadi as ca
 import numpy as np
 
 from .base import CalibrationResult, Estimator
+from . import ti_moments
 from .ti_model import (GAUGES, N_UNKNOWNS, curvature_map, data_matrix, free_basis, sample_functions, start_point,
                        to_physical)
 
 HESSIANS = ("gauss-newton", "exact")
+FORMULATIONS = ("moments", "samples")
 
 JIT_OPTIONS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
 _SOLVERS: dict[tuple, ca.Function] = {}
@@ -69,23 +83,40 @@ def _build(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float
     return ca.nlpsol(f"ti_ipopt_{n}", "ipopt", {"x": w, "p": p, "f": f}, opts)
 
 
+def _build_moments(n_free: int, hessian: str, tol: float, max_iter: int, jit: bool) -> ca.Function:
+    """IPOPT on the moment form (ti_moments): N-independent, 92 pseudo-residuals."""
+    w, p, f, grad_f, H = ti_moments.nlp_functions(n_free, hessian)
+    fopts = dict(JIT_OPTIONS) if jit else {}
+    lam_f = ca.MX.sym("lam_f")
+    hess = ca.Function("ti_moment_hess", [w, p, lam_f, ca.MX.sym("lam_g", 0)], [ca.triu(lam_f * H)],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"], fopts)
+    grad = ca.Function("ti_moment_grad", [w, p], [f, grad_f], ["x", "p"], ["f", "grad_f_x"], fopts)
+    opts = {"hess_lag": hess, "grad_f": grad, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            "ipopt.tol": tol, "ipopt.max_iter": max_iter, "ipopt.acceptable_iter": 0, **fopts}
+    return ca.nlpsol(f"ti_moments_ipopt_{n_free}", "ipopt", {"x": w, "p": p, "f": f}, opts)
+
+
+def _cached(key: tuple, build) -> tuple[ca.Function, float, bool]:
+    """(solver, build seconds now or 0 if cached, compiled); JIT falls back to the interpreter."""
+    if key in _SOLVERS:
+        return _SOLVERS[key][0], 0.0, _SOLVERS[key][1]
+    t0 = time.perf_counter()
+    jit = key[-1]
+    try:
+        S, compiled = build(*key[1:]), jit
+    except Exception:
+        if not jit:
+            raise
+        S, compiled = build(*key[1:-1], False), False  # no working C compiler
+    _SOLVERS[key] = (S, compiled)
+    return S, time.perf_counter() - t0, compiled
+
+
 def solver(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float, max_iter: int,
            jit: bool) -> tuple[ca.Function, float, bool]:
     """The cached solver for N samples, the time spent building it now (0 if cached), and
     whether it is JIT-compiled (False when jit was asked for but no compiler worked)."""
-    key = (n, n_free, d13, d24, hessian, tol, max_iter, jit)
-    if key in _SOLVERS:
-        return (*_SOLVERS[key][:1], 0.0, _SOLVERS[key][1])
-    t0 = time.perf_counter()
-    compiled = jit
-    try:
-        S = _build(*key)
-    except Exception:
-        if not jit:
-            raise
-        S, compiled = _build(*key[:-1], False), False  # no working C compiler: interpreted fallback
-    _SOLVERS[key] = (S, compiled)
-    return S, time.perf_counter() - t0, compiled
+    return _cached(("samples", n, n_free, d13, d24, hessian, tol, max_iter, jit), _build)
 
 
 class TICasadi(Estimator):
@@ -103,7 +134,9 @@ class TICasadi(Estimator):
     n_unknowns = N_UNKNOWNS
 
     def __init__(self, init: str = "vmf", gauge: str = "bxy-split", hessian: str = "gauss-newton", tol: float = 1e-8,
-                 max_iter: int = 300, jit: bool = False):
+                 max_iter: int = 300, jit: bool = False, formulation: str = "moments"):
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
         if init not in ("vmf", "identity"):
             raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
         if gauge not in GAUGES:
@@ -115,16 +148,27 @@ class TICasadi(Estimator):
         self.hessian = hessian
         self.tol = tol
         self.max_iter = max_iter
+        if jit and formulation == "moments":
+            raise ValueError("jit applies to formulation=samples (the moment NLP is N-independent and small; "
+                             "compiling it took 42 s for a 10% gain)")
         self.jit = bool(jit)
+        self.formulation = formulation
 
     def _fit(self, data, d13, d24):
         B = free_basis(d13, d24, self.gauge)
-        S, build_s, compiled = solver(data.n_samples, B.shape[1], d13, d24, self.hessian, self.tol, self.max_iter,
-                                      self.jit)
+        if self.formulation == "moments":
+            S, build_s, compiled = _cached(("moments", B.shape[1], self.hessian, self.tol, self.max_iter, self.jit),
+                                           _build_moments)
+        else:
+            S, build_s, compiled = solver(data.n_samples, B.shape[1], d13, d24, self.hessian, self.tol,
+                                          self.max_iter, self.jit)
         t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
-        p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
-                            B.ravel(order="F"), z0])
+        if self.formulation == "moments":
+            p = ti_moments.parameters(ti_moments.moments(data.measurements, z0), d13, d24, z0, B)
+        else:
+            p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
+                                B.ravel(order="F"), z0])
         sol = S(x0=np.zeros(B.shape[1]), p=p)
         fit_s = time.perf_counter() - t0
         stats = S.stats()

@@ -24,7 +24,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..tensor import RelativeCalibration, array_tensor, invariants
+from ..tensor import RelativeCalibration, array_tensor, c_t
 
 N_UNKNOWNS = 25
 E_SCALE = 100.0  # nT per internal unit
@@ -173,8 +173,9 @@ def start_point(data, init: str, d13: float, d24: float) -> np.ndarray:
         cal = RelativeCalibration.identity()
     else:
         raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
-    _, I1, _ = invariants(array_tensor(data.measurements, data.positions, cal))
-    return to_internal(cal, float(np.mean(I1)))
+    # For the symmetric, traceless tensor I1 = -C_T^2 / 2 (eq. 18); avoids the determinant.
+    I1_mean = -0.5 * float(np.mean(c_t(array_tensor(data.measurements, data.positions, cal)) ** 2))
+    return to_internal(cal, I1_mean)
 
 
 class NumpyResidual:
