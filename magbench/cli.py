@@ -7,6 +7,7 @@ Bad input (a scenario, a data file, an option) prints one line on stderr and exi
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import warnings
 from pathlib import Path
@@ -32,7 +33,23 @@ def cmd_run(args) -> int:
     if seeds < 1:
         raise MagbenchInputError(f"--seeds: must be >= 1, got {seeds}")
     show = sys.stderr.isatty() and not args.quiet
-    result = runner.run(scn, seeds=seeds, estimators=specs, jobs=args.jobs, progress=_progress if show else None)
+    out_dir = Path(args.out) / scn.name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    journal = out_dir / "journal.jsonl"
+    if args.force and journal.exists():
+        journal.unlink()
+    previous = signal.signal(signal.SIGINT, runner.request_stop)
+    try:
+        result = runner.run(scn, seeds=seeds, estimators=specs, jobs=args.jobs,
+                            progress=_progress if show else None, journal=journal)
+    except KeyboardInterrupt:
+        print(f"\nmagbench: interrupted; finished trials are kept in {journal}: run the same command "
+              "again to resume", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if result.resumed:
+        print(f"resumed {result.resumed} of {seeds} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
     out = report.write(result, args.out, seeds)
     tables, timing = report.render(result, seeds)
     if not args.quiet:
@@ -68,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="results", help="output directory (default: results)")
     r.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
     r.add_argument("--quiet", action="store_true", help="print no tables and no progress")
+    r.add_argument("--force", action="store_true", help="recompute trials already in the out folder's journal")
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("simulate", help="write one trial as recorded data (data.csv, truth.json)")

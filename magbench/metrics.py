@@ -53,3 +53,25 @@ def truth_tensor_rmse(data: ArrayData) -> float:
     if data.truth is None or data.truth.G_true is None:
         return NAN
     return tensor_rmse(array_tensor(data.measurements, data.positions, data.truth.relative()), data.truth.G_true)
+
+
+# Singular values below RANK_RTOL x the largest count as zero. Exact null directions sit at
+# round-off, but noise lifts them: measured on dipole.yaml with one turn about -x, the smallest
+# relative singular value is 1e-9 (VMF design) and 6e-9 to 1e-8 (TI Jacobian, internal scaling);
+# with the paper's three turns it is >= 5.5e-6, with random attitudes ~1e-3.
+RANK_RTOL = 1e-6
+
+
+def identifiability(jacobian: np.ndarray) -> dict[str, float]:
+    """Numerical rank and condition number of an estimator's Jacobian (or design matrix).
+
+    A rank below the number of columns means some parameter combinations do not change the
+    residuals at all (e.g. a turn about one axis only); a large condition number means they
+    change them only weakly (the paper's three turns give ~1e5 for TI).
+    """
+    sv = np.linalg.svd(np.asarray(jacobian, dtype=float), compute_uv=False)
+    if sv.size == 0 or sv[0] == 0:
+        return {"jac_rank": 0, "jac_cond": math.inf, "n_free": int(np.shape(jacobian)[1])}
+    rank = int(np.sum(sv > RANK_RTOL * sv[0]))
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    return {"jac_rank": rank, "jac_cond": cond, "n_free": int(np.shape(jacobian)[1])}

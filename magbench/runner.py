@@ -8,17 +8,24 @@ particular estimator: it goes through the registry and the common result type.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import multiprocessing
 import os
+import signal
+import threading
 import time
 import traceback
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .errors import MagbenchInputError
 from .estimators import make_estimator
 from .metrics import evaluate, reference_ct, truth_tensor_rmse
 from .scenario import EstimatorSpec, Scenario
@@ -27,7 +34,7 @@ from .simulate import simulate
 ACCURACY_COLUMNS = ["err_T13", "err_E13", "err_T24", "err_E24", "ct_mean", "ct_rms", "tensor_rmse"]
 REFERENCE_COLUMNS = ["ct_theory_mean", "ct_theory_rms", "ct_raw_mean", "ct_raw_rms", "tensor_rmse_true_params"]
 COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "iterations", "nfev",
-           "build_s", "fit_s", *ACCURACY_COLUMNS, "c", *REFERENCE_COLUMNS]
+           "build_s", "fit_s", *ACCURACY_COLUMNS, "c", "jac_rank", "jac_cond", "n_free", *REFERENCE_COLUMNS]
 
 
 def label(spec: EstimatorSpec) -> str:
@@ -43,6 +50,7 @@ class RunResult:
     trials: pd.DataFrame  # COLUMNS, one row per (estimator, seed)
     estimates: list[dict]  # {estimator, seed, params: {...}, c}
     ct_series: dict  # first seed: {'theory': (N,), 'raw': (N,), label: (N,)} in nT/m, for figures
+    resumed: int = 0  # trials taken from the journal instead of being run
 
 
 def check_estimators(specs) -> None:
@@ -72,6 +80,13 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
             res = est.fit(data)
             finite = np.all(np.isfinite(res.params.as_vector()))
             status, message = (res.status, res.message) if finite else ("failed", "non-finite parameters")
+            ident = {k: res.extra.get(k, math.nan) for k in ("jac_rank", "jac_cond", "n_free")}
+            row.update(ident)
+            if ident["jac_rank"] < ident["n_free"]:
+                message += (f"; NOT IDENTIFIABLE: Jacobian rank {ident['jac_rank']} of {ident['n_free']} "
+                            "(the motion does not excite every parameter)")
+                warnings.warn(f"{scn.name}, seed {seed}, {name}: parameters not identifiable from this motion "
+                              f"(Jacobian rank {ident['jac_rank']} of {ident['n_free']})", stacklevel=2)
             row.update(status=status, message=message, iterations=res.iterations, nfev=res.nfev,
                        build_s=res.build_s, fit_s=res.fit_s, c=math.nan if res.c is None else res.c)
             row.update(evaluate(res, data) if finite else {k: math.nan for k in ACCURACY_COLUMNS})
@@ -84,9 +99,28 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
             if os.environ.get("MAGBENCH_DEBUG"):
                 traceback.print_exc()
             row.update(status="failed", message=msg, iterations=0, nfev=0, build_s=math.nan, fit_s=math.nan,
-                       c=math.nan, **{k: math.nan for k in ACCURACY_COLUMNS})
+                       c=math.nan, jac_rank=math.nan, jac_cond=math.nan, n_free=math.nan,
+                       **{k: math.nan for k in ACCURACY_COLUMNS})
+            if isinstance(exc, MagbenchInputError):
+                warnings.warn(f"{scn.name}, seed {seed}, {name}: {exc}", stacklevel=2)
         rows.append(row)
     return rows, estimates, series
+
+
+_STOP = threading.Event()
+
+
+def request_stop(*_args) -> None:
+    """Ask a running `run` to stop after the trial in progress (a SIGINT handler).
+
+    Raising KeyboardInterrupt inside a solve would not do: IPOPT catches it and returns a failed
+    solve, which would be recorded as a failed trial.
+    """
+    _STOP.set()
+
+
+def _ignore_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # workers: the parent decides when to stop
 
 
 def _trial_worker(args):
@@ -94,26 +128,90 @@ def _trial_worker(args):
     return run_trial(scn, specs, seed, keep)
 
 
+class Journal:
+    """Finished trials, one JSON line each, appended and fsynced as they complete.
+
+    A killed run leaves every finished trial here (a half-written last line is ignored), and the
+    next run with the same out folder skips them. A trial's key covers the scenario's content,
+    the estimators with their options, the seed and magbench's version, so a changed scenario
+    or estimator list recomputes.
+    """
+
+    def __init__(self, path: Path | None):
+        self.path = path
+        self.done: dict[str, dict] = {}
+        if path is not None and path.exists():
+            for line in path.read_text().splitlines():
+                try:
+                    rec = json.loads(line)
+                    self.done[rec["key"]] = rec
+                except (json.JSONDecodeError, KeyError, TypeError):
+                    continue  # the line a kill cut short
+
+    @staticmethod
+    def key(scn: Scenario, specs, seed: int) -> str:
+        from . import __version__
+
+        doc = {"scenario": scn.raw, "estimators": [label(s) for s in specs], "seed": seed, "version": __version__}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
+
+    def add(self, key: str, rows, estimates) -> None:
+        if self.path is None:
+            return
+        rec = {"key": key, "rows": rows, "estimates": estimates}
+        line = json.dumps(rec, default=_json_default, allow_nan=True) + "\n"
+        with open(self.path, "a") as fh:
+            fh.write(line)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x))
+
+
 def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorSpec, ...] | None = None,
-        jobs: int = 1, progress=None) -> RunResult:
+        jobs: int = 1, progress=None, journal: str | Path | None = None) -> RunResult:
     """Run `seeds` trials (default: the scenario's `trials`) of every estimator.
 
     jobs > 1 runs trials in that many worker processes; each builds its own solvers.
-    progress: optional callable(done, total, elapsed_s).
+    progress: optional callable(done, total, elapsed_s). journal: a JSONL file of finished
+    trials; those already in it are not run again (resume), new ones are appended.
     """
     specs = tuple(estimators if estimators is not None else scn.estimators)
     check_estimators(specs)
     n = seeds if seeds is not None else scn.trials
-    work = [(scn, specs, scn.seed + k, k == 0) for k in range(n)]
-    rows, estimates, series = [], [], {}
+    jr = Journal(Path(journal) if journal is not None else None)
+    keys = [Journal.key(scn, specs, scn.seed + k) for k in range(n)]
+    results: dict[int, tuple] = {}
+    for k, key in enumerate(keys):
+        if key in jr.done:
+            results[k] = (jr.done[key]["rows"], jr.done[key]["estimates"], None)
+    todo = [k for k in range(n) if k not in results]
+    work = [(scn, specs, scn.seed + k, k == 0) for k in todo]
     t0 = time.perf_counter()
-    if jobs > 1 and n > 1:
+
+    _STOP.clear()
+
+    def finished(k, out, count):
+        results[k] = out
+        jr.add(keys[k], out[0], out[1])
+        if progress:
+            progress(count, len(todo), time.perf_counter() - t0)
+        if _STOP.is_set():
+            raise KeyboardInterrupt
+
+    if jobs > 1 and len(todo) > 1:
         # Spawned workers (not forked) read the one-thread BLAS setting when they import numpy.
         ctx = multiprocessing.get_context("spawn")
         saved = {v: os.environ.get(v) for v in _BLAS_VARS}
         os.environ.update({v: "1" for v in _BLAS_VARS})
         try:
-            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_ignore_sigint)
         finally:
             for v, old in saved.items():
                 if old is None:
@@ -121,18 +219,20 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
                 else:
                     os.environ[v] = old
         with pool:
-            outputs = pool.map(_trial_worker, work)
-            for done, out in enumerate(outputs, 1):
-                _collect(out, rows, estimates, series)
-                if progress:
-                    progress(done, n, time.perf_counter() - t0)
+            try:
+                for count, (k, out) in enumerate(zip(todo, pool.map(_trial_worker, work)), 1):
+                    finished(k, out, count)
+            except KeyboardInterrupt:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     else:
-        for done, w in enumerate(work, 1):
-            _collect(_trial_worker(w), rows, estimates, series)
-            if progress:
-                progress(done, n, time.perf_counter() - t0)
+        for count, (k, w) in enumerate(zip(todo, work), 1):
+            finished(k, _trial_worker(w), count)
+    rows, estimates, series = [], [], {}
+    for k in range(n):  # seed order, whatever order the trials finished in
+        _collect(results[k], rows, estimates, series)
     trials = pd.DataFrame(rows, columns=COLUMNS)
-    return RunResult(scn, trials, estimates, series)
+    return RunResult(scn, trials, estimates, series, resumed=n - len(todo))
 
 
 def _collect(out, rows, estimates, series):

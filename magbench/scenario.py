@@ -351,7 +351,8 @@ def parse_estimator_list(text: str, where: str = "--estimators") -> tuple[Estima
             start = i + 1
     if depth != 0:
         raise ScenarioError(f"{where}: unbalanced brackets in '{text}'")
-    for i, part in enumerate(p for p in parts if p):
+    parts = [p for p in parts if p]
+    for i, part in enumerate(parts):
         name, opts = part, {}
         if "[" in part:
             if not part.endswith("]"):
@@ -362,7 +363,8 @@ def parse_estimator_list(text: str, where: str = "--estimators") -> tuple[Estima
                     raise ScenarioError(f"{where}: '{part}': option '{item}' is not key=value")
                 k, v = item.split("=", 1)
                 opts[k.strip()] = _scalar(v.strip())
-        specs.append(EstimatorSpec(name.strip(), opts, f"{where}[{i}] '{name.strip()}'"))
+        index = f"[{i}]" if len(parts) > 1 else ""
+        specs.append(EstimatorSpec(name.strip(), opts, f"{where}{index} '{name.strip()}'"))
     if not specs:
         raise ScenarioError(f"{where}: no estimator named")
     return tuple(specs)

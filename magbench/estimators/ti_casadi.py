@@ -26,6 +26,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from ..metrics import identifiability
 from .base import CalibrationResult, Estimator
 from . import ti_moments
 from .ti_model import (GAUGES, N_UNKNOWNS, curvature_map, data_matrix, free_basis, sample_functions, start_point,
@@ -165,14 +166,18 @@ class TICasadi(Estimator):
         t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
         if self.formulation == "moments":
-            p = ti_moments.parameters(ti_moments.moments(data.measurements, z0), d13, d24, z0, B)
+            p = p_moments = ti_moments.parameters(ti_moments.moments(data.measurements, z0), d13, d24, z0, B)
         else:
             p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
                                 B.ravel(order="F"), z0])
         sol = S(x0=np.zeros(B.shape[1]), p=p)
         fit_s = time.perf_counter() - t0
         stats = S.stats()
-        z = z0 + B @ np.asarray(sol["x"]).ravel()
+        w = np.asarray(sol["x"]).ravel()
+        z = z0 + B @ w
+        if self.formulation != "moments":
+            p_moments = ti_moments.parameters(ti_moments.moments(data.measurements, z0), d13, d24, z0, B)
+        ident = identifiability(np.asarray(ti_moments.jacobian_function(B.shape[1])(w, p_moments)))
         cal, c = to_physical(z)
         ret = stats.get("return_status", "")
         if stats.get("success", False) and np.all(np.isfinite(z)):
@@ -185,5 +190,5 @@ class TICasadi(Estimator):
             estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
             message=ret, iterations=int(stats.get("iter_count", 0)),
             nfev=int(stats.get("n_call_nlp_f", 0)), fit_s=fit_s, build_s=build_s, x=z,
-            extra={"cost": float(sol["f"]), "jit": compiled},
+            extra={"cost": float(sol["f"]), "jit": compiled, **ident},
         )

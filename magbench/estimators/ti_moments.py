@@ -152,3 +152,21 @@ def kappa_and_c(z, z0, sigma, q):
 def parameters(mom: TIMoments, d13: float, d24: float, z0: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.concatenate([mom.factor().ravel(order="F"), mom.v_mean, [np.sqrt(mom.n)], mom.sigma,
                            [1 / d13, 1 / d24], z0, B.ravel(order="F")])
+
+
+@lru_cache(maxsize=None)
+def jacobian_function(n_free: int) -> ca.Function:
+    """J_rho(w, p) (92 x n_free): J_rho^T J_rho equals sum_i grad r_i grad r_i^T of the per-sample
+    form exactly, so its singular values are those of the per-sample Jacobian."""
+    w, p, _, _, _ = nlp_functions(n_free, "gauss-newton")
+    L = ca.reshape(p[:N_PRODUCTS * N_PRODUCTS], N_PRODUCTS, N_PRODUCTS)
+    o = N_PRODUCTS * N_PRODUCTS
+    v_mean, sqrt_n = p[o:o + N_PRODUCTS], p[o + N_PRODUCTS]
+    o += N_PRODUCTS + 1
+    sigma, q = p[o:o + N_FEATURES], p[o + N_FEATURES:o + N_FEATURES + 2]
+    o += N_FEATURES + 2
+    z0, B = p[o:o + N_UNKNOWNS], ca.reshape(p[o + N_UNKNOWNS:], N_UNKNOWNS, n_free)
+    kappa, J, c, dc = kappa_function(n_free)[0](w, sigma, q, z0, B)
+    J1 = ca.mtimes(L, J) / RESIDUAL_SCALE
+    j2 = sqrt_n * (ca.mtimes(J.T, v_mean) - dc) / RESIDUAL_SCALE
+    return ca.Function("ti_moment_jac", [w, p], [ca.vertcat(J1, j2.T)], ["w", "p"], ["J"])

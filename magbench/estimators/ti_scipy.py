@@ -7,6 +7,7 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
+from ..metrics import identifiability
 from .base import CalibrationResult, Estimator
 from .ti_model import GAUGES, N_UNKNOWNS, NumpyResidual, start_point, to_physical
 
@@ -63,5 +64,6 @@ class TIScipy(Estimator):
             # scipy does not report that count, and nfev includes the difference evaluations.
             message=res.message, iterations=int(res.njev) if res.njev is not None else -1,
             nfev=model.nfev, fit_s=fit_s,
-            build_s=build_s, x=z, extra={"cost": float(res.cost), "njev": model.njev},
+            build_s=build_s, x=z,
+            extra={"cost": float(res.cost), "njev": model.njev, **identifiability(model.jacobian(res.x))},
         )

@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from ..tensor import RelativeCalibration
+from ..metrics import identifiability
 from .base import CalibrationResult, Estimator
 
 
@@ -38,6 +39,9 @@ class VMF(Estimator):
         T13, E13, r13 = pair_least_squares(m[:, 0], m[:, 2])
         T24, E24, r24 = pair_least_squares(m[:, 1], m[:, 3])
         fit_s = time.perf_counter() - t0
+        # Each pair is a separate 4-column design [B_m3, 1]; report the worse of the two.
+        ident = min((identifiability(np.hstack([m[:, k], np.ones((data.n_samples, 1))])) for k in (2, 3)),
+                    key=lambda d: (d["jac_rank"], -d["jac_cond"]))
         ok = r13 == 4 and r24 == 4
         return CalibrationResult(
             estimator=self.name,
@@ -49,4 +53,5 @@ class VMF(Estimator):
             iterations=1,
             nfev=1,
             fit_s=fit_s,
+            extra=ident,
         )

@@ -1,0 +1,67 @@
+"""The bad-input catalogue (tests/bad_inputs/): each file through the real command line.
+
+Each case: exit code 2 and one line on stderr naming the file and the key or line, no
+traceback; or, where the run can go on, exit code 0 with a one-line warning.
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).parent / "bad_inputs"
+
+# file, exit code, words the one line must contain (the file name is checked for every error)
+CATALOGUE = [
+    ("yaml_syntax.yaml", 2, "yaml_syntax.yaml:3:7: YAML syntax error"),
+    ("unknown_key.yaml", 2, "arrray: unknown key (did you mean 'array'?)"),
+    ("wrong_type.yaml", 2, "array.baseline: must be a number, got 'half'"),
+    ("wrong_shape.yaml", 2, "field.sources[0].position: must be a 3 array, got shape 2"),
+    ("zero_baseline.yaml", 2, "array.baseline: must be > 0, got 0"),
+    ("negative_noise.yaml", 2, "sensor_errors.noise_rms: must be >= 0, got -0.1"),
+    ("dipole_at_centre.yaml", 2, "field.sources[0].position: is within"),
+    ("unknown_estimator.yaml", 2, "estimators[0] 'vmff': unknown estimator 'vmff' (did you mean 'vmf'?)"),
+    ("unknown_option.yaml", 2, "ti-scipy: unknown option 'jak' (did you mean 'jac'?)"),
+    ("bad_plugin.yaml", 2, "estimators[0]: cannot import 'nosuchpackage.module'"),
+    ("csv_missing_columns.yaml", 2, "missing_columns.csv:1: missing column(s) m4_z"),
+    ("csv_non_numeric.yaml", 2, "non_numeric.csv:6: not a number: 'abc'"),
+    ("csv_unsorted_timestamps.yaml", 2, "unsorted.csv: timestamps must increase strictly"),
+    ("csv_duplicated_timestamps.yaml", 2, "duplicated.csv: timestamps must increase strictly"),
+    ("csv_empty.yaml", 2, "empty.csv: the file is empty"),
+    ("truth_does_not_match_array.yaml", 2, "truth_3_sensors.json: A/o_nT are for 3 sensors, the array has 4"),
+    ("data_file_missing.yaml", 2, "no_such_file.csv: cannot read the data file"),
+    # The run goes on: a warning, and a row that says what happened.
+    ("csv_nan_rows.yaml", 0, "nan_rows.csv: dropped 2 row(s) with NaN/Inf (lines 8, 10)"),
+    ("too_few_samples.yaml", 0, "ti-casadi: needs more samples than its 25 unknowns, got 20"),
+    ("single_axis_motion.yaml", 0, "vmf: parameters not identifiable from this motion (Jacobian rank 3 of 4)"),
+]
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "magbench.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=HERE)
+
+
+@pytest.mark.parametrize("name, code, words", CATALOGUE, ids=[c[0] for c in CATALOGUE])
+def test_catalogue(tmp_path, name, code, words):
+    proc = run("run", name, "--quiet", "--out", tmp_path)
+    assert proc.returncode == code, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith("wrote ")]
+    if code == 2:
+        assert len(lines) == 1 and lines[0].startswith("magbench: error: "), proc.stderr
+    else:
+        lines = [line for line in lines if line.startswith("magbench: warning: ")]
+        assert len(lines) == 1, proc.stderr
+    assert words in lines[0], lines[0]
+
+
+def test_every_catalogue_file_is_used():
+    listed = {c[0] for c in CATALOGUE}
+    assert {p.name for p in HERE.glob("*.yaml")} == listed
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    proc = run("--debug", "run", "zero_baseline.yaml", "--out", tmp_path)
+    assert proc.returncode != 0 and "Traceback" in proc.stderr

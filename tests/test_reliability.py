@@ -1,0 +1,92 @@
+"""Nothing lost when a run is killed; identical seeds give identical numbers; bad motion warns."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from magbench import runner, scenario
+from magbench.testing import SCENARIOS
+
+ACC = runner.ACCURACY_COLUMNS + ["estimator", "seed", "status"]
+
+
+def magbench(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "magbench.cli", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+def wait_for_lines(path: Path, n: int, timeout_s: float = 120) -> int:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if path.exists() and len(path.read_text().splitlines()) >= n:
+            return len(path.read_text().splitlines())
+        time.sleep(0.05)
+    raise AssertionError(f"{path} did not reach {n} lines in {timeout_s} s")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig):
+    scn = SCENARIOS / "geomagnetic.yaml"
+    common = ["--estimators", "vmf,ti-casadi", "--out", tmp_path, "--quiet"]
+    first = magbench("run", scn, "--seeds", 2, *common)
+    assert first.wait(timeout=120) == 0
+    out = tmp_path / "geomagnetic"
+    before = {f: (out / f).read_bytes() for f in ("trials.csv", "tables.md", "estimates.json")}
+
+    proc = magbench("run", scn, "--seeds", 60, *common)
+    journal = out / "journal.jsonl"
+    lines = wait_for_lines(journal, 4)  # 2 from the first run + at least 2 new trials
+    proc.send_signal(sig)
+    rc = proc.wait(timeout=60)
+    assert rc == (130 if sig == signal.SIGINT else -signal.SIGKILL)
+    if sig == signal.SIGINT:
+        assert "run the same command again to resume" in proc.stderr.read()
+    for f, content in before.items():  # the previous complete outputs are intact
+        assert (out / f).read_bytes() == content
+    done = len(journal.read_text().splitlines())
+    assert done >= lines - 1 and done < 62
+
+    again = magbench("run", scn, "--seeds", 60, *common)
+    assert again.wait(timeout=300) == 0
+    err = again.stderr.read()
+    resumed = int(err.split("resumed ")[1].split(" of")[0])
+    assert resumed >= 2  # seeds 1, 2 of the first run at least: same key
+    t = pd.read_csv(out / "trials.csv")
+    assert len(t) == 120 and sorted(t.seed.unique()) == list(range(1, 61))
+
+    fresh = magbench("run", scn, "--seeds", 60, *common, "--force")
+    assert fresh.wait(timeout=300) == 0
+    pd.testing.assert_frame_equal(t[ACC], pd.read_csv(out / "trials.csv")[ACC])
+
+
+def test_identical_seeds_give_bit_identical_accuracy_columns(tmp_path, geomagnetic):
+    specs = scenario.parse_estimator_list("vmf,ti-scipy,ti-casadi")
+    outs = []
+    for jobs in (1, 1, 2):
+        res = runner.run(geomagnetic, seeds=3, estimators=specs, jobs=jobs)
+        outs.append(res.trials[ACC].to_csv(index=False, float_format="%.17g"))
+    assert outs[0] == outs[1] == outs[2]
+
+
+def test_single_axis_motion_warns_that_parameters_are_not_identifiable(dipole):
+    scn = replace(dipole, motion=scenario.MotionSpec("axis-turns", axes=("-x",), samples_per_turn=360))
+    with pytest.warns(UserWarning, match="not identifiable from this motion"):
+        t = runner.run(scn, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-casadi")).trials
+    assert (t.jac_rank < t.n_free).all() and t.message.str.contains("NOT IDENTIFIABLE").all()
+    # The paper's three turns identify every free parameter (if weakly: see results/README.md).
+    t3 = runner.run(dipole, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-casadi")).trials
+    assert (t3.jac_rank == t3.n_free).all()
+
+
+def test_too_few_samples_is_a_failed_row_with_a_warning(dipole):
+    scn = replace(dipole, motion=scenario.MotionSpec("random", samples=20))
+    with pytest.warns(UserWarning, match="needs more samples than its 25 unknowns"):
+        t = runner.run(scn, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-casadi")).trials.set_index("estimator")
+    assert t.loc["ti-casadi", "status"] == "failed" and t.loc["vmf", "status"] == "converged"
