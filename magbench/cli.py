@@ -59,6 +59,66 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _run_quietly(path, seeds, jobs):
+    from . import runner, scenario
+
+    scn = scenario.load(path)
+    n = seeds if seeds is not None else scn.trials
+    return scn, runner.run(scn, seeds=n, jobs=jobs).trials, n
+
+
+def cmd_baseline(args) -> int:
+    from . import gate
+
+    entries = []
+    for path in args.scenarios:
+        scn, trials, n = _run_quietly(path, args.seeds, args.jobs)
+        entries.append((Path(path), scn, trials, n))
+        print(f"  {scn.name}: {n} seed(s), {trials.estimator.nunique()} estimator(s)", file=sys.stderr)
+    gate.make_baseline(entries, Path(args.out))
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+def cmd_check(args) -> int:
+    import pandas as pd
+
+    from . import gate, scenario
+
+    doc = gate.load_baseline(Path(args.baseline))
+    base_dir = Path(args.baseline).resolve().parent
+    names = list(doc["scenarios"])
+    if args.scenarios:
+        names = [scenario.load(p).name for p in args.scenarios]
+        for n in names:
+            if n not in doc["scenarios"]:
+                raise MagbenchInputError(f"{args.baseline}: scenarios.{n}: not in the baseline "
+                                         f"(has {', '.join(doc['scenarios'])})")
+    rows = []
+    for name in names:
+        entry = doc["scenarios"][name]
+        if args.results:
+            csv = Path(args.results) / name / "trials.csv"
+            if not csv.exists():
+                raise MagbenchInputError(f"{csv}: no finished run of '{name}' (run it or drop --results)")
+            trials = pd.read_csv(csv)
+        else:
+            path = base_dir / entry["file"]
+            scn, trials, _ = _run_quietly(path, entry["seeds"], args.jobs)
+            if gate.scenario_digest(scn.raw) != entry.get("digest"):
+                print(f"magbench: warning: {path} changed since the baseline was made", file=sys.stderr)
+        seeds = sorted(set(trials.seed))
+        if len(seeds) != entry["seeds"]:
+            print(f"magbench: warning: {name}: {len(seeds)} seed(s) here, {entry['seeds']} in the baseline",
+                  file=sys.stderr)
+        rows += gate.compare(doc, name, trials)
+    bad = [r for r in rows if r.regressed]
+    print(gate.table(rows, only_regressions=bool(bad) and not args.verbose))
+    print(f"\n{len(rows) - len(bad)} of {len(rows)} accuracy metrics within tolerance"
+          + (f"; {len(bad)} REGRESSED" if bad else ""), file=sys.stderr)
+    return 1 if bad else 0
+
+
 def cmd_simulate(args) -> int:
     from . import scenario, simulate
     from .data import write_recorded
@@ -87,6 +147,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="print no tables and no progress")
     r.add_argument("--force", action="store_true", help="recompute trials already in the out folder's journal")
     r.set_defaults(func=cmd_run)
+
+    b = sub.add_parser("baseline", help="run scenarios and write an accuracy baseline for `check`")
+    b.add_argument("scenarios", nargs="+", help="scenario YAML files")
+    b.add_argument("--out", required=True, help="baseline JSON to write, e.g. results/baseline.json")
+    b.add_argument("--seeds", type=int, help="trials per scenario (default: each scenario's 'trials')")
+    b.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    b.set_defaults(func=cmd_baseline)
+
+    c = sub.add_parser("check", help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
+    c.add_argument("baseline", help="baseline JSON written by `magbench baseline`")
+    c.add_argument("scenarios", nargs="*", help="only these scenarios (default: all in the baseline)")
+    c.add_argument("--results", help="read finished runs from DIR/<scenario>/trials.csv instead of running")
+    c.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    c.add_argument("--verbose", action="store_true", help="show every metric, not only the regressions")
+    c.set_defaults(func=cmd_check)
 
     s = sub.add_parser("simulate", help="write one trial as recorded data (data.csv, truth.json)")
     s.add_argument("scenario")
