@@ -16,12 +16,20 @@ from . import __version__
 from .errors import MagbenchInputError
 
 
-def _progress(done: int, total: int, elapsed: float) -> None:
-    eta = elapsed / done * (total - done)
-    print(f"\r  trials {done}/{total}  elapsed {elapsed:5.1f} s  ETA {eta:5.1f} s", end="", file=sys.stderr,
-          flush=True)
-    if done == total:
-        print(file=sys.stderr)
+class _Progress:
+    """tqdm bar over trials: done / total, elapsed, ETA (only on a terminal, not with --quiet)."""
+
+    def __init__(self, label: str):
+        self.label, self.bar = label, None
+
+    def __call__(self, done: int, total: int, elapsed: float) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.label, unit="trial", file=sys.stderr)
+        self.bar.update(done - self.bar.n)
+        if done == total:
+            self.bar.close()
 
 
 def cmd_run(args) -> int:
@@ -40,8 +48,8 @@ def cmd_run(args) -> int:
         journal.unlink()
     previous = signal.signal(signal.SIGINT, runner.request_stop)
     try:
-        result = runner.run(scn, seeds=seeds, estimators=specs, jobs=args.jobs,
-                            progress=_progress if show else None, journal=journal)
+        result = runner.run_sweep(scn, seeds=seeds, estimators=specs, jobs=args.jobs, dask=args.dask,
+                                  progress=_Progress(scn.name) if show else None, journal=journal)
     except KeyboardInterrupt:
         print(f"\nmagbench: interrupted; finished trials are kept in {journal}: run the same command "
               "again to resume", file=sys.stderr)
@@ -49,8 +57,8 @@ def cmd_run(args) -> int:
     finally:
         signal.signal(signal.SIGINT, previous)
     if result.resumed:
-        print(f"resumed {result.resumed} of {seeds} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
-    out = report.write(result, args.out, seeds)
+        print(f"resumed {result.resumed} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
+    out = report.write(result, args.out, seeds, plots=args.plots)
     tables, timing = report.render(result, seeds)
     if not args.quiet:
         print(tables)
@@ -64,7 +72,7 @@ def _run_quietly(path, seeds, jobs):
 
     scn = scenario.load(path)
     n = seeds if seeds is not None else scn.trials
-    return scn, runner.run(scn, seeds=n, jobs=jobs).trials, n
+    return scn, runner.run_sweep(scn, seeds=n, jobs=jobs).trials, n
 
 
 def cmd_baseline(args) -> int:
@@ -144,7 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--estimators", help='e.g. "vmf,ti-scipy[jac=2-point],ti-casadi" or "pkg.mod:Class"')
     r.add_argument("--out", default="results", help="output directory (default: results)")
     r.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    r.add_argument("--dask", metavar="ADDRESS", help="run trials on Dask: 'local' (a LocalCluster of --jobs "
+                   "workers) or a scheduler address such as tcp://127.0.0.1:8786")
     r.add_argument("--quiet", action="store_true", help="print no tables and no progress")
+    r.add_argument("--plots", action="store_true", help="also write PNG figures beside the tables")
     r.add_argument("--force", action="store_true", help="recompute trials already in the out folder's journal")
     r.set_defaults(func=cmd_run)
 

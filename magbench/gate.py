@@ -44,10 +44,23 @@ def scenario_digest(raw: dict) -> str:
     return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def _groups(trials: pd.DataFrame):
+    """(label, rows) per estimator, and per sweep point where the run was a sweep: the columns
+    that are not runner columns are swept values."""
+    from .runner import COLUMNS
+
+    swept = [c for c in trials.columns if c not in COLUMNS]
+    for keys, g in trials.groupby(swept + ["estimator"], sort=False):
+        keys = keys if isinstance(keys, tuple) else (keys,)
+        where = ", ".join(f"{c}={v}" for c, v in zip(swept, keys[:-1]))
+        yield (f"{keys[-1]} @ {where}" if where else str(keys[-1])), g
+
+
 def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
-    """Per estimator: median over seeds of each accuracy metric, and the success rate."""
+    """Per estimator (and sweep point): median over seeds of each accuracy metric, and the
+    success rate."""
     out = {}
-    for est, g in trials.groupby("estimator", sort=False):
+    for est, g in _groups(trials):
         ok = g[g.status != "failed"]
         m = {k: float(np.median(ok[k].dropna())) for k in LOWER_IS_BETTER if ok[k].notna().any()}
         m["success_rate"] = float((g.status == "converged").mean())

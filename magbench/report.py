@@ -100,11 +100,20 @@ def timing_table(trials: pd.DataFrame) -> str:
     return _table(header, rows)
 
 
-def render(result, seeds: int) -> tuple[str, str]:
+def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
     """(tables.md text, timing.md text)."""
     scn = result.scenario
-    paper = scn.raw.get("compare_with") == "paper"
+    paper = scn.raw.get("compare_with") == "paper" and not result.sweep_keys
     t = result.trials
+    if result.sweep_keys:
+        lines = [f"# {scn.name}: sweep of {', '.join(result.sweep_keys)}, {seeds} seed(s) per point", "",
+                 "Median over seeds [min – max].", "", sweep_table(t, result.sweep_keys)]
+        notes = status_lines(t)
+        if notes:
+            lines += ["", "## Trials that did not converge", "", *notes]
+        lines += ["", *(f"![{f}]({f})" for f in figures)]
+        timing = f"# {scn.name}: timing (this machine; not gated)\n\n{timing_table(t)}\n"
+        return "\n".join(lines) + "\n", timing
     lines = [f"# {scn.name}: {seeds} seed(s), base seed {scn.seed}",
              "", "Median over seeds [min – max]. Errors are L2 (Frobenius) norms of estimate − truth; "
              "tensor RMSE is against the true point gradient at the array centre." +
@@ -114,16 +123,19 @@ def render(result, seeds: int) -> tuple[str, str]:
     notes = status_lines(t)
     if notes:
         lines += ["", "## Trials that did not converge", "", *notes]
+    if figures:
+        lines += ["", "## Figures", "", *(f"![{f}]({f})" for f in figures)]
     timing = "\n".join([f"# {scn.name}: timing (this machine; not gated, not reproducible)", "",
                         timing_table(t)])
     return "\n".join(lines) + "\n", timing + "\n"
 
 
-def write(result, out_dir: str | Path, seeds: int) -> Path:
-    """Write trials.csv, estimates.json, tables.md and timing.md under out_dir/<scenario>/."""
+def write(result, out_dir: str | Path, seeds: int, plots: bool = False) -> Path:
+    """Write trials.csv, estimates.json, tables.md and timing.md (and PNGs with plots=True)
+    under out_dir/<scenario>/."""
     d = Path(out_dir) / result.scenario.name
     d.mkdir(parents=True, exist_ok=True)
-    tables, timing = render(result, seeds)
+    tables, timing = render(result, seeds, figures(result, d) if plots else ())
     files = {
         "trials.csv": result.trials.to_csv(index=False, float_format="%.10g"),
         "estimates.json": json.dumps(result.estimates, indent=1),
@@ -135,3 +147,85 @@ def write(result, out_dir: str | Path, seeds: int) -> Path:
         tmp.write_text(text)
         tmp.replace(d / name)  # atomic: a killed run leaves the previous complete file
     return d
+
+
+# ----------------------------------------------------------------------------- sweeps and figures
+def sweep_table(trials: pd.DataFrame, keys: tuple[str, ...]) -> str:
+    header = [*keys, "C_T theory (nT/m)", "estimator", "converged", "median iterations", "C_T RMS (nT/m)",
+              "tensor RMSE (nT/m)", "‖E13 err‖ (nT)"]
+    rows = []
+    for vals, g in trials.groupby(list(keys) + ["estimator"], sort=False):
+        ok = g[g.status != "failed"]
+        rows.append([*(str(v) for v in vals[:-1]), _med(g.drop_duplicates("seed").ct_theory_mean), str(vals[-1]),
+                     f"{(g.status == 'converged').sum()}/{len(g)}", _fmt(float(ok.iterations.median()), 0),
+                     _med(ok.ct_rms), _med(ok.tensor_rmse), _med(ok.err_E13)])
+    return _table(header, rows)
+
+
+def figures(result, out_dir: Path) -> list[str]:
+    """Write PNG figures; returns their file names (for tables.md)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, written = result.trials, []
+    s = result.ct_series
+    if s:
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        top.plot(s["raw"], color="0.4", label="raw (uncalibrated)")
+        top.set_ylabel("C_T (nT/m)")
+        top.legend(loc="upper right")
+        if "theory" in s:
+            bottom.plot(s["theory"], "k--", lw=1.5, label="theory (true fields)")
+        for name, ct in s.items():
+            if name not in ("raw", "theory"):
+                bottom.plot(ct, lw=1, label=name)
+        bottom.set_xlabel("sample (360 per turn for the paper's protocol)")
+        bottom.set_ylabel("C_T (nT/m)")
+        bottom.legend(loc="best", fontsize=8)
+        fig.suptitle(f"{result.scenario.name}: C_T along the motion, first seed (paper Figs 5-6)")
+        fig.tight_layout()
+        fig.savefig(out_dir / "ct_along_motion.png", dpi=110)
+        plt.close(fig)
+        written.append("ct_along_motion.png")
+    metrics = [("err_T13", "‖T13 err‖"), ("err_E13", "‖E13 err‖ (nT)"), ("tensor_rmse", "tensor RMSE (nT/m)")]
+    ok = t[t.status != "failed"]
+    names = list(dict.fromkeys(ok.estimator))
+    if names:
+        fig, axes = plt.subplots(1, len(metrics), figsize=(4 * len(metrics), 4))
+        for ax, (col, lab) in zip(axes, metrics):
+            data = [ok[ok.estimator == n][col].dropna().to_numpy() for n in names]
+            ax.boxplot(data, tick_labels=names)
+            ax.set_yscale("log")
+            ax.set_ylabel(lab)
+            ax.tick_params(axis="x", rotation=30)
+        per = " per sweep point" if result.sweep_keys else ""
+        fig.suptitle(f"{result.scenario.name}: errors over {t.seed.nunique()} seed(s){per}")
+        fig.tight_layout()
+        fig.savefig(out_dir / "error_distributions.png", dpi=110)
+        plt.close(fig)
+        written.append("error_distributions.png")
+    if result.sweep_keys:
+        key = result.sweep_keys[0]
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+        for n in names:
+            g = ok[ok.estimator == n].groupby(key)
+            x = g.ct_theory_mean.median()
+            it = g.iterations.median()
+            a1.plot(x, it, "o-", label=n)
+            a2.plot(g[key].first(), g.tensor_rmse.median(), "o-", label=n)
+        a1.set_xlabel("background C_T, theory (nT/m)")
+        a1.set_ylabel("iterations (median over seeds)")
+        a1.axhline(100, color="0.6", ls=":", label="paper: < 100")
+        a1.legend(fontsize=8)
+        a2.set_xlabel(key)
+        a2.set_ylabel("tensor RMSE (nT/m, median)")
+        a2.set_yscale("log")
+        a2.legend(fontsize=8)
+        fig.suptitle(f"{result.scenario.name}: iterations and tensor error across the sweep (paper Fig. 7)")
+        fig.tight_layout()
+        fig.savefig(out_dir / "sweep.png", dpi=110)
+        plt.close(fig)
+        written.append("sweep.png")
+    return written

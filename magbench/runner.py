@@ -18,7 +18,7 @@ import threading
 import time
 import traceback
 import warnings
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,6 +51,7 @@ class RunResult:
     estimates: list[dict]  # {estimator, seed, params: {...}, c}
     ct_series: dict  # first seed: {'theory': (N,), 'raw': (N,), label: (N,)} in nT/m, for figures
     resumed: int = 0  # trials taken from the journal instead of being run
+    sweep_keys: tuple[str, ...] = ()  # columns of trials that hold swept values
 
 
 def check_estimators(specs) -> None:
@@ -123,11 +124,6 @@ def _ignore_sigint():
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # workers: the parent decides when to stop
 
 
-def _trial_worker(args):
-    scn, specs, seed, keep = args
-    return run_trial(scn, specs, seed, keep)
-
-
 class Journal:
     """Finished trials, one JSON line each, appended and fsynced as they complete.
 
@@ -155,10 +151,12 @@ class Journal:
         doc = {"scenario": scn.raw, "estimators": [label(s) for s in specs], "seed": seed, "version": __version__}
         return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
-    def add(self, key: str, rows, estimates) -> None:
+    def add(self, key: str, rows, estimates, series=None) -> None:
         if self.path is None:
             return
         rec = {"key": key, "rows": rows, "estimates": estimates}
+        if series:
+            rec["series"] = series  # the first seed's C_T curves, for the figures
         line = json.dumps(rec, default=_json_default, allow_nan=True) + "\n"
         with open(self.path, "a") as fh:
             fh.write(line)
@@ -174,13 +172,41 @@ def _json_default(x):
     raise TypeError(type(x))
 
 
+def _batch_worker(args):
+    """One unit of work for a pool or a Dask worker: several trials, so that millisecond trials
+    do not drown in scheduling. Solvers are built (and cached) inside the worker process."""
+    scn, specs, items = args
+    return [(k, run_trial(scn, specs, seed, keep)) for k, seed, keep in items]
+
+
+def _batches(items: list, workers: int) -> list[list]:
+    size = max(1, math.ceil(len(items) / (4 * workers)))  # ~4 batches per worker balance the load
+    return [items[i:i + size] for i in range(0, len(items), size)]
+
+
+class _OneThreadBLAS:
+    """Environment for spawned workers: one BLAS thread each (2 cores, no oversubscription)."""
+
+    def __enter__(self):
+        self.saved = {v: os.environ.get(v) for v in _BLAS_VARS}
+        os.environ.update({v: "1" for v in _BLAS_VARS})
+
+    def __exit__(self, *exc):
+        for v, old in self.saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
+
+
 def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorSpec, ...] | None = None,
-        jobs: int = 1, progress=None, journal: str | Path | None = None) -> RunResult:
+        jobs: int = 1, dask: str | None = None, progress=None, journal: str | Path | None = None) -> RunResult:
     """Run `seeds` trials (default: the scenario's `trials`) of every estimator.
 
-    jobs > 1 runs trials in that many worker processes; each builds its own solvers.
-    progress: optional callable(done, total, elapsed_s). journal: a JSONL file of finished
-    trials; those already in it are not run again (resume), new ones are appended.
+    Executors: serial (jobs=1), local processes (jobs > 1), or Dask (dask='local' for a
+    LocalCluster of `jobs` single-threaded worker processes, or a scheduler address). Same seeds
+    give the same numbers on every executor. progress: optional callable(done, total, elapsed_s).
+    journal: a JSONL file of finished trials; those in it are not run again (resume).
     """
     specs = tuple(estimators if estimators is not None else scn.estimators)
     check_estimators(specs)
@@ -190,49 +216,92 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     results: dict[int, tuple] = {}
     for k, key in enumerate(keys):
         if key in jr.done:
-            results[k] = (jr.done[key]["rows"], jr.done[key]["estimates"], None)
-    todo = [k for k in range(n) if k not in results]
-    work = [(scn, specs, scn.seed + k, k == 0) for k in todo]
+            series = jr.done[key].get("series")
+            results[k] = (jr.done[key]["rows"], jr.done[key]["estimates"],
+                          {name: np.array(v) for name, v in series.items()} if series else None)
+    todo = [(k, scn.seed + k, k == 0) for k in range(n) if k not in results]
     t0 = time.perf_counter()
-
     _STOP.clear()
+    count = 0
 
-    def finished(k, out, count):
-        results[k] = out
-        jr.add(keys[k], out[0], out[1])
-        if progress:
-            progress(count, len(todo), time.perf_counter() - t0)
+    def finished(batch_out):
+        nonlocal count
+        for k, out in batch_out:
+            results[k] = out
+            jr.add(keys[k], out[0], out[1], out[2])
+            count += 1
+            if progress:
+                progress(count, len(todo), time.perf_counter() - t0)
         if _STOP.is_set():
             raise KeyboardInterrupt
 
-    if jobs > 1 and len(todo) > 1:
-        # Spawned workers (not forked) read the one-thread BLAS setting when they import numpy.
-        ctx = multiprocessing.get_context("spawn")
-        saved = {v: os.environ.get(v) for v in _BLAS_VARS}
-        os.environ.update({v: "1" for v in _BLAS_VARS})
-        try:
-            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_ignore_sigint)
-        finally:
-            for v, old in saved.items():
-                if old is None:
-                    os.environ.pop(v, None)
-                else:
-                    os.environ[v] = old
+    workers = max(1, jobs)
+    if dask is not None and todo:
+        _run_dask(dask, workers, [(scn, specs, b) for b in _batches(todo, workers)], finished)
+    elif workers > 1 and len(todo) > 1:
+        with _OneThreadBLAS():
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_ignore_sigint)
         with pool:
+            futures = [pool.submit(_batch_worker, (scn, specs, b)) for b in _batches(todo, workers)]
             try:
-                for count, (k, out) in enumerate(zip(todo, pool.map(_trial_worker, work)), 1):
-                    finished(k, out, count)
+                for fut in as_completed(futures):
+                    finished(fut.result())
             except KeyboardInterrupt:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     else:
-        for count, (k, w) in enumerate(zip(todo, work), 1):
-            finished(k, _trial_worker(w), count)
+        for item in todo:
+            finished(_batch_worker((scn, specs, [item])))
     rows, estimates, series = [], [], {}
     for k in range(n):  # seed order, whatever order the trials finished in
         _collect(results[k], rows, estimates, series)
     trials = pd.DataFrame(rows, columns=COLUMNS)
     return RunResult(scn, trials, estimates, series, resumed=n - len(todo))
+
+
+def _run_dask(address: str, workers: int, batches: list, finished) -> None:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed as dask_completed
+    except ImportError:
+        raise MagbenchInputError('--dask: needs the optional extra: pip install "magbench[dask]"') from None
+    cluster = None
+    with _OneThreadBLAS():
+        if address == "local":
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, host="127.0.0.1")
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(address, timeout="10s")
+            except Exception as exc:
+                raise MagbenchInputError(f"--dask: cannot reach the scheduler at {address}: {exc}") from None
+    try:
+        futures = client.map(_batch_worker, batches, pure=False)
+        for fut in dask_completed(futures):
+            finished(fut.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_sweep(scn: Scenario, **kw) -> RunResult:
+    """`run` at every point of the scenario's sweep (or once without one); the swept values
+    become columns of the tidy trials table, right after 'seed'."""
+    from .scenario import sweep_points
+
+    parts, estimates, series, resumed = [], [], {}, 0
+    for values, point in sweep_points(scn):
+        r = run(point, **kw)
+        for i, (key, v) in enumerate(values.items()):
+            r.trials.insert(3 + i, key, v)
+        parts.append(r.trials)
+        estimates += [{**e, **values} for e in r.estimates]
+        series = series or r.ct_series
+        resumed += r.resumed
+    return RunResult(scn, pd.concat(parts, ignore_index=True), estimates, series, resumed,
+                     tuple(path for path, _ in scn.sweep))
 
 
 def _collect(out, rows, estimates, series):

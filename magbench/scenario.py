@@ -97,6 +97,7 @@ class Scenario:
     estimators: tuple[EstimatorSpec, ...]
     source_file: Path | None = None
     raw: dict = field(default_factory=dict, repr=False)  # the validated YAML mapping
+    sweep: tuple[tuple[str, tuple], ...] = ()  # (key path, values); run one point each (cross product)
 
     @property
     def n_sensors(self) -> int:
@@ -234,12 +235,14 @@ def _field(c: _Check, node) -> FieldSpec:
 
     for i, s in enumerate(raw_sources):
         key = f"field.sources[{i}]"
-        c.mapping(s, key, ("kind", "position", "moment", "gradient"), required=("kind",))
+        c.mapping(s, key, ("kind", "position", "moment", "moment_scale", "gradient"), required=("kind",))
         kind = c.string(s["kind"], f"{key}.kind", tuple(SOURCE_KINDS))
-        c.mapping(s, key, ("kind", *SOURCE_KINDS[kind]), required=("kind", *SOURCE_KINDS[kind]))
+        optional = ("moment_scale",) if kind == "dipole" else ()
+        c.mapping(s, key, ("kind", *SOURCE_KINDS[kind], *optional), required=("kind", *SOURCE_KINDS[kind]))
         if kind == "dipole":
+            scale = c.number(s.get("moment_scale", 1.0), f"{key}.moment_scale", lo=0)
             sources.append(SourceSpec(kind, position=c.array(s["position"], f"{key}.position", (3,)),
-                                      moment=c.array(s["moment"], f"{key}.moment", (3,))))
+                                      moment=scale * c.array(s["moment"], f"{key}.moment", (3,))))
         else:
             g = c.array(s["gradient"], f"{key}.gradient", (3, 3))
             scale = max(np.abs(g).max(), 1e-12)
@@ -393,7 +396,8 @@ def _estimators(c: _Check, node) -> tuple[EstimatorSpec, ...]:
 
 
 # ----------------------------------------------------------------------------- entry points
-TOP_KEYS = ("name", "seed", "trials", "field", "array", "sensor_errors", "motion", "estimators", "compare_with")
+TOP_KEYS = ("name", "seed", "trials", "field", "array", "sensor_errors", "motion", "estimators", "compare_with",
+            "sweep")
 
 
 def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) -> Scenario:
@@ -407,6 +411,7 @@ def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) 
     trials = c.integer(raw.get("trials", 1), "trials", lo=1)
     if "compare_with" in raw:
         c.string(raw["compare_with"], "compare_with", ("paper",))
+    sweep = _sweep(c, raw.get("sweep"), raw, base) if "sweep" in raw else ()
     arr = _array(c, raw["array"])
     fld = _field(c, raw["field"])
     for i, s in enumerate(fld.sources):
@@ -427,8 +432,61 @@ def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) 
         motion=_motion(c, raw["motion"], base),
         estimators=_estimators(c, raw.get("estimators")),
         source_file=Path(file) if file != "<scenario>" else None,
-        raw=copy.deepcopy(raw),
+        raw={k: copy.deepcopy(v) for k, v in raw.items() if k != "sweep"},
+        sweep=sweep,
     )
+
+
+def _set_path(raw: dict, path: str, value) -> None:
+    """raw['field']['sources'][0]['moment_scale'] = value for 'field.sources.0.moment_scale'."""
+    node = raw
+    parts = path.split(".")
+    for p in parts[:-1]:
+        node = node[int(p)] if isinstance(node, list) else node[p]
+    if isinstance(node, list):
+        node[int(parts[-1])] = value
+    else:
+        node[parts[-1]] = value
+
+
+def _sweep(c: _Check, node, raw: dict, base) -> tuple:
+    """Check a sweep section: {key.path: [values]}; every point must itself be a valid scenario."""
+    if not isinstance(node, dict) or not node:
+        c.fail("sweep", "must be a mapping {key.path: [value, ...]}")
+    out = []
+    for path, values in node.items():
+        key = f"sweep.{path}"
+        if not isinstance(values, list) or not values:
+            c.fail(key, "must be a non-empty list of values")
+        if any(isinstance(v, (dict, list)) for v in values):
+            c.fail(key, "values must be scalars (numbers or strings)")
+        probe = copy.deepcopy({k: v for k, v in raw.items() if k != "sweep"})
+        try:
+            _set_path(probe, str(path), values[0])
+        except (KeyError, IndexError, ValueError, TypeError):
+            c.fail(key, f"'{path}' is not a key path into this scenario (e.g. field.sources.0.moment_scale)")
+        out.append((str(path), tuple(values)))
+    return tuple(out)
+
+
+def sweep_points(scn: Scenario) -> list[tuple[dict, Scenario]]:
+    """The cross product of a scenario's sweep: [({path: value}, Scenario)], each validated."""
+    import itertools
+
+    if not scn.sweep:
+        return [({}, scn)]
+    file = str(scn.source_file) if scn.source_file else "<scenario>"
+    base = scn.source_file.parent if scn.source_file else None
+    points = []
+    for combo in itertools.product(*(values for _, values in scn.sweep)):
+        raw = copy.deepcopy(scn.raw)
+        values = {}
+        for (path, _), v in zip(scn.sweep, combo):
+            _set_path(raw, path, v)
+            values[path] = v
+        where = ", ".join(f"{k}={v}" for k, v in values.items())
+        points.append((values, from_dict(raw, file=f"{file} [sweep {where}]", base=base)))
+    return points
 
 
 def load(path: str | Path) -> Scenario:

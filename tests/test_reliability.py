@@ -56,7 +56,7 @@ def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig):
     again = magbench("run", scn, "--seeds", 60, *common)
     assert again.wait(timeout=300) == 0
     err = again.stderr.read()
-    resumed = int(err.split("resumed ")[1].split(" of")[0])
+    resumed = int(err.split("resumed ")[1].split(" trial")[0])
     assert resumed >= 2  # seeds 1, 2 of the first run at least: same key
     t = pd.read_csv(out / "trials.csv")
     assert len(t) == 120 and sorted(t.seed.unique()) == list(range(1, 61))
@@ -66,13 +66,15 @@ def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig):
     pd.testing.assert_frame_equal(t[ACC], pd.read_csv(out / "trials.csv")[ACC])
 
 
-def test_identical_seeds_give_bit_identical_accuracy_columns(tmp_path, geomagnetic):
+def test_identical_seeds_give_bit_identical_accuracy_columns_on_every_executor(geomagnetic):
+    pytest.importorskip("dask.distributed")
     specs = scenario.parse_estimator_list("vmf,ti-scipy,ti-casadi")
-    outs = []
-    for jobs in (1, 1, 2):
-        res = runner.run(geomagnetic, seeds=3, estimators=specs, jobs=jobs)
-        outs.append(res.trials[ACC].to_csv(index=False, float_format="%.17g"))
-    assert outs[0] == outs[1] == outs[2]
+    outs = {}
+    for name, kw in (("serial", {}), ("serial again", {}), ("processes", {"jobs": 2}),
+                     ("dask LocalCluster", {"jobs": 2, "dask": "local"})):
+        res = runner.run(geomagnetic, seeds=5, estimators=specs, **kw)
+        outs[name] = res.trials[ACC].to_csv(index=False, float_format="%.17g")
+    assert len(set(outs.values())) == 1, [k for k, v in outs.items() if v != outs["serial"]]
 
 
 def test_single_axis_motion_warns_that_parameters_are_not_identifiable(dipole):
