@@ -85,6 +85,30 @@ def error_table(trials: pd.DataFrame, paper: bool) -> str:
     return _table(header, rows)
 
 
+def estimates_table(result) -> str:
+    """The paper's Table 4 layout for the first seed: each estimator's T13, E13, T24, E24 and
+    the truth of that draw (truth differs per seed, so no median of estimates is shown)."""
+    first = min(e["seed"] for e in result.estimates) if result.estimates else None
+    if first is None:
+        return ""
+    truth = result.truth_first_seed
+    rows = []
+
+    def mat(m):
+        return "[" + "; ".join(" ".join(f"{v:+.4f}" for v in r) for r in np.atleast_2d(m)) + "]"
+
+    def vec(v):
+        return "(" + ", ".join(f"{x:+.3f}" for x in v) + ")"
+
+    if truth is not None:
+        rows.append(["truth", mat(truth.T13), vec(truth.E13), mat(truth.T24), vec(truth.E24)])
+    for e in result.estimates:
+        if e["seed"] == first:
+            p = e["params"]
+            rows.append([e["estimator"], mat(p["T13"]), vec(p["E13"]), mat(p["T24"]), vec(p["E24"])])
+    return f"Seed {first}:\n\n" + _table(["", "T13", "E13 (nT)", "T24", "E24 (nT)"], rows)
+
+
 def status_lines(trials: pd.DataFrame) -> list[str]:
     bad = trials[trials.status != "converged"]
     return [f"- {r.estimator}, seed {r.seed}: {r.status} — {r.message}" for r in bad.itertuples()]
@@ -119,7 +143,8 @@ def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
              "tensor RMSE is against the true point gradient at the array centre." +
              (" Paper columns: the reference paper's own values (one random draw)." if paper else ""),
              "", "## C_T (paper Table 3)", "", ct_table(t, paper),
-             "", "## Parameter and tensor errors (paper Table 4)", "", error_table(t, paper)]
+             "", "## Parameter and tensor errors (paper Table 4)", "", error_table(t, paper),
+             "", "## Estimates (paper Table 4 layout)", "", estimates_table(result)]
     notes = status_lines(t)
     if notes:
         lines += ["", "## Trials that did not converge", "", *notes]

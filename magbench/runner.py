@@ -52,6 +52,7 @@ class RunResult:
     ct_series: dict  # first seed: {'theory': (N,), 'raw': (N,), label: (N,)} in nT/m, for figures
     resumed: int = 0  # trials taken from the journal instead of being run
     sweep_keys: tuple[str, ...] = ()  # columns of trials that hold swept values
+    truth_first_seed: object = None  # RelativeCalibration truth of the first seed, when known
 
 
 def check_estimators(specs) -> None:
@@ -257,7 +258,13 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     for k in range(n):  # seed order, whatever order the trials finished in
         _collect(results[k], rows, estimates, series)
     trials = pd.DataFrame(rows, columns=COLUMNS)
-    return RunResult(scn, trials, estimates, series, resumed=n - len(todo))
+    truth = None
+    try:  # the first seed's truth, for the report (cheap to recompute; not journalled)
+        first = simulate(scn, scn.seed)
+        truth = first.truth.relative() if first.truth is not None and first.n_sensors == 4 else None
+    except Exception:
+        truth = None
+    return RunResult(scn, trials, estimates, series, resumed=n - len(todo), truth_first_seed=truth)
 
 
 def _run_dask(address: str, workers: int, batches: list, finished) -> None:
@@ -291,9 +298,10 @@ def run_sweep(scn: Scenario, **kw) -> RunResult:
     become columns of the tidy trials table, right after 'seed'."""
     from .scenario import sweep_points
 
-    parts, estimates, series, resumed = [], [], {}, 0
+    parts, estimates, series, resumed, truth = [], [], {}, 0, None
     for values, point in sweep_points(scn):
         r = run(point, **kw)
+        truth = truth or r.truth_first_seed
         for i, (key, v) in enumerate(values.items()):
             r.trials.insert(3 + i, key, v)
         parts.append(r.trials)
@@ -301,7 +309,7 @@ def run_sweep(scn: Scenario, **kw) -> RunResult:
         series = series or r.ct_series
         resumed += r.resumed
     return RunResult(scn, pd.concat(parts, ignore_index=True), estimates, series, resumed,
-                     tuple(path for path, _ in scn.sweep))
+                     tuple(path for path, _ in scn.sweep), truth)
 
 
 def _collect(out, rows, estimates, series):

@@ -128,3 +128,35 @@ def test_recorded_scenario_gives_the_same_estimates_as_in_memory(tmp_path, dipol
     rec = runner.run(scenario.load(tmp_path / "r.yaml"), seeds=1, estimators=specs).trials
     cols = runner.ACCURACY_COLUMNS
     np.testing.assert_allclose(rec[cols].to_numpy(float), mem[cols].to_numpy(float), rtol=1e-9)
+
+
+class ReturnsNaN(Estimator):
+    name = "returns-nan"
+
+    def __init__(self):
+        pass
+
+    def _fit(self, data, d13, d24):
+        from magbench.estimators.base import CalibrationResult
+        from magbench.tensor import RelativeCalibration
+
+        cal = RelativeCalibration(np.full((3, 3), np.nan), np.zeros(3), np.eye(3), np.zeros(3))
+        return CalibrationResult(self.name, cal, True, "converged", "claims success")
+
+
+def test_non_finite_and_not_converged_results_are_marked_not_averaged(geomagnetic):
+    specs = scenario.parse_estimator_list(f"{__name__}:ReturnsNaN,ti-casadi[max_iter=1],vmf")
+    res = runner.run(geomagnetic, seeds=2, estimators=specs)
+    t = res.trials.set_index("estimator")
+    nan_rows = t.loc[f"{__name__}:ReturnsNaN"]
+    assert (nan_rows.status == "failed").all() and nan_rows.message.str.contains("non-finite").all()
+    assert nan_rows.tensor_rmse.isna().all()
+    stopped = t.loc["ti-casadi[max_iter=1]"]
+    assert (stopped.status == "not_converged").all()
+    from magbench.report import render
+
+    tables, _ = render(res, 2)
+    rows = [line for line in tables.splitlines() if line.startswith(f"| {__name__}:ReturnsNaN")]
+    assert rows[0] == f"| {__name__}:ReturnsNaN | — | — |"  # C_T table: no number averaged in
+    assert rows[1].startswith(f"| {__name__}:ReturnsNaN | 0/2 | — |")  # error table: counted
+    assert "ti-casadi[max_iter=1], seed 1: not_converged" in tables
