@@ -127,6 +127,27 @@ def cmd_check(args) -> int:
     return 1 if bad else 0
 
 
+def cmd_budget(args) -> int:
+    from . import budget, scenario
+
+    scn = scenario.load(args.scenario)
+    if scn.motion.protocol == "recorded":
+        raise MagbenchInputError(f"{args.scenario}: motion.protocol: the budget needs a simulated motion")
+    if args.draws < 1:
+        raise MagbenchInputError(f"--draws: must be >= 1, got {args.draws}")
+    maxima = {t: max(abs(s.low), abs(s.high)) for t, s in scn.sensor_errors.terms.items() if s.mode == "uniform"}
+    single = budget.single_sensor_table(maxima, budget.PAPER_FIELD_NT)
+    array = budget.array_table(scn, draws=args.draws)
+    text = budget.render(scn, single, array, budget.paper_section1(), args.draws)
+    out = Path(args.out) / scn.name
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "budget.md").write_text(text + "\n![budget.png](budget.png)\n")
+    budget.figure(array, out / "budget.png")
+    print(text)
+    print(f"wrote {out}/budget.md, budget.png", file=sys.stderr)
+    return 0
+
+
 def cmd_simulate(args) -> int:
     from . import scenario, simulate
     from .data import write_recorded
@@ -173,6 +194,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
     c.add_argument("--verbose", action="store_true", help="show every metric, not only the regressions")
     c.set_defaults(func=cmd_check)
+
+    g = sub.add_parser("budget", help="error budget: each term of eq. (10) alone (paper section 1)")
+    g.add_argument("scenario")
+    g.add_argument("--draws", type=int, default=50, help="Monte Carlo draws per term (default: 50)")
+    g.add_argument("--out", default="results", help="output directory (default: results)")
+    g.set_defaults(func=cmd_budget)
 
     s = sub.add_parser("simulate", help="write one trial as recorded data (data.csv, truth.json)")
     s.add_argument("scenario")
