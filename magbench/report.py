@@ -109,6 +109,18 @@ def estimates_table(result) -> str:
     return f"Seed {first}:\n\n" + _table(["", "T13", "E13 (nT)", "T24", "E24 (nT)"], rows)
 
 
+def survey_table(trials: pd.DataFrame) -> str:
+    header = ["C_T profile", "peak position error (m)", "peak-to-background (robust σ)", "tensor RMSE on the line (nT/m)"]
+    one = trials.drop_duplicates("seed")
+    rows = [[f"{w}", _med(one[f"survey_peak_err_m_{w}"]), _med(one[f"survey_pbr_{w}"]), "—" if w != "raw" else ""]
+            for w in ("truth", "theory", "raw")]
+    rows[2][3] = "—"
+    for est, g in trials.groupby("estimator", sort=False):
+        ok = g[g.status != "failed"]
+        rows.append([est, _med(ok.survey_peak_err_m), _med(ok.survey_pbr), _med(ok.survey_tensor_rmse)])
+    return _table(header, rows)
+
+
 def status_lines(trials: pd.DataFrame) -> list[str]:
     bad = trials[trials.status != "converged"]
     return [f"- {r.estimator}, seed {r.seed}: {r.status} — {r.message}" for r in bad.itertuples()]
@@ -145,6 +157,13 @@ def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
              "", "## C_T (paper Table 3)", "", ct_table(t, paper),
              "", "## Parameter and tensor errors (paper Table 4)", "", error_table(t, paper),
              "", "## Estimates (paper Table 4 layout)", "", estimates_table(result)]
+    if scn.survey is not None:
+        lines += ["", "## Survey line (paper Fig. 11)", "",
+                  "Each calibration applied to a survey with the same sensors. Peak position error: distance "
+                  "along the line from the highest C_T (above the background median) to the target. "
+                  "Peak-to-background: (C_T peak near the target − background median) / robust σ of the "
+                  f"background (samples more than {scn.survey.background_beyond_m:g} m from the target).", "",
+                  survey_table(t)]
     notes = status_lines(t)
     if notes:
         lines += ["", "## Trials that did not converge", "", *notes]
@@ -204,7 +223,7 @@ def figures(result, out_dir: Path) -> list[str]:
         if "theory" in s:
             bottom.plot(s["theory"], "k--", lw=1.5, label="theory (true fields)")
         for name, ct in s.items():
-            if name not in ("raw", "theory"):
+            if name not in ("raw", "theory") and not name.startswith("survey:"):
                 bottom.plot(ct, lw=1, label=name)
         bottom.set_xlabel("sample (360 per turn for the paper's protocol)")
         bottom.set_ylabel("C_T (nT/m)")
@@ -231,6 +250,29 @@ def figures(result, out_dir: Path) -> list[str]:
         fig.savefig(out_dir / "error_distributions.png", dpi=110)
         plt.close(fig)
         written.append("error_distributions.png")
+    if s and "survey:s" in s:
+        x = s["survey:s"]
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        top.plot(x, s["survey:raw"], color="0.4", label="raw (uncalibrated)")
+        top.set_ylabel("C_T (nT/m)")
+        top.legend(loc="upper right")
+        bottom.plot(x, s["survey:truth"], "k-", lw=2, alpha=0.5, label="truth (point gradient)")
+        bottom.plot(x, s["survey:theory"], "k--", lw=1.2, label="theory (true fields, differences)")
+        for name, ct in s.items():
+            if name.startswith("survey:") and name[7:] not in ("s", "raw", "theory", "truth"):
+                bottom.plot(x, ct, lw=1, label=name[7:])
+        from .survey import target_coordinate
+
+        for ax in (top, bottom):
+            ax.axvline(target_coordinate(result.scenario.survey), color="tab:red", ls=":", label="target")
+        bottom.set_xlabel("distance along the survey line (m)")
+        bottom.set_ylabel("C_T (nT/m)")
+        bottom.legend(loc="best", fontsize=8)
+        fig.suptitle(f"{result.scenario.name}: C_T along the survey line, first seed (paper Fig. 11)")
+        fig.tight_layout()
+        fig.savefig(out_dir / "survey.png", dpi=110)
+        plt.close(fig)
+        written.append("survey.png")
     if result.sweep_keys:
         key = result.sweep_keys[0]
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))

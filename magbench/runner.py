@@ -33,8 +33,11 @@ from .simulate import simulate
 
 ACCURACY_COLUMNS = ["err_T13", "err_E13", "err_T24", "err_E24", "ct_mean", "ct_rms", "tensor_rmse"]
 REFERENCE_COLUMNS = ["ct_theory_mean", "ct_theory_rms", "ct_raw_mean", "ct_raw_rms", "tensor_rmse_true_params"]
+SURVEY_COLUMNS = ["survey_peak_err_m", "survey_pbr", "survey_tensor_rmse"]
+SURVEY_REFERENCE = [f"{c}_{w}" for w in ("raw", "theory", "truth") for c in ("survey_peak_err_m", "survey_pbr")]
 COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "iterations", "nfev",
-           "build_s", "fit_s", *ACCURACY_COLUMNS, "c", "jac_rank", "jac_cond", "n_free", *REFERENCE_COLUMNS]
+           "build_s", "fit_s", *ACCURACY_COLUMNS, "c", "jac_rank", "jac_cond", "n_free", *REFERENCE_COLUMNS,
+           *SURVEY_COLUMNS, *SURVEY_REFERENCE]
 
 
 def label(spec: EstimatorSpec) -> str:
@@ -73,6 +76,21 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
         series = {"raw": c_t(array_tensor(data.measurements, data.positions))}
         if data.truth is not None and data.truth.B_true is not None:
             series["theory"] = c_t(array_tensor(data.truth.B_true, data.positions))
+    survey = None
+    if scn.survey is not None and data.truth is not None:
+        from .survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
+
+        sdata, s_line = simulate_survey(scn, data.truth, seed)
+        survey = (sdata, s_line)
+        raw_m, raw_ct = evaluate_survey(None, sdata, s_line, scn.survey)
+        profiles = {"raw": raw_ct, "theory": c_t(array_tensor(sdata.truth.B_true, sdata.positions)),
+                    "truth": c_t(sdata.truth.G_true)}
+        for w in ("raw", "theory", "truth"):
+            pm = profile_metrics(profiles[w], s_line, target_coordinate(scn.survey), scn.survey.background_beyond_m)
+            ref[f"survey_peak_err_m_{w}"], ref[f"survey_pbr_{w}"] = pm["peak_err_m"], pm["pbr"]
+        if keep_series:
+            series.update({f"survey:{k}": v for k, v in profiles.items()})
+            series["survey:s"] = s_line
     rows, estimates = [], []
     for spec in specs:
         name = label(spec)
@@ -94,6 +112,11 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
             row.update(evaluate(res, data) if finite else {k: math.nan for k in ACCURACY_COLUMNS})
             estimates.append({"estimator": name, "seed": seed, "status": status, "params": res.params.as_dict(),
                               "c": res.c})
+            if survey is not None and finite:
+                sm, sct = evaluate_survey(res, survey[0], survey[1], scn.survey)
+                row.update(sm)
+                if keep_series:
+                    series[f"survey:{name}"] = sct
             if keep_series and finite:
                 series[name] = c_t(res.tensor(data))
         except Exception as exc:  # one failing estimator must not end the run

@@ -98,6 +98,7 @@ class Scenario:
     source_file: Path | None = None
     raw: dict = field(default_factory=dict, repr=False)  # the validated YAML mapping
     sweep: tuple[tuple[str, tuple], ...] = ()  # (key path, values); run one point each (cross product)
+    survey: "SurveySpec | None" = None
 
     @property
     def n_sensors(self) -> int:
@@ -227,14 +228,20 @@ def _field(c: _Check, node) -> FieldSpec:
                 c.fail("field.geomagnetic.igrf", f"IGRF evaluation failed: {exc}")
             how = f"IGRF at {lat:g} N, {lon:g} E, {alt:g} m, {date.isoformat()}"
 
-    sources = []
-    raw_sources = node.get("sources") or []
-    if not isinstance(raw_sources, list):
-        c.fail("field.sources", f"must be a list of sources, got {_show(raw_sources)}")
+    sources = _sources(c, node.get("sources"), "field.sources")
+    return FieldSpec(vec, how, tuple(sources))
+
+
+def _sources(c: _Check, raw_sources, where: str) -> list[SourceSpec]:
+    """A list of field sources (dipoles, linear fields), checked; `where` names the key."""
     from .fields import SOURCE_KINDS
 
+    raw_sources = raw_sources or []
+    if not isinstance(raw_sources, list):
+        c.fail(where, f"must be a list of sources, got {_show(raw_sources)}")
+    sources = []
     for i, s in enumerate(raw_sources):
-        key = f"field.sources[{i}]"
+        key = f"{where}[{i}]"
         c.mapping(s, key, ("kind", "position", "moment", "moment_scale", "gradient"), required=("kind",))
         kind = c.string(s["kind"], f"{key}.kind", tuple(SOURCE_KINDS))
         optional = ("moment_scale",) if kind == "dipole" else ()
@@ -249,7 +256,44 @@ def _field(c: _Check, node) -> FieldSpec:
             if np.abs(g - g.T).max() > 1e-9 * scale or abs(np.trace(g)) > 1e-9 * scale:
                 c.fail(f"{key}.gradient", "must be symmetric and traceless (a source-free field)")
             sources.append(SourceSpec(kind, gradient=g))
-    return FieldSpec(vec, how, tuple(sources))
+    return sources
+
+
+@dataclass(frozen=True)
+class SurveySpec:
+    """A straight survey line walked with the calibrated array (the paper's Fig. 11).
+
+    start, end: (3,) m, world positions of the array centre; samples along the line; sway_deg:
+    amplitude of the roll, pitch and yaw sway (sinusoids, periods sway_period_m x 1, 1.3, 1.7 m
+    of walk); targets: sources present on the line (the calibration site's sources are not);
+    background_beyond_m: samples farther than this from the target (along the line) are the
+    background for the peak-to-background ratio.
+    """
+
+    start: np.ndarray
+    end: np.ndarray
+    samples: int
+    sway_deg: float
+    sway_period_m: float
+    targets: tuple[SourceSpec, ...]
+    background_beyond_m: float
+
+
+def _survey(c: _Check, node) -> SurveySpec:
+    keys = ("start", "end", "samples", "sway_deg", "sway_period_m", "targets", "background_beyond_m")
+    c.mapping(node, "survey", keys, required=("start", "end", "targets"))
+    start, end = c.array(node["start"], "survey.start", (3,)), c.array(node["end"], "survey.end", (3,))
+    if np.linalg.norm(end - start) < 1e-3:
+        c.fail("survey.end", "must differ from survey.start")
+    targets = _sources(c, node["targets"], "survey.targets")
+    if not targets:
+        c.fail("survey.targets", "needs at least one target")
+    return SurveySpec(start, end, c.integer(node.get("samples", 200), "survey.samples", lo=10),
+                      c.number(node.get("sway_deg", 0.0), "survey.sway_deg", lo=0, hi=45),
+                      c.number(node.get("sway_period_m", 1.0), "survey.sway_period_m", lo=0, lo_open=True),
+                      tuple(targets),
+                      c.number(node.get("background_beyond_m", 1.5), "survey.background_beyond_m", lo=0,
+                               lo_open=True))
 
 
 def _array(c: _Check, node) -> ArraySpec:
@@ -397,7 +441,7 @@ def _estimators(c: _Check, node) -> tuple[EstimatorSpec, ...]:
 
 # ----------------------------------------------------------------------------- entry points
 TOP_KEYS = ("name", "seed", "trials", "field", "array", "sensor_errors", "motion", "estimators", "compare_with",
-            "sweep")
+            "sweep", "survey")
 
 
 def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) -> Scenario:
@@ -434,6 +478,7 @@ def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) 
         source_file=Path(file) if file != "<scenario>" else None,
         raw={k: copy.deepcopy(v) for k, v in raw.items() if k != "sweep"},
         sweep=sweep,
+        survey=_survey(c, raw["survey"]) if "survey" in raw else None,
     )
 
 
