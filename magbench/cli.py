@@ -120,6 +120,9 @@ def cmd_check(args) -> int:
             print(f"magbench: warning: {name}: {len(seeds)} seed(s) here, {entry['seeds']} in the baseline",
                   file=sys.stderr)
         rows += gate.compare(doc, name, trials)
+        timing = trials.groupby("estimator", sort=False).fit_s.median() * 1e3
+        print(f"  {name}: median solve time (ms, reported, not gated): "
+              + ", ".join(f"{e} {v:.1f}" for e, v in timing.items()), file=sys.stderr)
     bad = [r for r in rows if r.regressed]
     print(gate.table(rows, only_regressions=bool(bad) and not args.verbose))
     print(f"\n{len(rows) - len(bad)} of {len(rows)} accuracy metrics within tolerance"

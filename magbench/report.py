@@ -243,7 +243,12 @@ def figures(result, out_dir: Path) -> list[str]:
             ax.boxplot(data, tick_labels=names)
             ax.set_yscale("log")
             ax.set_ylabel(lab)
+            ax.set_xlabel("estimator")
             ax.tick_params(axis="x", rotation=30)
+        from matplotlib.lines import Line2D
+
+        axes[0].legend([Line2D([], [], color="tab:orange"), Line2D([], [], color="k")],
+                       ["median over seeds", "box: quartiles, whiskers: 1.5 IQR"], fontsize=7, loc="best")
         per = " per sweep point" if result.sweep_keys else ""
         fig.suptitle(f"{result.scenario.name}: errors over {t.seed.nunique()} seed(s){per}")
         fig.tight_layout()
