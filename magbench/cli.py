@@ -169,8 +169,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"magbench {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
     sub = p.add_subparsers(dest="command", required=True)
+    data = argparse.ArgumentParser(add_help=False)
+    data.add_argument("--data-dir", metavar="DIR", help="folder of the real recordings that scenarios name "
+                      "(default: the MAGBENCH_DATA environment variable)")
 
-    r = sub.add_parser("run", help="run a scenario's Monte Carlo trials and print the tables")
+    r = sub.add_parser("run", parents=[data], help="run a scenario's Monte Carlo trials and print the tables")
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("--seeds", type=int, help="number of trials (overrides the scenario's 'trials')")
     r.add_argument("--estimators", help='e.g. "vmf,ti-scipy[jac=2-point],ti-casadi" or "pkg.mod:Class"')
@@ -183,14 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true", help="recompute trials already in the out folder's journal")
     r.set_defaults(func=cmd_run)
 
-    b = sub.add_parser("baseline", help="run scenarios and write an accuracy baseline for `check`")
+    b = sub.add_parser("baseline", parents=[data], help="run scenarios and write an accuracy baseline for `check`")
     b.add_argument("scenarios", nargs="+", help="scenario YAML files")
     b.add_argument("--out", required=True, help="baseline JSON to write, e.g. results/baseline.json")
     b.add_argument("--seeds", type=int, help="trials per scenario (default: each scenario's 'trials')")
     b.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
     b.set_defaults(func=cmd_baseline)
 
-    c = sub.add_parser("check", help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
+    c = sub.add_parser("check", parents=[data], help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
     c.add_argument("baseline", help="baseline JSON written by `magbench baseline`")
     c.add_argument("scenarios", nargs="*", help="only these scenarios (default: all in the baseline)")
     c.add_argument("--results", help="read finished runs from DIR/<scenario>/trials.csv instead of running")
@@ -215,6 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "data_dir", None):
+        import os
+
+        from .recordings import DATA_ENV
+
+        if not Path(args.data_dir).is_dir():
+            print(f"magbench: error: --data-dir: {args.data_dir} is not a folder", file=sys.stderr)
+            return 2
+        os.environ[DATA_ENV] = str(Path(args.data_dir).resolve())  # worker processes inherit it
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")

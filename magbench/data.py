@@ -4,8 +4,9 @@ Recorded data (written by ``magbench simulate``, or by a user from a real array)
 
 - ``data.csv``: a header, then one row per sample: ``t`` (s), ``m1_x, m1_y, m1_z, ..., mK_z``
   (nT, each sensor's own axes), and optionally ``qw, qx, qy, qz`` (body-to-world attitude
-  quaternion, scalar first). Floats are written with 17 significant digits, so a round trip
-  is exact.
+  quaternion, scalar first), and optionally ``scalar`` (nT, a scalar magnetometer's total
+  field, e.g. an optically pumped reference). Floats are written with 17 significant digits, so
+  a round trip is exact.
 - ``truth.json`` (optional, simulated data only): T13, E13, T24, E24, per-sensor A and o, the
   drawn sensor errors, and per sample the true fields B_true (N x K x 3, nT, body frame) and
   the true point gradient G_true (N x 3 x 3, nT/m, body frame, array centre).
@@ -60,7 +61,8 @@ class ArrayData:
 
     measurements: (N, K, 3) nT, each sensor's own axes; positions: (K, 3) m, body frame,
     relative to the array centre; t: (N,) s; attitudes: body-to-world Rotation of length N,
-    or None when unknown; truth: for simulated data.
+    or None when unknown; truth: for simulated data; scalar: (N,) nT, a scalar magnetometer's
+    total field at the array (a calibration reference), or None.
     """
 
     measurements: np.ndarray
@@ -71,6 +73,7 @@ class ArrayData:
     name: str = ""
     seed: int | None = None
     meta: dict = field(default_factory=dict)
+    scalar: np.ndarray | None = None
 
     def __post_init__(self):
         m = self.measurements
@@ -82,6 +85,8 @@ class ArrayData:
             raise ValueError(f"t must have {m.shape[0]} samples, got {self.t.shape}")
         if self.attitudes is not None and len(self.attitudes) != m.shape[0]:
             raise ValueError("attitudes must have one rotation per sample")
+        if self.scalar is not None and np.shape(self.scalar) != (m.shape[0],):
+            raise ValueError(f"scalar must have {m.shape[0]} samples, got {np.shape(self.scalar)}")
 
     @property
     def n_samples(self) -> int:
@@ -106,13 +111,14 @@ class ArrayData:
             t=self.t[index],
             attitudes=None if self.attitudes is None else self.attitudes[index],
             truth=truth,
+            scalar=None if self.scalar is None else self.scalar[index],
         )
 
 
 # ----------------------------------------------------------------------------- writing
-def column_names(n_sensors: int, with_attitude: bool) -> list[str]:
+def column_names(n_sensors: int, with_attitude: bool, with_scalar: bool = False) -> list[str]:
     cols = ["t"] + [f"m{k + 1}_{a}" for k in range(n_sensors) for a in "xyz"]
-    return cols + (["qw", "qx", "qy", "qz"] if with_attitude else [])
+    return cols + (["qw", "qx", "qy", "qz"] if with_attitude else []) + (["scalar"] if with_scalar else [])
 
 
 def write_recorded(data: ArrayData, out_dir: str | Path) -> tuple[Path, Path | None]:
@@ -123,8 +129,10 @@ def write_recorded(data: ArrayData, out_dir: str | Path) -> tuple[Path, Path | N
     if data.attitudes is not None:
         q = data.attitudes.as_quat(scalar_first=True)
         cols.append(q)
+    if data.scalar is not None:
+        cols.append(np.asarray(data.scalar, dtype=float)[:, None])
     table = np.hstack(cols)
-    header = ",".join(column_names(data.n_sensors, data.attitudes is not None))
+    header = ",".join(column_names(data.n_sensors, data.attitudes is not None, data.scalar is not None))
     csv_path = out / "data.csv"
     tmp = csv_path.with_suffix(".csv.tmp")
     np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt="%.17g")
@@ -177,7 +185,8 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
     has_q = all(c in header for c in quat_cols)
     if any(c in header for c in quat_cols) and not has_q:
         raise DataFileError(f"{csv_path}:1: attitude needs all of qw, qx, qy, qz")
-    idx = [header.index(c) for c in need + (quat_cols if has_q else [])]
+    has_s = "scalar" in header
+    idx = [header.index(c) for c in need + (quat_cols if has_q else []) + (["scalar"] if has_s else [])]
     values, bad_lines = [], []
     for line_no, row in enumerate(rows[1:], start=2):
         if not row or all(not c.strip() for c in row):
@@ -208,7 +217,7 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
     meas = table[:, 1:1 + 3 * K].reshape(-1, K, 3)
     att = None
     if has_q:
-        q = table[:, 1 + 3 * K:]
+        q = table[:, 1 + 3 * K:5 + 3 * K]
         norms = np.linalg.norm(q, axis=1)
         if np.any(np.abs(norms - 1) > 1e-6):
             raise DataFileError(f"{csv_path}: attitude quaternions must have unit norm "
@@ -217,7 +226,8 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
     keep = _kept_rows(len(rows) - 1, bad_lines, rows)
     truth = _read_truth(Path(truth_path), positions, len(rows) - 1, keep) if truth_path else None
     return ArrayData(meas, np.asarray(positions, dtype=float), t, att, truth, name=name,
-                     meta={"dropped_rows": len(bad_lines), "source": str(csv_path)})
+                     meta={"dropped_rows": len(bad_lines), "source": str(csv_path)},
+                     scalar=table[:, -1].copy() if has_s else None)
 
 
 def _is_float(s: str) -> bool:

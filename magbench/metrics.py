@@ -75,3 +75,51 @@ def identifiability(jacobian: np.ndarray) -> dict[str, float]:
     rank = int(np.sum(sv > RANK_RTOL * sv[0]))
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
     return {"jac_rank": rank, "jac_cond": cond, "n_free": int(np.shape(jacobian)[1])}
+
+
+# ----------------------------------------------------------------------------- per-sensor metrics
+# For per-sensor calibrations and real recordings, where there is no gradient tensor and often
+# no truth. All in nT.
+def magnitude_rms(B: np.ndarray, reference) -> float:
+    """RMS over samples of |B| - reference (nT): B (N, 3) nT, reference (N,) or a constant (nT)."""
+    return float(np.sqrt(np.mean((np.linalg.norm(B, axis=1) - reference) ** 2)))
+
+
+def world_rms(B: np.ndarray, attitudes, b_world: np.ndarray) -> float:
+    """RMS over samples and the three axes of R_k B_k - b_world (nT): how far the calibrated
+    field, turned into the world frame by the recorded attitudes, is from one constant vector.
+    B (N, 3) nT sensor frame; attitudes: sensor-to-world Rotation; b_world (3,) nT."""
+    return float(np.sqrt(np.mean((attitudes.apply(B) - b_world) ** 2)))
+
+
+def field_rmse(B: np.ndarray, B_true: np.ndarray, align_rotation: bool) -> float:
+    """RMS over samples of |B - B_true| (nT). With align_rotation, after the rotation that best
+    maps B onto B_true (for calibrations that fix M only up to a rotation)."""
+    if align_rotation:
+        from scipy.spatial.transform import Rotation
+
+        rot, _ = Rotation.align_vectors(B_true, B)
+        B = rot.apply(B)
+    return float(np.sqrt(np.mean(np.sum((B - B_true) ** 2, axis=1))))
+
+
+def align_to_world(B: np.ndarray, attitudes, iterations: int = 50):
+    """The constant sensor rotation Q and world vector b (nT) that make R_k Q B_k closest to b.
+
+    For calibrations that fix M only up to a rotation (magnitude fits), the world-frame spread
+    is scored after this best rotation, so that it measures the calibration and not its
+    arbitrary frame. Alternates b = mean_k R_k Q B_k and the Procrustes rotation Q that maps
+    B_k onto R_k^T b (each step lowers the sum of squares). Returns (Q as a Rotation, b).
+    """
+    from scipy.spatial.transform import Rotation
+
+    Q = Rotation.identity()
+    b = attitudes.apply(B).mean(axis=0)
+    for _ in range(iterations):
+        Q_new, _ = Rotation.align_vectors(attitudes.inv().apply(b), B)
+        b = attitudes.apply(Q_new.apply(B)).mean(axis=0)
+        done = (Q_new * Q.inv()).magnitude() < 1e-10
+        Q = Q_new
+        if done:
+            break
+    return Q, b

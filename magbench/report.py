@@ -40,7 +40,7 @@ def _med(values: pd.Series, digits: int = 3) -> str:
     v = values.dropna().to_numpy(dtype=float)
     if v.size == 0:
         return "—"
-    if v.size == 1:
+    if v.size == 1 or v.min() == v.max():
         return _fmt(v[0], digits)
     return f"{_fmt(float(np.median(v)), digits)} [{_fmt(v.min(), digits)} – {_fmt(v.max(), digits)}]"
 
@@ -136,8 +136,69 @@ def timing_table(trials: pd.DataFrame) -> str:
     return _table(header, rows)
 
 
+def is_sensor_run(trials: pd.DataFrame) -> bool:
+    """True for a per-sensor run (one-sensor recording or simulation), whose rows hold n_fit."""
+    return "n_fit" in trials and bool(trials.n_fit.notna().any())
+
+
+def sensor_table(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> str:
+    """Truth-free scores (nT) of each per-sensor calibration, raw readings first; fit and
+    hold-out side by side. Truth columns where the data are simulated."""
+    truth = bool(trials.field_rmse_raw.notna().any())
+    header = [*keys, "", "converged", "samples fit / hold-out", "‖B‖ RMS fit", "‖B‖ RMS hold-out",
+              "world RMS fit", "world RMS hold-out"] + (["field RMSE vs truth", "‖o err‖"] if truth else [])
+    rows = []
+    groups = trials.groupby(list(keys), sort=False) if keys else [((), trials)]
+    for vals, g in groups:
+        vals = vals if isinstance(vals, tuple) else (vals,)
+        one = g.drop_duplicates("seed")
+        n = f"{int(one.n_fit.median())} / {int(one.n_holdout.median())}"
+        rows.append([*map(str, vals), "raw (uncalibrated)", "", n, _med(one.mag_rms_raw_fit), _med(one.mag_rms_raw_holdout),
+                     _med(one.world_rms_raw_fit), _med(one.world_rms_raw_holdout)]
+                    + ([_med(one.field_rmse_raw), ""] if truth else []))
+        for est, e in g.groupby("estimator", sort=False):
+            ok = e[e.status != "failed"]
+            rows.append([*map(str, vals), est, f"{(e.status == 'converged').sum()}/{len(e)}", n, _med(ok.mag_rms_fit),
+                         _med(ok.mag_rms_holdout), _med(ok.world_rms_fit), _med(ok.world_rms_holdout)]
+                        + ([_med(ok.field_rmse), _med(ok.err_offset)] if truth else []))
+    return _table(header, rows)
+
+
+def sensor_render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
+    scn, t = result.scenario, result.trials
+    rec = scn.recording
+    what = (f"recording {rec.format} `{rec.file}`" if rec and not result.sweep_keys else
+            "recordings" if rec else "simulated single-sensor data")
+    folds = (f"Trial k fits on the recording without its hold-out blocks ({rec.holdout_block_s:g} s blocks, "
+             f"every {rec.holdout_every}th held out, starting at block k) and scores both parts."
+             if rec and rec.holdout_every else "All samples are fitted; no hold-out.")
+    dropped = t.drop_duplicates("seed").dropped_rows.max() if "dropped_rows" in t else 0
+    lines = [f"# {scn.name}: per-sensor calibration, {what}, {seeds} trial(s)", "",
+             "Median over trials [min – max], all in nT. ‖B‖ RMS: RMS of |B_cal| − reference (the scalar "
+             "magnetometer where there is one, else the magnitude the estimator fixed, else the mean |B_cal| "
+             "of the fitted samples). World RMS: RMS over samples and axes of R·B_cal − b_w, the calibrated "
+             "field turned into the world frame by the recorded attitudes against one constant vector "
+             "(the estimator's b_w, else the mean over the fitted samples; calibrations blind to rotation, such as the "
+             "magnitude fits, after the constant rotation that best fits their fitted samples). " + folds +
+             (f" Samples without a valid attitude dropped: {int(dropped)}." if dropped and dropped == dropped else "") +
+             (" Noise floor: the readings' white noise per axis from first differences, "
+              f"{_med(t.drop_duplicates('seed').noise_floor)} nT (an upper bound where the field changes between "
+              "samples); no calibration scores below it." if rec else
+              f" Noise: {_med(t.drop_duplicates('seed').noise_floor)} nT per axis (the scenario's)."),
+             "", sensor_table(t, result.sweep_keys)]
+    notes = status_lines(t)
+    if notes:
+        lines += ["", "## Trials that did not converge", "", *notes]
+    if figures:
+        lines += ["", "## Figures", "", *(f"![{f}]({f})" for f in figures)]
+    timing = "\n".join([f"# {scn.name}: timing (this machine; not gated, not reproducible)", "", timing_table(t)])
+    return "\n".join(lines) + "\n", timing + "\n"
+
+
 def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
     """(tables.md text, timing.md text)."""
+    if is_sensor_run(result.trials):
+        return sensor_render(result, seeds, figures)
     scn = result.scenario
     paper = scn.raw.get("compare_with") == "paper" and not result.sweep_keys
     t = result.trials
@@ -215,6 +276,8 @@ def figures(result, out_dir: Path) -> list[str]:
 
     t, written = result.trials, []
     s = result.ct_series
+    if is_sensor_run(t):
+        return _sensor_figures(result, out_dir, plt)
     if s:
         fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
         top.plot(s["raw"], color="0.4", label="raw (uncalibrated)")
@@ -301,3 +364,29 @@ def figures(result, out_dir: Path) -> list[str]:
         plt.close(fig)
         written.append("sweep.png")
     return written
+
+
+def _sensor_figures(result, out_dir: Path, plt) -> list[str]:
+    """|B| along the first trial's recording: raw, reference and each calibration."""
+    s = result.ct_series
+    if not s or "t" not in s:
+        return []
+    fig, ax = plt.subplots(figsize=(9, 4))
+    t = np.asarray(s["t"])
+    ax.plot(t, s["raw"], color="0.5", lw=0.8, label="raw (uncalibrated)")
+    for name, v in s.items():
+        if name not in ("t", "raw", "holdout"):
+            ax.plot(t, v, lw=0.8, ls="--" if name in ("theory", "scalar reference") else "-", label=name)
+    held = np.asarray(s.get("holdout", np.zeros_like(t))) > 0
+    if held.any():
+        lo, hi = ax.get_ylim()
+        ax.fill_between(t, lo, hi, where=held, color="0.9", step="mid", label="held-out samples", zorder=0)
+        ax.set_ylim(lo, hi)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("|B| (nT)")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{result.scenario.name}: field magnitude along the recording, first trial")
+    fig.tight_layout()
+    fig.savefig(out_dir / "magnitude_along_recording.png", dpi=110)
+    plt.close(fig)
+    return ["magnitude_along_recording.png"]

@@ -35,9 +35,15 @@ ACCURACY_COLUMNS = ["err_T13", "err_E13", "err_T24", "err_E24", "ct_mean", "ct_r
 REFERENCE_COLUMNS = ["ct_theory_mean", "ct_theory_rms", "ct_raw_mean", "ct_raw_rms", "tensor_rmse_true_params"]
 SURVEY_COLUMNS = ["survey_peak_err_m", "survey_pbr", "survey_tensor_rmse"]
 SURVEY_REFERENCE = [f"{c}_{w}" for w in ("raw", "theory", "truth") for c in ("survey_peak_err_m", "survey_pbr")]
+# Per-sensor calibrations (one-sensor recordings, real or simulated), nT. _fit: on the samples
+# the estimator saw; _holdout: on the held-out blocks of a recording; _raw: uncalibrated readings.
+SENSOR_COLUMNS = ["n_fit", "n_holdout", "mag_rms_fit", "mag_rms_holdout", "world_rms_fit", "world_rms_holdout",
+                  "field_rmse", "err_offset"]
+SENSOR_REFERENCE = ["mag_rms_raw_fit", "mag_rms_raw_holdout", "world_rms_raw_fit", "world_rms_raw_holdout",
+                    "field_rmse_raw", "noise_floor", "dropped_rows"]
 COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "iterations", "nfev",
            "build_s", "fit_s", *ACCURACY_COLUMNS, "c", "jac_rank", "jac_cond", "n_free", *REFERENCE_COLUMNS,
-           *SURVEY_COLUMNS, *SURVEY_REFERENCE]
+           *SURVEY_COLUMNS, *SURVEY_REFERENCE, *SENSOR_COLUMNS, *SENSOR_REFERENCE]
 
 
 def label(spec: EstimatorSpec) -> str:
@@ -68,6 +74,10 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
     """All estimators on one seed's data -> (rows, estimates, C_T series or None)."""
     from .tensor import array_tensor, c_t
 
+    if scn.recording is not None or scn.n_sensors != 4:
+        from .sensor_trial import run_sensor_trial
+
+        return run_sensor_trial(scn, specs, seed, keep_series)
     data = simulate(scn, seed)
     ref = reference_ct(data)
     ref["tensor_rmse_true_params"] = truth_tensor_rmse(data)
@@ -97,8 +107,11 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
         row = {"scenario": scn.name, "estimator": name, "seed": seed, "n_samples": data.n_samples, **ref}
         try:
             est = make_estimator(spec.name, spec.options, spec.where or name)
+            if est.kind != "array":
+                raise MagbenchInputError(f"{name}: calibrates each sensor on its own, not the array's T13/E13/T24/E24; "
+                                         "run it on a one-sensor scenario or a recording")
             res = est.fit(data)
-            finite = np.all(np.isfinite(res.params.as_vector()))
+            finite = res.finite()
             status, message = (res.status, res.message) if finite else ("failed", "non-finite parameters")
             ident = {k: res.extra.get(k, math.nan) for k in ("jac_rank", "jac_cond", "n_free")}
             row.update(ident)

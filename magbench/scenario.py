@@ -77,6 +77,30 @@ class MotionSpec:
 
 
 @dataclass(frozen=True)
+class RecordingSpec:
+    """A real single-sensor recording (see magbench.recordings).
+
+    file: path relative to the data directory (MAGBENCH_DATA); format: 'broad' or 'magnav-tl';
+    window_s: (start, end) s from the first sample, the part of the recording used, or None;
+    stride: keep every stride-th sample; movement_only (BROAD): only the samples of the
+    trial's movement mask; scalar (MagNav): the scalar channel used as the reference;
+    holdout_block_s / holdout_every: the recording is cut into blocks of holdout_block_s
+    seconds and every holdout_every-th block is held out for scoring (trial k holds out the
+    blocks with index % every == k, so trials = every gives a full cross-validation);
+    holdout_every 0: no hold-out.
+    """
+
+    file: str
+    format: str
+    stride: int = 1
+    movement_only: bool = False
+    scalar: str = "mag_1_c"
+    holdout_block_s: float = 10.0
+    holdout_every: int = 4
+    window_s: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
 class EstimatorSpec:
     """An estimator to run: a registered name or a plug-in 'package.module:Class'."""
 
@@ -99,6 +123,7 @@ class Scenario:
     raw: dict = field(default_factory=dict, repr=False)  # the validated YAML mapping
     sweep: tuple[tuple[str, tuple], ...] = ()  # (key path, values); run one point each (cross product)
     survey: "SurveySpec | None" = None
+    recording: RecordingSpec | None = None
 
     @property
     def n_sensors(self) -> int:
@@ -441,7 +466,63 @@ def _estimators(c: _Check, node) -> tuple[EstimatorSpec, ...]:
 
 # ----------------------------------------------------------------------------- entry points
 TOP_KEYS = ("name", "seed", "trials", "field", "array", "sensor_errors", "motion", "estimators", "compare_with",
-            "sweep", "survey")
+            "sweep", "survey", "recording")
+RECORDING_KEYS = ("name", "seed", "trials", "recording", "estimators", "sweep")
+
+
+def _recording(c: _Check, node, trials: int) -> RecordingSpec:
+    from .recordings import FORMATS, MAGNAV_SCALARS
+
+    keys = ("file", "format", "window_s", "stride", "movement_only", "scalar", "holdout_block_s", "holdout_every")
+    c.mapping(node, "recording", keys, required=("file", "format"))
+    fmt = c.string(node["format"], "recording.format", FORMATS)
+    file = c.string(node["file"], "recording.file")
+    if Path(file).is_absolute() or ".." in Path(file).parts:
+        c.fail("recording.file", f"must be relative to the data directory (MAGBENCH_DATA), got '{file}'")
+    if "movement_only" in node and fmt != "broad":
+        c.fail("recording.movement_only", "applies to the broad format only")
+    if "scalar" in node and fmt != "magnav-tl":
+        c.fail("recording.scalar", "applies to the magnav-tl format only")
+    moving = node.get("movement_only", False)
+    if not isinstance(moving, bool):
+        c.fail("recording.movement_only", f"must be true or false, got {_show(moving)}")
+    every = c.integer(node.get("holdout_every", 4), "recording.holdout_every", lo=0)
+    if every == 1:
+        c.fail("recording.holdout_every", "must be 0 (no hold-out) or >= 2 (1 would hold out everything)")
+    if trials > max(every, 1):
+        c.fail("trials", f"a recording has {max(every, 1)} distinct hold-out fold(s) (recording.holdout_every), "
+                         f"got trials: {trials}")
+    window = None
+    if node.get("window_s") is not None:
+        w = c.array(node["window_s"], "recording.window_s", (2,))
+        if not 0 <= w[0] < w[1]:
+            c.fail("recording.window_s", f"must be [start, end] s with 0 <= start < end, got {w.tolist()}")
+        window = (float(w[0]), float(w[1]))
+    return RecordingSpec(file, fmt, c.integer(node.get("stride", 1), "recording.stride", lo=1), moving,
+                         c.string(node.get("scalar", "mag_1_c"), "recording.scalar", MAGNAV_SCALARS),
+                         c.number(node.get("holdout_block_s", 10.0), "recording.holdout_block_s", lo=0,
+                                  lo_open=True), every, window)
+
+
+def _from_recording(c: _Check, raw: dict, file: str, base) -> Scenario:
+    """A scenario on a real single-sensor recording: no field, array or motion to simulate."""
+    c.mapping(raw, "", RECORDING_KEYS, required=("recording",))
+    trials = c.integer(raw.get("trials", 1), "trials", lo=1)
+    sweep = _sweep(c, raw.get("sweep"), raw, base) if "sweep" in raw else ()
+    return Scenario(
+        name=c.string(raw.get("name", Path(file).stem), "name"),
+        seed=c.integer(raw.get("seed", 0), "seed", lo=0),
+        trials=trials,
+        field=FieldSpec(np.full(3, np.nan), "recorded (unknown)", ()),
+        array=ArraySpec("single", np.zeros((1, 3)), np.zeros(3)),
+        sensor_errors=SensorErrorSpec({}, float("nan")),
+        motion=MotionSpec("recording"),
+        estimators=_estimators(c, raw.get("estimators")),
+        source_file=Path(file) if file != "<scenario>" else None,
+        raw={k: copy.deepcopy(v) for k, v in raw.items() if k != "sweep"},
+        sweep=sweep,
+        recording=_recording(c, raw["recording"], trials),
+    )
 
 
 def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) -> Scenario:
@@ -449,6 +530,12 @@ def from_dict(raw: dict, *, file: str = "<scenario>", base: Path | None = None) 
     c = _Check(file)
     if not isinstance(raw, dict):
         c.fail("", "a scenario must be a YAML mapping at the top level")
+    if "recording" in raw:
+        for k in raw:
+            if k not in RECORDING_KEYS:
+                c.fail(k, "not used with a recording (a real recording has no field, array or motion to simulate; "
+                          f"allowed: {', '.join(RECORDING_KEYS)})")
+        return _from_recording(c, raw, file, base)
     c.mapping(raw, "", TOP_KEYS, required=("field", "array", "motion"))
     name = c.string(raw.get("name", Path(file).stem), "name")
     seed = c.integer(raw.get("seed", 0), "seed", lo=0)

@@ -6,6 +6,8 @@ a scenario (switching an error term off, say) leaves the other draws of the same
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .data import ArrayData, Truth, read_recorded
@@ -38,6 +40,11 @@ def draw_errors(spec: SensorErrorSpec, n_sensors: int, seed: int) -> SensorError
 
 def simulate(scn: Scenario, seed: int) -> ArrayData:
     """Simulate one trial of a scenario (or load its recording) with the given seed."""
+    if scn.recording is not None:
+        from .recordings import resolve
+
+        where = f"{scn.source_file or '<scenario>'}: recording.file"
+        return _load_recording(scn.recording, resolve(scn.recording.file, where), scn.name)
     if scn.motion.protocol == "recorded":
         return read_recorded(scn.motion.path, scn.array.positions, scn.motion.truth, name=scn.name)
 
@@ -63,4 +70,16 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
 
     t = np.arange(n) / scn.motion.sample_rate_hz
     truth = Truth(A, o, B_true, G_true, errors.as_dict())
-    return ArrayData(meas, pos_body.copy(), t, att, truth, name=scn.name, seed=seed)
+    # An ideal scalar magnetometer at the array centre: the array turns about that point, so
+    # its total field is one constant (the reference of the scalar-reference calibration).
+    scalar = np.full(n, float(np.linalg.norm(field.B(center[None, None, :])[0, 0])))
+    return ArrayData(meas, pos_body.copy(), t, att, truth, name=scn.name, seed=seed, scalar=scalar)
+
+
+@lru_cache(maxsize=4)
+def _load_recording(spec, path, name: str) -> ArrayData:
+    """A real recording, read once per process (every trial of it is a hold-out fold)."""
+    from .recordings import load
+
+    return load(spec.format, path, movement_only=spec.movement_only, stride=spec.stride, window_s=spec.window_s,
+                scalar=spec.scalar, name=name)

@@ -35,12 +35,24 @@ CATALOGUE = [
     ("csv_nan_rows.yaml", 0, "nan_rows.csv: dropped 2 row(s) with NaN/Inf (lines 8, 10)"),
     ("too_few_samples.yaml", 0, "ti-casadi: needs more samples than its 25 unknowns, got 20"),
     ("single_axis_motion.yaml", 0, "vmf: parameters not identifiable from this motion (Jacobian rank 3 of 4)"),
+    # Real recordings (the data directory is this folder, see run()) and estimator kinds.
+    ("recording_file_missing.yaml", 2, "recording.file: " + str(HERE / "broad" / "no_such_trial.mat")
+     + " not found; download it from https://github.com/dlaidig/broad"),
+    ("recording_not_mat.yaml", 2, "not_a_mat.mat: not a readable MATLAB file"),
+    ("recording_with_field.yaml", 2, "field: not used with a recording"),
+    ("recording_bad_window.yaml", 2, "recording.window_s: must be [start, end] s with 0 <= start < end"),
+    ("recording_too_many_trials.yaml", 2, "trials: a recording has 4 distinct hold-out fold(s)"),
+    ("sensor_estimator_on_array.yaml", 0, "sphere-fit: calibrates each sensor on its own"),
+    ("array_estimator_on_one_sensor.yaml", 0, "vmf: calibrates a 4-sensor cross"),
 ]
 
 
-def run(*args):
+def run(*args, env=None):
+    import os
+
+    env = {**os.environ, "MAGBENCH_DATA": str(HERE)} if env is None else env
     return subprocess.run([sys.executable, "-m", "magbench.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=HERE)
+                          cwd=HERE, env=env)
 
 
 @pytest.mark.parametrize("name, code, words", CATALOGUE, ids=[c[0] for c in CATALOGUE])
@@ -65,3 +77,19 @@ def test_every_catalogue_file_is_used():
 def test_debug_shows_the_traceback(tmp_path):
     proc = run("--debug", "run", "zero_baseline.yaml", "--out", tmp_path)
     assert proc.returncode != 0 and "Traceback" in proc.stderr
+
+
+def test_recording_without_a_data_directory_says_how_to_get_it(tmp_path):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "MAGBENCH_DATA"}
+    proc = run("run", "recording_file_missing.yaml", "--quiet", "--out", tmp_path, env=env)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.count("\n") == 1
+    assert ("recording.file: 'broad/no_such_trial.mat' is a real recording: set MAGBENCH_DATA (or --data-dir)"
+            in proc.stderr and "https://github.com/dlaidig/broad" in proc.stderr)
+
+
+def test_data_dir_option_must_be_a_folder(tmp_path):
+    proc = run("run", "recording_file_missing.yaml", "--quiet", "--out", tmp_path, "--data-dir", tmp_path / "nope")
+    assert proc.returncode == 2 and proc.stderr.strip() == f"magbench: error: --data-dir: {tmp_path / 'nope'} is not a folder"

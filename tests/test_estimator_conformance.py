@@ -7,6 +7,11 @@ Well-excited, noise-free data on which the method's own assumptions hold exactly
   exact zero-residual solution, up to the directions TI cannot see, which are held at the VMF
   start; so the check is on the calibrated tensor and on what is identifiable.
 Random attitudes (400 samples) excite every axis.
+
+Per-sensor estimators (kind 'sensor') get their own half of the suite: one simulated sensor
+with scale, hard-iron and misalignment errors in a uniform field, noise-free, random attitudes,
+an ideal scalar reference; the truth is then an exact solution (up to the rotation the
+magnitude fits cannot see).
 """
 
 import inspect
@@ -25,6 +30,8 @@ from magbench.simulate import simulate
 
 PLUGIN = "examples.my_estimator:RobustVMF"
 ALL = [*REGISTRY, PLUGIN]
+SENSOR = [n for n in REGISTRY if type(make_estimator(n)).kind == "sensor"]
+ARRAY = [n for n in ALL if n not in SENSOR]
 
 
 def dipole_gradient_nT_per_m():
@@ -57,7 +64,7 @@ def estimator_class(name):
     return type(make_estimator(name))
 
 
-@pytest.fixture(scope="module", params=ALL)
+@pytest.fixture(scope="module", params=ARRAY)
 def fitted(request):
     est = make_estimator(request.param)
     data = conformance_data(est.assumes_uniform_field)
@@ -106,7 +113,7 @@ def test_same_data_same_result(fitted):
     assert np.array_equal(again.params.as_vector(), res.params.as_vector())
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", ARRAY)
 def test_too_few_samples_is_a_clear_error(name):
     est = make_estimator(name)
     data = conformance_data(est.assumes_uniform_field, samples=est.n_unknowns)
@@ -120,3 +127,82 @@ def test_options_are_explicit_keywords_with_defaults(name):
     for p in list(inspect.signature(cls.__init__).parameters.values())[1:]:
         assert p.kind == p.POSITIONAL_OR_KEYWORD and p.default is not p.empty, p
     assert cls.name and isinstance(cls.n_unknowns, int)
+
+
+# ----------------------------------------------------------------------------- per-sensor estimators
+def sensor_data(samples: int = 400, seed: int = 3, motion=None):
+    raw = {"name": "conformance-sensor", "field": {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5}},
+           "array": {"kind": "custom", "positions": [[0, 0, 0]]},
+           "sensor_errors": {"noise_rms": 0.0, "scale": {"uniform": [-0.5, 0.5]}, "hard_iron": {"uniform": [-15, 15]},
+                             "soft_iron": {"uniform": [-0.5, 0.5]}, "misalignment": {"uniform": [-2, 2]}},
+           "motion": motion or {"protocol": "random", "samples": samples}}
+    return simulate(scenario.from_dict(raw), seed)
+
+
+@pytest.fixture(scope="module", params=SENSOR)
+def sensor_fitted(request):
+    est = make_estimator(request.param)
+    data = sensor_data()
+    return est, data, est.fit(data)
+
+
+def test_sensor_result_fields_present_and_typed(sensor_fitted):
+    est, data, res = sensor_fitted
+    assert isinstance(res, CalibrationResult) and res.params is None
+    assert res.status in STATUSES and isinstance(res.message, str) and isinstance(res.iterations, int)
+    assert len(res.sensors) == data.n_sensors
+    assert res.sensors[0].M.shape == (3, 3) and res.sensors[0].o.shape == (3,)
+    assert res.calibrated(data).shape == data.measurements.shape
+    with pytest.raises(ValueError, match="no T13/E13/T24/E24"):
+        res.tensor(data)
+
+
+def test_sensor_noise_free_truth_is_recovered(sensor_fitted):
+    from magbench.metrics import field_rmse
+
+    est, data, res = sensor_fitted
+    assert res.success, res.message
+    B = res.calibrated(data)[:, 0]
+    # Exact model, exact data: round-off only. Measured 1.1e-11 to 1.6e-11 nT on 55 000 nT fields.
+    assert field_rmse(B, data.truth.B_true[:, 0], align_rotation=not est.determines_rotation) < 1e-6  # nT
+    assert np.linalg.norm(res.sensors[0].o - data.truth.o[0]) < 1e-6  # nT
+    if est.determines_rotation:  # the full A, misalignment included
+        assert np.abs(res.sensors[0].M @ data.truth.A[0] - np.eye(3)).max() < 1e-9
+
+
+def test_sensor_same_data_same_result(sensor_fitted):
+    est, data, res = sensor_fitted
+    again = make_estimator(est.name).fit(data)
+    assert np.array_equal(again.sensors[0].M, res.sensors[0].M) and np.array_equal(again.sensors[0].o, res.sensors[0].o)
+
+
+@pytest.mark.parametrize("name", SENSOR)
+def test_sensor_too_few_samples_is_a_clear_error(name):
+    est = make_estimator(name)
+    with pytest.raises(EstimatorInputError, match=rf"needs more samples than its {est.n_unknowns} unknowns"):
+        est.fit(sensor_data(samples=est.n_unknowns))
+
+
+@pytest.mark.parametrize("name", SENSOR)
+def test_sensor_missing_inputs_are_clear_errors(name):
+    from dataclasses import replace
+
+    est = make_estimator(name)
+    data = sensor_data()
+    if est.needs_attitudes:
+        with pytest.raises(EstimatorInputError, match="needs recorded attitudes"):
+            est.fit(replace(data, attitudes=None))
+    if est.needs_scalar:
+        with pytest.raises(EstimatorInputError, match="needs a scalar magnetometer reference"):
+            est.fit(replace(data, scalar=None))
+    if not (est.needs_attitudes or est.needs_scalar):
+        assert est.fit(replace(data, attitudes=None, scalar=None)).success
+
+
+@pytest.mark.parametrize("name", SENSOR)
+def test_sensor_single_axis_turn_is_flagged(name):
+    """A turn about one axis traces a circle, not a sphere: the result must say so, either as a
+    degenerate (failed) calibration or as a rank-deficient Jacobian, never as a clean success."""
+    data = sensor_data(motion={"protocol": "axis-turns", "axes": ["-z"], "samples_per_turn": 360})
+    res = make_estimator(name).fit(data)
+    assert res.status == "failed" or res.extra["jac_rank"] < res.extra["n_free"], (res.status, res.extra)

@@ -122,5 +122,42 @@ def test_magbench_run_prints_theory_and_raw_ct(tmp_path, capsys):
 def test_simulate_command_writes_the_recorded_format(tmp_path):
     assert main(["simulate", str(SCENARIOS / "geomagnetic.yaml"), "--out", str(tmp_path)]) == 0
     header = (tmp_path / "data.csv").read_text().splitlines()[0].split(",")
-    assert header[:4] == ["t", "m1_x", "m1_y", "m1_z"] and header[-4:] == ["qw", "qx", "qy", "qz"]
-    assert len(header) == 1 + 12 + 4
+    assert header[:4] == ["t", "m1_x", "m1_y", "m1_z"] and header[-5:] == ["qw", "qx", "qy", "qz", "scalar"]
+    assert len(header) == 1 + 12 + 4 + 1
+
+
+@pytest.mark.parametrize("name, estimators", [("dipole", "vmf,ti-casadi,ti-scipy"),
+                                              ("sensor-random", "sphere-fit,attitude-fit,scalar-fit")])
+def test_simulated_then_recorded_gives_the_in_memory_estimates(tmp_path, name, estimators):
+    """`magbench simulate` writes a trial; read back as a recorded scenario it must give the
+    same estimates as the in-memory run of that seed (the CSV holds 17 significant digits)."""
+    import json
+
+    src = SCENARIOS / f"{name}.yaml"
+    seed = scenario.load(src).seed
+    assert main(["simulate", str(src), "--out", str(tmp_path / "rec")]) == 0
+    raw = with_changes(src, motion={"protocol": "recorded", "path": "rec/data.csv", "truth": "rec/truth.json"},
+                       trials=1)
+    rec = write_yaml(tmp_path, raw)
+    for scn_file, out in ((src, "mem"), (rec, "rec")):
+        assert main(["run", str(scn_file), "--seeds", "1", "--estimators", estimators, "--quiet",
+                     "--out", str(tmp_path / out)]) == 0
+    mem = json.loads((tmp_path / "mem" / name / "estimates.json").read_text())
+    back = json.loads((tmp_path / "rec" / name / "estimates.json").read_text())
+    assert [e["estimator"] for e in mem] == [e["estimator"] for e in back] and len(mem) == 3
+    for a, b in zip(mem, back):
+        assert a["seed"] == seed and a["status"] == b["status"]
+        va = np.concatenate([np.ravel(v) for v in (a.get("params") or {}).values()] +
+                            [np.ravel(s[k]) for s in a.get("sensors", []) for k in ("M", "o_nT")])
+        vb = np.concatenate([np.ravel(v) for v in (b.get("params") or {}).values()] +
+                            [np.ravel(s[k]) for s in b.get("sensors", []) for k in ("M", "o_nT")])
+        np.testing.assert_allclose(vb, va, rtol=1e-12, atol=1e-9)
+
+
+def test_scalar_reference_round_trips_through_csv(tmp_path):
+    from magbench.testing import SCENARIOS as S
+
+    data = simulate(scenario.load(S / "sensor-random.yaml"), 2)
+    csv_path, _ = write_recorded(data, tmp_path)
+    back = read_recorded(csv_path, data.positions)
+    assert np.array_equal(back.scalar, data.scalar) and np.array_equal(back.measurements, data.measurements)

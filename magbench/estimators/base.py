@@ -8,6 +8,11 @@ Metadata are class attributes (benchopt style):
 - n_unknowns: the number of estimated numbers; fit refuses N <= n_unknowns samples
 - assumes_uniform_field: True when the method is only right in a uniform background (VMF);
   the conformance suite then checks it on uniform-field data, otherwise on a gradient field.
+- kind: 'array' (calibrates the 4-sensor cross: T13, E13, T24, E24) or 'sensor' (calibrates
+  each sensor on its own, B_cal = M (B_m - o); any number of sensors, e.g. a one-sensor
+  recording). Sensor estimators subclass SensorEstimator.
+- determines_rotation (sensor estimators): False when the data fix M only up to a rotation
+  (a magnitude constraint); the metrics then compare fields after the best rotation.
 """
 
 from __future__ import annotations
@@ -26,6 +31,25 @@ from ..tensor import RelativeCalibration, array_tensor
 STATUSES = ("converged", "not_converged", "failed")
 
 
+@dataclass(frozen=True)
+class SensorCalibration:
+    """One sensor's calibration: B_cal = M (B_m - o), M (3, 3) dimensionless, o (3,) nT.
+
+    M = A^-1 of the measurement model B_m = A B + o (eq. 10 composed): scale, non-orthogonality,
+    soft iron and misalignment in A, offset and hard iron in o.
+    """
+
+    M: np.ndarray
+    o: np.ndarray
+
+    def apply(self, B_m: np.ndarray) -> np.ndarray:
+        """Calibrated field (..., 3) nT from readings (..., 3) nT."""
+        return (np.asarray(B_m) - self.o) @ self.M.T
+
+    def as_dict(self) -> dict:
+        return {"M": self.M.tolist(), "o_nT": self.o.tolist()}
+
+
 class EstimatorInputError(MagbenchInputError):
     """The data cannot be used by this estimator (too few samples, wrong array, ...)."""
 
@@ -34,7 +58,9 @@ class EstimatorInputError(MagbenchInputError):
 class CalibrationResult:
     """What every estimator returns (after scipy's OptimizeResult).
 
-    params: the paper's T13, E13 (nT), T24, E24 (nT); c: the TI constant I1 (nT^2/m^2), or None;
+    params: the paper's T13, E13 (nT), T24, E24 (nT), or None for a sensor estimator;
+    sensors: per-sensor calibrations (SensorCalibration), or None; c: the TI constant I1
+    (nT^2/m^2), or None;
     success: True when status == 'converged'; status: one of STATUSES; message: the solver's
     words; iterations / nfev: solver iterations and residual evaluations; fit_s: solve wall
     time (s); build_s: one-off construction time in this call (s; 0 when a cached solver was
@@ -42,7 +68,7 @@ class CalibrationResult:
     """
 
     estimator: str
-    params: RelativeCalibration
+    params: RelativeCalibration | None
     success: bool
     status: str
     message: str
@@ -53,14 +79,31 @@ class CalibrationResult:
     c: float | None = None
     x: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+    sensors: tuple[SensorCalibration, ...] | None = None
 
     def __post_init__(self):
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+        if self.params is None and self.sensors is None:
+            raise ValueError("a result needs params (array) or sensors (per-sensor calibrations)")
 
     def tensor(self, data: ArrayData, bxy: str = "mean") -> np.ndarray:
         """Apply the calibration: corrected gradient tensors G (N, 3, 3) nT/m, body frame."""
+        if self.params is None:
+            raise ValueError(f"{self.estimator}: a per-sensor calibration gives no T13/E13/T24/E24 tensor")
         return array_tensor(data.measurements, data.positions, self.params, bxy)
+
+    def calibrated(self, data: ArrayData) -> np.ndarray:
+        """Apply the per-sensor calibrations: B_cal (N, K, 3) nT, each sensor's calibrated axes."""
+        if self.sensors is None or len(self.sensors) != data.n_sensors:
+            raise ValueError(f"{self.estimator}: has no per-sensor calibration for {data.n_sensors} sensor(s)")
+        return np.stack([s.apply(data.measurements[:, k]) for k, s in enumerate(self.sensors)], axis=1)
+
+    def finite(self) -> bool:
+        """True when every estimated number is finite."""
+        parts = [] if self.params is None else [self.params.as_vector()]
+        parts += [np.concatenate([s.M.ravel(), s.o]) for s in self.sensors or ()]
+        return bool(all(np.all(np.isfinite(p)) for p in parts))
 
 
 class Estimator:
@@ -69,6 +112,7 @@ class Estimator:
     name: ClassVar[str] = ""
     n_unknowns: ClassVar[int] = 24
     assumes_uniform_field: ClassVar[bool] = False
+    kind: ClassVar[str] = "array"
 
     def get_params(self) -> dict:
         """The options, read back from the __init__ signature (as in scikit-learn)."""
@@ -97,4 +141,76 @@ class Estimator:
         return self._fit(data, d13, d24)
 
     def _fit(self, data: ArrayData, d13: float, d24: float) -> CalibrationResult:
+        raise NotImplementedError
+
+
+# A sensor plus its platform distorts the field by scale errors of %, non-orthogonality of
+# tenths of a degree and soft iron of at most tens of %: the calibration M stretches no axis
+# 3x more than another. Beyond that, a magnitude fit has found its degenerate solution (an
+# ellipsoid of huge radius whose cap is nearly flat: |o| >> |B|, M nearly singular), which
+# shrinks the noise and scores below the noise floor. Such a result is marked failed.
+MAX_AXIS_RATIO = 3.0
+
+
+class SensorEstimator(Estimator):
+    """Base class of the per-sensor estimators: each sensor of the data calibrated on its own.
+
+    n_unknowns counts one sensor's unknowns; fit refuses N <= n_unknowns samples. Subclasses
+    implement `_fit_sensor(B_m (N, 3) nT, data, k) -> (SensorCalibration, info dict)` where
+    info holds iterations, nfev, status, message and method-specific extras; `_fit` puts the
+    sensors together.
+    """
+
+    kind: ClassVar[str] = "sensor"
+    determines_rotation: ClassVar[bool] = False
+    needs_attitudes: ClassVar[bool] = False
+    needs_scalar: ClassVar[bool] = False
+
+    def check_data(self, data: ArrayData):
+        if data.n_samples <= self.n_unknowns:
+            raise EstimatorInputError(
+                f"{self.name}: needs more samples than its {self.n_unknowns} unknowns, got {data.n_samples}")
+        if not np.all(np.isfinite(data.measurements)):
+            raise EstimatorInputError(f"{self.name}: measurements contain NaN or Inf")
+        if self.needs_attitudes and data.attitudes is None:
+            raise EstimatorInputError(f"{self.name}: needs recorded attitudes (the data has none)")
+        if self.needs_scalar and data.scalar is None:
+            raise EstimatorInputError(f"{self.name}: needs a scalar magnetometer reference (the data has none)")
+        if data.scalar is not None and not np.all(np.isfinite(data.scalar)):
+            raise EstimatorInputError(f"{self.name}: the scalar reference contains NaN or Inf")
+        return None, None
+
+    def fit(self, data: ArrayData) -> CalibrationResult:
+        import time
+
+        self.check_data(data)
+        t0 = time.perf_counter()
+        cals, infos = [], []
+        for k in range(data.n_sensors):
+            cal, info = self._fit_sensor(data.measurements[:, k], data, k)
+            cals.append(cal)
+            infos.append(info)
+        fit_s = time.perf_counter() - t0
+        for cal, info in zip(cals, infos):
+            sv = np.linalg.svd(cal.M, compute_uv=False)
+            if not sv[-1] > 0 or sv[0] / sv[-1] > MAX_AXIS_RATIO:
+                info["status"] = "failed"
+                info["message"] = (f"degenerate calibration: singular values of M {np.array2string(sv, precision=3)} "
+                                   f"(axis ratio > {MAX_AXIS_RATIO:g}), |o| = {np.linalg.norm(cal.o):.3g} nT; the "
+                                   "readings do not pin down an ellipsoid (too little of the sphere covered, or a "
+                                   "field that is not uniform)")
+        worst = max(infos, key=lambda i: STATUSES.index(i["status"]))
+        extra = {key: [i[key] for i in infos] for key in infos[0] if key not in ("status", "message",
+                                                                                 "iterations", "nfev", "build_s")}
+        for key in ("jac_rank", "jac_cond", "n_free"):  # identifiability: the worst sensor
+            if key in extra:
+                extra[key] = (min if key == "jac_rank" else max)(extra[key])
+        return CalibrationResult(self.name, None, worst["status"] == "converged", worst["status"], worst["message"],
+                                 iterations=int(sum(i["iterations"] for i in infos)),
+                                 nfev=int(sum(i["nfev"] for i in infos)),
+                                 fit_s=fit_s - sum(i.get("build_s", 0.0) for i in infos),
+                                 build_s=float(sum(i.get("build_s", 0.0) for i in infos)),
+                                 sensors=tuple(cals), extra=extra)
+
+    def _fit_sensor(self, B_m: np.ndarray, data: ArrayData, k: int):
         raise NotImplementedError

@@ -1,0 +1,26 @@
+"""scalar-fit: a vector fluxgate calibrated against a scalar magnetometer (as for MagNav).
+
+The same magnitude model as sphere-fit, but the reference is the scalar reading of each
+sample, so the scale is observed and the field need not be constant: |M (B_m - o)| = F_k.
+M (upper triangular) and o (nT) are found up to the rotation a magnitude cannot see.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .sphere_fit import SphereFit
+
+
+class ScalarFit(SphereFit):
+    """Scalar-reference fit of one sensor; model: 'full' | 'diagonal' | 'scale-offset' (see
+    sphere-fit); max_nfev: LM evaluation limit."""
+
+    name = "scalar-fit"
+    needs_scalar = True
+
+    def __init__(self, model: str = "full", max_nfev: int = 200):
+        super().__init__(field_nT=None, model=model, max_nfev=max_nfev)
+
+    def _reference(self, data) -> np.ndarray:
+        return np.asarray(data.scalar, dtype=float)

@@ -1,0 +1,220 @@
+"""Per-sensor measurement models in CasADi, shared by the single-sensor estimators.
+
+A sensor reads B_m = A B + o (nT); its calibration is B_cal = M (B_m - o) with M = A^-1.
+Two residuals, each written once for one sample as an SX function and mapped over the data:
+
+- magnitude (sphere-fit, scalar-fit): r = |M (B_m - o)| - F (nT), F the reference magnitude of
+  the sample (a constant, or a scalar magnetometer's reading). |.| is blind to a rotation of
+  M, so M is upper triangular (6 numbers): scale, non-orthogonality and soft iron up to the
+  unobservable rotation.
+- attitude (attitude-fit): r = A R^T b_w + o - B_m (nT), R the recorded sensor-to-world
+  rotation and b_w the world field, |b_w| = F fixed, its direction (inclination, declination)
+  fitted. With the attitudes the full A (9 numbers, misalignment to the attitude frame
+  included) is identifiable.
+
+`LeastSquares` evaluates r and the analytic Jacobian for all samples with CasADi, writing
+straight into numpy buffers, for scipy's MINPACK Levenberg-Marquardt (the compact LM loop on
+CasADi-evaluated r and J).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+O_SCALE = 1000.0  # nT per internal unit of the offset o: the solver sees o in µT
+
+UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]  # entries of the upper-triangular M
+
+
+def upper_from_vector(v) -> np.ndarray:
+    M = np.zeros((3, 3))
+    for (i, j), x in zip(UPPER, v):
+        M[i, j] = x
+    return M
+
+
+def world_field(F_nT, inclination_rad, declination_rad):
+    """ENU world field of magnitude F (nT); inclination positive downwards, declination east of north."""
+    c = ca.cos(inclination_rad) if isinstance(inclination_rad, ca.SX) else np.cos(inclination_rad)
+    s = ca.sin(inclination_rad) if isinstance(inclination_rad, ca.SX) else np.sin(inclination_rad)
+    sd = ca.sin(declination_rad) if isinstance(declination_rad, ca.SX) else np.sin(declination_rad)
+    cd = ca.cos(declination_rad) if isinstance(declination_rad, ca.SX) else np.cos(declination_rad)
+    parts = [F_nT * c * sd, F_nT * c * cd, -F_nT * s]
+    return ca.vertcat(*parts) if isinstance(inclination_rad, ca.SX) else np.array(parts)
+
+
+@lru_cache(maxsize=None)
+def magnitude_function() -> ca.Function:
+    """x (9) = [M upper (6), o / O_SCALE (3)], d (4) = [B_m (3) nT, F nT] -> (r, dr/dx)."""
+    x, d = ca.SX.sym("x", 9), ca.SX.sym("d", 4)
+    M = ca.SX.zeros(3, 3)
+    for (i, j), k in zip(UPPER, range(6)):
+        M[i, j] = x[k]
+    b = M @ (d[:3] - O_SCALE * x[6:9])
+    r = ca.sqrt(ca.sumsqr(b)) - d[3]
+    return ca.Function("magnitude_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
+
+
+@lru_cache(maxsize=None)
+def attitude_function() -> ca.Function:
+    """x (14) = [A row-major (9), o / O_SCALE (3), inclination, declination (rad)],
+    d (13) = [B_m (3) nT, R row-major (9) sensor-to-world, F nT] -> (r (3) nT, dr/dx (3, 14))."""
+    x, d = ca.SX.sym("x", 14), ca.SX.sym("d", 13)
+    A = ca.reshape(x[:9], 3, 3).T  # row-major
+    R = ca.reshape(d[3:12], 3, 3).T
+    b_w = world_field(d[12], x[12], x[13])
+    r = A @ (R.T @ b_w) + O_SCALE * x[9:12] - d[:3]
+    return ca.Function("attitude_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
+
+
+class LeastSquares:
+    """Residuals r (N m,) and Jacobian J (N m, n) of a per-sample function mapped over D.
+
+    f: a Function (x (n), d (p)) -> (r (m), J (m, n)); D: (p, N) data, one column a sample.
+    Inputs and outputs are numpy arrays that CasADi reads and writes in place (Function.buffer);
+    they live as long as this object.
+    """
+
+    def __init__(self, f: ca.Function, D: np.ndarray):
+        self.n = f.size1_in(0)
+        self.m = f.size1_out(0)
+        p, N = D.shape
+        self.N = N
+        self._x = np.zeros(self.n)
+        self._D = np.asfortranarray(D, dtype=float).ravel(order="F")
+        self._r = np.zeros(self.m * N)
+        self._J = np.zeros(self.m * self.n * N)
+        xs, Ds = ca.MX.sym("x", self.n), ca.MX.sym("D", p, N)
+        mapped = ca.Function("rj_map", [xs, Ds], list(f.map(N)(xs, Ds)))
+        self._buf, self._trigger = mapped.buffer()
+        self._buf.set_arg(0, memoryview(self._x))
+        self._buf.set_arg(1, memoryview(self._D))
+        self._buf.set_res(0, memoryview(self._r))
+        self._buf.set_res(1, memoryview(self._J))
+        self._at = None
+        self.nfev = 0
+
+    def _eval(self, x) -> None:
+        x = np.asarray(x, dtype=float)
+        if self._at is not None and np.array_equal(x, self._at):
+            return
+        self._x[:] = x
+        self._trigger()
+        self._at = x.copy()
+        self.nfev += 1
+
+    def residual(self, x) -> np.ndarray:
+        self._eval(x)
+        return self._r.copy()
+
+    def jacobian(self, x) -> np.ndarray:
+        self._eval(x)
+        # CasADi stores the m x (n N) map output column-major: sample k's block is J[:, k n:(k+1) n].
+        return self._J.reshape(self.N, self.n, self.m).transpose(0, 2, 1).reshape(self.N * self.m, self.n)
+
+
+# Reduced magnitude models, x = x_start + S z: which of the 9 numbers [M upper (6), o (3)] move.
+# 'full' (9): M upper triangular and o; 'diagonal' (6): per-axis scales and o; 'scale-offset'
+# (4): one scale for all axes and o. Poorly excited data (e.g. an aircraft's few-degree
+# manoeuvres) cannot identify the full model; the smaller ones need less of the sphere.
+MAGNITUDE_MODELS = ("full", "diagonal", "scale-offset")
+
+
+def magnitude_basis(model: str) -> np.ndarray:
+    if model == "full":
+        return np.eye(9)
+    if model == "diagonal":
+        return np.eye(9)[:, [0, 3, 5, 6, 7, 8]]
+    if model == "scale-offset":
+        S = np.eye(9)[:, [0, 6, 7, 8]]
+        S[[3, 5], 0] = 1.0  # m11 = m22 = m33
+        return S
+    raise ValueError(f"model must be one of {MAGNITUDE_MODELS}, got {model!r}")
+
+
+def solve(problem: LeastSquares, x0: np.ndarray, *, max_nfev: int, basis: np.ndarray | None = None,
+          xtol: float = 1e-10, ftol: float = 1e-10):
+    """MINPACK LM on a LeastSquares problem, moving x = x0 + basis z -> (x, info dict)."""
+    from scipy.optimize import least_squares
+
+    from ..metrics import identifiability
+
+    S = np.eye(len(x0)) if basis is None else basis
+
+    def r(z):
+        return problem.residual(x0 + S @ z)
+
+    def J(z):
+        return problem.jacobian(x0 + S @ z) @ S
+
+    sol = least_squares(r, np.zeros(S.shape[1]), jac=J, method="lm", x_scale="jac",
+                        xtol=xtol, ftol=ftol, gtol=1e-12, max_nfev=max_nfev)
+    x = x0 + S @ sol.x
+    status = "converged" if sol.status > 0 else "not_converged"
+    if not np.all(np.isfinite(x)):
+        status = "failed"
+    info = {"status": status, "message": sol.message, "iterations": int(sol.njev or 0), "nfev": int(sol.nfev),
+            "residual_rms_nT": float(np.sqrt(np.mean(sol.fun ** 2)))}
+    info.update(identifiability(J(sol.x)))
+    return x, info
+
+
+# ----------------------------------------------------------------------------- start values
+def ellipsoid_start(B: np.ndarray, F: float) -> tuple[np.ndarray, np.ndarray]:
+    """Algebraic ellipsoid fit (linear least squares on the quadric) -> (M upper, o nT).
+
+    Solves u^T Q u + 2 v^T u = 1 for centred, scaled readings u; when Q is not positive definite
+    (too little of the sphere covered) it falls back to M = F / mean|B| I, o = 0.
+    """
+    mean = B.mean(axis=0)
+    s = float(np.sqrt(np.mean(np.sum((B - mean) ** 2, axis=1)))) or 1.0
+    u = (B - mean) / s
+    x, y, z = u.T
+    X = np.column_stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, 2 * x, 2 * y, 2 * z])
+    p, *_ = np.linalg.lstsq(X, np.ones(len(u)), rcond=None)
+    Q = np.array([[p[0], p[3], p[4]], [p[3], p[1], p[5]], [p[4], p[5], p[2]]])
+    try:
+        c = -np.linalg.solve(Q, p[6:9])
+        g = 1.0 + c @ Q @ c
+        L = np.linalg.cholesky(Q / g)
+    except np.linalg.LinAlgError:
+        return np.eye(3) * F / float(np.mean(np.linalg.norm(B, axis=1))), np.zeros(3)
+    return F * L.T / s, mean + s * c
+
+
+def attitude_start(B: np.ndarray, R: np.ndarray, F: float):
+    """Linear start for B_m = A R^T b_w + o: fit W (3 x 9) and o by least squares, then split
+    W[a, (i, j)] = A[a, i] b_w[j] by its best rank-one factorisation with |b_w| = F.
+
+    B: (N, 3) nT; R: (N, 3, 3) sensor-to-world. Returns A (3, 3), o (3,) nT, b_w (3,) nT.
+    """
+    feats = np.transpose(R, (0, 2, 1)).reshape(len(R), 9)  # R^T row-major: (R^T)[i, j] = R[j, i]
+    X = np.column_stack([feats, np.ones(len(R))])
+    coef, *_ = np.linalg.lstsq(X, B, rcond=None)  # (10, 3)
+    W, o = coef[:9].T, coef[9]
+    K = W.reshape(3, 3, 3).reshape(9, 3)  # K[(a, i), j] = A[a, i] b_w[j]
+    U, S, Vt = np.linalg.svd(K)
+    b_w = F * Vt[0]
+    A = (S[0] / F) * U[:, 0].reshape(3, 3)
+    if np.linalg.det(A) < 0:
+        A, b_w = -A, -b_w
+    return A, o, b_w
+
+
+def angles_of(b_w: np.ndarray) -> tuple[float, float]:
+    """(inclination, declination) in rad of an ENU vector (inclination positive down)."""
+    e, n, u = b_w
+    return float(np.arctan2(-u, np.hypot(e, n))), float(np.arctan2(e, n))
+
+
+def reference_magnitude(data, field_nT: float | None) -> float:
+    """The magnitude that fixes the scale when nothing else does: field_nT if given, else the
+    mean of the scalar reference when the data has one, else the mean raw |B_m| of all sensors."""
+    if field_nT is not None:
+        return float(field_nT)
+    if data.scalar is not None:
+        return float(np.mean(data.scalar))
+    return float(np.mean(np.linalg.norm(data.measurements, axis=2)))
