@@ -27,7 +27,9 @@ import pandas as pd
 from .errors import MagbenchInputError
 
 FORMAT = "magbench-baseline-1"
-LOWER_IS_BETTER = ("err_T13", "err_E13", "err_T24", "err_E24", "ct_rms", "tensor_rmse")
+LOWER_IS_BETTER = ("err_T13", "err_E13", "err_T24", "err_E24", "ct_rms", "tensor_rmse",
+                   # per-sensor runs (recordings: no truth; scored on held-out blocks)
+                   "mag_rms_fit", "mag_rms_holdout", "world_rms_fit", "world_rms_holdout", "field_rmse")
 DEFAULT_TOLERANCES = {
     "err_T13": {"rel": 0.05, "abs": 1e-6},
     "err_T24": {"rel": 0.05, "abs": 1e-6},
@@ -35,6 +37,13 @@ DEFAULT_TOLERANCES = {
     "err_E24": {"rel": 0.05, "abs": 0.01},  # nT
     "ct_rms": {"rel": 0.05, "abs": 0.01},  # nT/m
     "tensor_rmse": {"rel": 0.05, "abs": 0.01},  # nT/m
+    # Per-sensor scores, nT. On real recordings (|B| 43 000 nT, noise floor 70-480 nT) 1 nT is
+    # far below any difference between methods; field_rmse is against the truth (0.1 nT noise).
+    "mag_rms_fit": {"rel": 0.05, "abs": 1.0},
+    "mag_rms_holdout": {"rel": 0.05, "abs": 1.0},
+    "world_rms_fit": {"rel": 0.05, "abs": 1.0},
+    "world_rms_holdout": {"rel": 0.05, "abs": 1.0},
+    "field_rmse": {"rel": 0.05, "abs": 0.01},
     # Fraction of seeds converged; may drop by at most one seed in ten.
     "success_rate": {"rel": 0.0, "abs": 0.1},
 }

@@ -385,7 +385,8 @@ def _sensor_figures(result, out_dir: Path, plt) -> list[str]:
     ax.set_xlabel("time (s)")
     ax.set_ylabel("|B| (nT)")
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{result.scenario.name}: field magnitude along the recording, first trial")
+    first = f" ({result.trials.iloc[0][result.sweep_keys[0]]})" if result.sweep_keys else ""
+    ax.set_title(f"{result.scenario.name}: field magnitude, first trial{first}", fontsize=10)
     fig.tight_layout()
     fig.savefig(out_dir / "magnitude_along_recording.png", dpi=110)
     plt.close(fig)

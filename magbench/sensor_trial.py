@@ -160,7 +160,7 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
                 if data.truth is not None:
                     row["err_offset"] = _rms([np.linalg.norm(s.o - data.truth.o[k])
                                               for k, s in enumerate(res.sensors)])
-                if keep_series:
+                if keep_series and status != "failed":
                     series[name] = _series(data, B_all)
             estimates.append({"estimator": name, "seed": seed, "status": status,
                               "sensors": [s.as_dict() for s in res.sensors or ()],

@@ -39,7 +39,7 @@ def test_broad_loader_units_rows_and_time(real_data):
 
 def test_broad_quaternions_are_sensor_to_world(real_data):
     """Read as sensor-to-world the attitudes make the field one world vector to ~1 µT; the
-    inverse reading leaves no consistent field at all (measured 1.06 µT against 216 µT)."""
+    inverse reading leaves no consistent field at all (measured 1.07 µT against 216 µT)."""
     from dataclasses import replace
 
     from magbench.estimators import make_estimator
@@ -55,14 +55,14 @@ def test_broad_quaternions_are_sensor_to_world(real_data):
 
 
 def test_broad_rotation_attitude_fit_reaches_about_1_uT_with_its_holdout(real_data):
-    """The issue's must-show: trial 01, fold 0. Measured: world RMS 1048 nT on the fitted
-    samples, 1093 nT on the held-out blocks; raw |B| spread 1.52 µT, noise floor 338 nT."""
+    """The issue's must-show: trial 01, fold 0. Measured: world RMS 1065 nT on the fitted
+    samples, 1111 nT on the held-out blocks; raw |B| spread 1.52 µT, noise floor 338 nT."""
     r = runner.run(recording_scenario({"format": "broad", "file": BROAD01}, ["attitude-fit", "sphere-fit"]))
     att = row(r, "attitude-fit")
     assert att.status == "converged"
     assert att.n_holdout > 0.2 * att.n_samples
-    assert att.noise_floor < att.world_rms_fit <= 1_100  # nT: measured 1048
-    assert att.world_rms_holdout <= 1_150  # nT: measured 1093, reported next to the fit score
+    assert att.noise_floor < att.world_rms_fit <= 1_100  # nT: measured 1065
+    assert att.world_rms_holdout <= 1_150  # nT: measured 1111, reported next to the fit score
     raw_spread = np.std(np.linalg.norm(recordings.load("broad", real_data / BROAD01).measurements[:, 0], axis=1))
     assert att.world_rms_holdout < raw_spread  # 1.52 µT
     sph = row(r, "sphere-fit")  # blind to rotation: scored after its best rotation
@@ -71,7 +71,7 @@ def test_broad_rotation_attitude_fit_reaches_about_1_uT_with_its_holdout(real_da
 
 def test_attached_magnet_phase_is_explained_by_the_linear_model(real_data):
     """Trial 32, 45-93 s (magnet on the board, 1 cm away): raw world RMS 26.4 µT; hard iron
-    plus soft iron bring it to the undisturbed level. Measured 1053 nT fit, 1009 nT hold-out."""
+    plus soft iron bring it to the undisturbed level. Measured 1068 nT fit, 1024 nT hold-out."""
     rec = {"format": "broad", "file": "broad/32_disturbed_attached_magnet_1cm.mat", "window_s": [45, 93],
            "holdout_block_s": 6}
     att = row(runner.run(recording_scenario(rec, ["attitude-fit"])), "attitude-fit")

@@ -3,7 +3,8 @@
 Model: B_m,k = A R_k^T b_w + o, R_k the sensor-to-world rotation of sample k and b_w the
 (constant) world field. With the attitudes, A is identified completely, misalignment to the
 attitude frame included; only the scale is shared between A and |b_w|, fixed at |b_w| = F
-(option field_nT, else the data's scalar reference, else the mean raw |B_m|). Unknowns: A (9),
+(option field_nT, else the mean of the data's scalar reference; with neither, the unit-gain
+gauge det(A) = 1). Unknowns: A (9),
 o (3, nT), the inclination and declination of b_w (2). Start: linear least squares for the
 product A b_w^T and o, split by its rank-one factorisation; refinement: Levenberg-Marquardt
 on the measurement residuals (nT) with a CasADi Jacobian.
@@ -17,7 +18,7 @@ import numpy as np
 
 from .base import SensorCalibration, SensorEstimator
 from .sensor_model import (O_SCALE, LeastSquares, angles_of, attitude_function, attitude_start, reference_magnitude,
-                           solve, world_field)
+                           solve, unit_gain, world_field)
 
 
 class AttitudeFit(SensorEstimator):
@@ -35,7 +36,7 @@ class AttitudeFit(SensorEstimator):
         self.max_nfev = int(max_nfev)
 
     def _fit_sensor(self, B_m, data, k):
-        F = reference_magnitude(data, self.field_nT)
+        F, free = reference_magnitude(data, self.field_nT)
         R = data.attitudes.as_matrix()
         A0, o0, b0 = attitude_start(B_m, R, F)
         t0 = time.perf_counter()
@@ -45,5 +46,8 @@ class AttitudeFit(SensorEstimator):
         x, info = solve(problem, np.concatenate([A0.ravel(), o0 / O_SCALE, angles_of(b0)]), max_nfev=self.max_nfev)
         A = x[:9].reshape(3, 3)
         b_w = world_field(F, x[12], x[13])
+        if free and np.linalg.det(A) > 0:
+            s = unit_gain(A)
+            A, b_w, F = A / s, b_w * s, F * s
         info.update(build_s=build_s, field_nT=F, b_world_nT=b_w.tolist())
         return SensorCalibration(np.linalg.inv(A), x[9:12] * O_SCALE), info

@@ -22,5 +22,5 @@ class ScalarFit(SphereFit):
     def __init__(self, model: str = "full", max_nfev: int = 200):
         super().__init__(field_nT=None, model=model, max_nfev=max_nfev)
 
-    def _reference(self, data) -> np.ndarray:
-        return np.asarray(data.scalar, dtype=float)
+    def _reference(self, data) -> tuple[np.ndarray, bool]:
+        return np.asarray(data.scalar, dtype=float), False

@@ -210,11 +210,22 @@ def angles_of(b_w: np.ndarray) -> tuple[float, float]:
     return float(np.arctan2(-u, np.hypot(e, n))), float(np.arctan2(e, n))
 
 
-def reference_magnitude(data, field_nT: float | None) -> float:
-    """The magnitude that fixes the scale when nothing else does: field_nT if given, else the
-    mean of the scalar reference when the data has one, else the mean raw |B_m| of all sensors."""
+def reference_magnitude(data, field_nT: float | None) -> tuple[float, bool]:
+    """(F, free): the magnitude (nT) that fixes the scale, and whether it is only a provisional
+    value. F = field_nT if given, else the mean of the scalar reference when the data has one;
+    otherwise the scale is not observable (free = True): the fit runs with F = the mean raw
+    |B_m| and is then put in the unit-gain gauge det(M) = 1 (see unit_gain), which a hard
+    iron offset does not bias, unlike the raw mean magnitude."""
     if field_nT is not None:
-        return float(field_nT)
+        return float(field_nT), False
     if data.scalar is not None:
-        return float(np.mean(data.scalar))
-    return float(np.mean(np.linalg.norm(data.measurements, axis=2)))
+        return float(np.mean(data.scalar)), False
+    return float(np.mean(np.linalg.norm(data.measurements, axis=2))), True
+
+
+def unit_gain(M: np.ndarray) -> float:
+    """s = det(M)^(1/3): M / s has unit determinant (the calibration keeps volumes: its mean
+    gain is one). The magnitude models are homogeneous in (M, F) and the attitude model in
+    (A, b_w), so dividing M and F by s (multiplying A and b_w by s, 1/s) leaves every residual
+    scaled by the same factor and the fit otherwise unchanged."""
+    return float(np.cbrt(np.linalg.det(M)))

@@ -4,8 +4,9 @@ In a uniform field the readings of a turning sensor lie on an ellipsoid; fitting
 hard iron and offset (o, nT) and soft iron, scale and non-orthogonality (M, upper triangular),
 up to a rotation the magnitude cannot see. Start: the algebraic ellipsoid fit; refinement:
 Levenberg-Marquardt on the geometric residual |M (B_m - o)| - F with a CasADi Jacobian.
-F (nT) fixes the scale: option field_nT, else the mean of the data's scalar reference, else
-the mean raw |B_m|. Option model: 'full' (9 unknowns), 'diagonal' (6: per-axis scales and o)
+F (nT) fixes the scale: option field_nT, else the mean of the data's scalar reference; with
+neither, the scale is not observable and the result is put in the unit-gain gauge det(M) = 1
+(F then is the field magnitude in units of the sensor's mean gain). Option model: 'full' (9 unknowns), 'diagonal' (6: per-axis scales and o)
 or 'scale-offset' (4), for data that turn the sensor through too little of the sphere; the
 reduced models start from M = F / mean|B_m| I, o = 0 instead of the ellipsoid fit.
 """
@@ -18,7 +19,7 @@ import numpy as np
 
 from .base import SensorCalibration, SensorEstimator
 from .sensor_model import (MAGNITUDE_MODELS, O_SCALE, UPPER, LeastSquares, ellipsoid_start, magnitude_basis,
-                           magnitude_function, reference_magnitude, solve, upper_from_vector)
+                           magnitude_function, reference_magnitude, solve, unit_gain, upper_from_vector)
 
 
 class SphereFit(SensorEstimator):
@@ -38,11 +39,13 @@ class SphereFit(SensorEstimator):
         self.model = model
         self.max_nfev = int(max_nfev)
 
-    def _reference(self, data) -> np.ndarray:
-        return np.full(data.n_samples, reference_magnitude(data, self.field_nT))
+    def _reference(self, data) -> tuple[np.ndarray, bool]:
+        """Per-sample reference magnitude (nT), and whether its scale is free (see unit_gain)."""
+        F, free = reference_magnitude(data, self.field_nT)
+        return np.full(data.n_samples, F), free
 
     def _fit_sensor(self, B_m, data, k):
-        F = self._reference(data)
+        F, free = self._reference(data)
         if self.model == "full":
             M0, o0 = ellipsoid_start(B_m, float(np.mean(F)))
         else:
@@ -55,5 +58,9 @@ class SphereFit(SensorEstimator):
         M = upper_from_vector(x[:6])
         if np.linalg.det(M) < 0:  # M and -M fit |.| equally; keep the proper one
             M = -M
-        info.update(build_s=build_s, field_nT=float(np.mean(F)))
+        F_nT = float(np.mean(F))
+        if free and np.linalg.det(M) > 0:
+            s = unit_gain(M)
+            M, F_nT = M / s, F_nT / s
+        info.update(build_s=build_s, field_nT=F_nT)
         return SensorCalibration(M, x[6:9] * O_SCALE), info
