@@ -15,9 +15,13 @@ def main(path: str) -> None:
     doc = json.load(open(path))
     rows = {}
     scaling = []
+    sensor = {}
     for b in doc["benchmarks"]:
         info, st = b["extra_info"], b["stats"]
-        if "n" in info:
+        if (b.get("group") or "").startswith("sensor-random"):
+            sensor[info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info.get("status"),
+                                     info.get("iterations"))
+        elif "n" in info:
             scaling.append((info["label"], info["n"], st["median"], info.get("status"), info.get("iterations")))
         else:
             rows[info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info.get("status"),
@@ -50,6 +54,12 @@ def main(path: str) -> None:
     print("|---|---|---|---|---|---|")
     for label, n, med, status, it in sorted(scaling):
         print(f"| {label} | {n} | {med:.4f} | {med / n * 1e6:.2f} | {status} | {it} |")
+    if sensor:
+        print("\n## One sensor, sensor-random.yaml, N = 1080 (per-sensor estimators)\n")
+        print("| estimator | median solve (ms) | min – max (ms) | rounds | status | iterations |")
+        print("|---|---|---|---|---|---|")
+        for label, (med, lo, hi, rounds, status, it) in sensor.items():
+            print(f"| {label} | {med * 1e3:.2f} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | {rounds} | {status} | {it} |")
 
 
 if __name__ == "__main__":

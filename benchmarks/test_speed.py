@@ -47,3 +47,20 @@ def test_scaling_random(benchmark, n, label):
     benchmark.extra_info["n"] = n
     res = benchmark.pedantic(est.fit, args=(data,), rounds=3 if n >= 100_000 else 5, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
+
+
+@pytest.mark.parametrize("label", ["sphere-fit", "attitude-fit", "scalar-fit", "sphere-fit[model=scale-offset]"])
+def test_fit_one_sensor_1080(benchmark, label):
+    """Per-sensor estimators on sensor-random.yaml's first seed (one sensor, N = 1080)."""
+    from magbench import scenario
+    from magbench.simulate import simulate
+    from magbench.testing import SCENARIOS
+
+    scn = scenario.load(SCENARIOS / "sensor-random.yaml")
+    data = simulate(scn, scn.seed)
+    (spec,) = parse_estimator_list(label)
+    est = make_estimator(spec.name, spec.options)
+    benchmark.group = "sensor-random.yaml, one sensor, N = 1080"
+    benchmark.extra_info["label"] = label
+    res = benchmark.pedantic(est.fit, args=(data,), rounds=10, iterations=1)
+    benchmark.extra_info.update(status=res.status, iterations=res.iterations)
