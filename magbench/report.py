@@ -79,9 +79,35 @@ def error_table(trials: pd.DataFrame, paper: bool) -> str:
                      _med(ok.err_T24, 4), _med(ok.err_E24), _med(ok.tensor_rmse)])
     one = trials.drop_duplicates("seed")
     rows.append(["true T/E (floor)", "", "0", "0", "0", "0", _med(one.tensor_rmse_true_params)])
+    if "crlb_E13" in one and one.crlb_E13.notna().any():
+        rows.append(["CRLB (full model, root mean square over seeds)", "",
+                     *(_fmt(_rms(one[f"crlb_{k}"]), 4 if k[0] == "T" else 3) for k in ("T13", "E13", "T24", "E24")),
+                     _fmt(_rms(one.crlb_tensor))])
     if paper:
         for key, vals in PAPER["errors"].items():
             rows.append([f"paper {key.upper()}", "", *(_fmt(v, 4) for v in vals), ""])
+    return _table(header, rows)
+
+
+def _rms(values: pd.Series) -> float:
+    v = values.dropna().to_numpy(dtype=float)
+    return float(np.sqrt(np.mean(v**2))) if v.size else math.nan
+
+
+def efficiency_table(trials: pd.DataFrame) -> str:
+    """efficiency = mean(CRLB^2) / mean(error^2) over seeds, per estimator and quantity (1: the
+    estimator reaches the bound; a biased estimator can exceed 1 on none of these unless it
+    knows more than the model, e.g. VMF's uniform field)."""
+    header = ["estimator", "T13", "E13", "T24", "E24", "tensor"]
+    rows = []
+    for est, g in trials.groupby("estimator", sort=False):
+        ok = g[g.status != "failed"]
+        cells = []
+        for err, bound in (("err_T13", "crlb_T13"), ("err_E13", "crlb_E13"), ("err_T24", "crlb_T24"),
+                           ("err_E24", "crlb_E24"), ("tensor_rmse", "crlb_tensor")):
+            pair = ok[[err, bound]].dropna()
+            cells.append(f"{float(np.mean(pair[bound] ** 2) / np.mean(pair[err] ** 2)):.3g}" if len(pair) else "—")
+        rows.append([est, *cells])
     return _table(header, rows)
 
 
@@ -218,6 +244,12 @@ def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
              "", "## C_T (paper Table 3)", "", ct_table(t, paper),
              "", "## Parameter and tensor errors (paper Table 4)", "", error_table(t, paper),
              "", "## Estimates (paper Table 4 layout)", "", estimates_table(result)]
+    if "crlb_E13" in t and t.crlb_E13.notna().any():
+        lines += ["", "## Efficiency against the Cramér–Rao bound", "",
+                  "mean(CRLB²) / mean(error²) over the seeds. The bound is that of the full measurement model "
+                  "(every sensor's A and o, the field at the array to second order, the attitudes unknown, |B0| "
+                  "known; `magbench/crlb.py`): 1 means no unbiased estimator could do better with these data.", "",
+                  efficiency_table(t)]
     if scn.survey is not None:
         lines += ["", "## Survey line (paper Fig. 11)", "",
                   "Each calibration applied to a survey with the same sensors. Peak position error: distance "

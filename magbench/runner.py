@@ -33,6 +33,10 @@ from .simulate import simulate
 
 ACCURACY_COLUMNS = ["err_T13", "err_E13", "err_T24", "err_E24", "ct_mean", "ct_rms", "tensor_rmse"]
 REFERENCE_COLUMNS = ["ct_theory_mean", "ct_theory_rms", "ct_raw_mean", "ct_raw_rms", "tensor_rmse_true_params"]
+# Root-trace Cramér-Rao bounds of the full measurement model (crlb.py), in the units of err_* and
+# tensor_rmse; crlb_rank: rank of the reduced Fisher matrix (62 unknowns; the gauge with unknown
+# attitudes: 3 directions in a gradient field, 5 in a uniform one).
+CRLB_COLUMNS = ["crlb_T13", "crlb_E13", "crlb_T24", "crlb_E24", "crlb_tensor", "crlb_rank"]
 SURVEY_COLUMNS = ["survey_peak_err_m", "survey_pbr", "survey_tensor_rmse"]
 SURVEY_REFERENCE = [f"{c}_{w}" for w in ("raw", "theory", "truth") for c in ("survey_peak_err_m", "survey_pbr")]
 # Per-sensor calibrations (one-sensor recordings, real or simulated), nT. _fit: on the samples
@@ -43,7 +47,7 @@ SENSOR_REFERENCE = ["mag_rms_raw_fit", "mag_rms_raw_holdout", "world_rms_raw_fit
                     "field_rmse_raw", "noise_floor", "dropped_rows"]
 COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "iterations", "nfev",
            "build_s", "fit_s", *ACCURACY_COLUMNS, "c", "jac_rank", "jac_cond", "n_free", *REFERENCE_COLUMNS,
-           *SURVEY_COLUMNS, *SURVEY_REFERENCE, *SENSOR_COLUMNS, *SENSOR_REFERENCE]
+           *CRLB_COLUMNS, *SURVEY_COLUMNS, *SURVEY_REFERENCE, *SENSOR_COLUMNS, *SENSOR_REFERENCE]
 
 
 def label(spec: EstimatorSpec) -> str:
@@ -81,6 +85,7 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
     data = simulate(scn, seed)
     ref = reference_ct(data)
     ref["tensor_rmse_true_params"] = truth_tensor_rmse(data)
+    ref.update(trial_crlb(scn, data))
     series = None
     if keep_series:
         series = {"raw": c_t(array_tensor(data.measurements, data.positions))}
@@ -143,6 +148,22 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
                 warnings.warn(f"{scn.name}, seed {seed}, {name}: {exc}", stacklevel=2)
         rows.append(row)
     return rows, estimates, series
+
+
+def trial_crlb(scn: Scenario, data) -> dict:
+    """The CRLB columns for one simulated trial (NaN where there is no bound: a recording, no
+    noise, or a model the bound does not cover)."""
+    nan = {c: math.nan for c in CRLB_COLUMNS}
+    if data.truth is None or data.truth.B_true is None or data.attitudes is None or not scn.sensor_errors.noise_rms_nT > 0:
+        return nan
+    from .crlb import scenario_crlb
+
+    try:
+        b = scenario_crlb(scn, data)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        warnings.warn(f"{scn.name}: no CRLB for this trial: {exc}", stacklevel=2)
+        return nan
+    return {**b.as_row(), "crlb_rank": b.rank}
 
 
 _STOP = threading.Event()

@@ -18,6 +18,7 @@ REGISTRY: dict[str, str] = {
     "vmf": "magbench.estimators.vmf:VMF",
     "ti-scipy": "magbench.estimators.ti_scipy:TIScipy",
     "ti-casadi": "magbench.estimators.ti_casadi:TICasadi",
+    "ti-sym": "magbench.estimators.ti_sym:TISym",
     # per-sensor calibrations (kind 'sensor'): one-sensor recordings, or each sensor of an array
     "sphere-fit": "magbench.estimators.sphere_fit:SphereFit",
     "attitude-fit": "magbench.estimators.attitude_fit:AttitudeFit",

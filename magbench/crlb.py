@@ -1,0 +1,307 @@
+"""Cramér–Rao lower bounds: how well any unbiased calibration can do on a scenario's data.
+
+The full measurement model of the cross array, for sensor k at body position p_k and sample i
+with body-to-world attitude R_i about the array centre c (world frame ENU):
+
+    m_ki = A_k R_i^T B(c + R_i p_k) + o_k + n_ki,     n ~ N(0, sigma^2 I) per axis (nT)
+
+Unknowns. Global: every sensor's A_k (9) and o_k (3, nT); the field at the array, as its
+Taylor expansion B(c + r) = b0 + G r + H[r, r] / 2 with G symmetric and traceless (5 numbers,
+nT/m) and, for field_order 2, H fully symmetric and traceless (7 numbers, nT/m^2); |b0| is
+known (a scalar channel, or the geomagnetic model), so b0 moves only in its two tangent
+directions. Local, one block per sample: the attitude increments (3, rad), unless the
+attitudes are known. The Fisher information J^T J / sigma^2 is formed per sample and the local
+blocks are eliminated per sample (Schur complement, formed by projection), so the cost is O(N).
+
+Gauge. With unknown attitudes the world frame is not observable (R_i -> W R_i, b0 -> W b0,
+G -> W G W^T, H rotated: 3 directions); in a uniform field neither is the body frame (A_k ->
+A_k Q, R_i -> R_i Q: 3 more; in a gradient field the known sensor positions fix it), and the
+rotation about b0 is lost per sample. T13, E13, T24, E24 and the body-frame tensor R_i^T G R_i
+do not change along these directions, so their bounds are J F^+ J^T with the pseudo-inverse F^+
+(the rank is reported: tests check it).
+
+The bounds are reported as root traces, in the units of the matching error columns: e.g.
+crlb_T13 = sqrt(trace Cov(T13)) bounds the RMS over seeds of err_T13 = ||T13_est - T13||_F, and
+efficiency = crlb^2 / mean(err^2) (1 for an efficient estimator).
+
+`pair_crlb` is the bound of the model the VMF regression assumes (one pair, uniform field, the
+per-sample field vector free): there the linear least squares of eq. (15) is efficient to first
+order in sigma / |B|, which is how the bounds are checked against Monte Carlo (tests).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import null_space
+
+from .data import ArrayData
+from .fields import Field
+
+RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled columns) are the gauge
+CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 62 doubles = 30 MB)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]x (..., 3, 3): [v]x w = v x w."""
+    v = np.asarray(v)
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def gradient_basis() -> np.ndarray:
+    """(5, 3, 3): an orthonormal basis of the symmetric, traceless 3 x 3 matrices."""
+    sym = []
+    for i, j in itertools.combinations_with_replacement(range(3), 2):
+        E = np.zeros((3, 3))
+        E[i, j] = E[j, i] = 1.0
+        sym.append(E)
+    S = np.array(sym).reshape(6, 9).T  # columns: 6 symmetric units
+    trace = np.array([np.trace(E) for E in sym])[None, :]
+    coeffs = null_space(trace)  # (6, 5)
+    basis = (S @ coeffs).T.reshape(5, 3, 3)
+    # orthonormal under the Frobenius product
+    q, _ = np.linalg.qr(basis.reshape(5, 9).T)
+    return q.T.reshape(5, 3, 3)
+
+
+def second_order_basis() -> np.ndarray:
+    """(7, 3, 3, 3): a basis of the fully symmetric rank-3 tensors with zero trace on any pair,
+    the second derivatives d2B_i / dx_j dx_k of a source-free field."""
+    units = []
+    for idx in itertools.combinations_with_replacement(range(3), 3):
+        T = np.zeros((3, 3, 3))
+        for p in set(itertools.permutations(idx)):
+            T[p] = 1.0
+        units.append(T)
+    U = np.array(units).reshape(10, 27).T  # (27, 10)
+    trace = np.array([np.einsum("iik->k", u.reshape(3, 3, 3)) for u in U.T]).T  # (3, 10)
+    coeffs = null_space(trace)  # (10, 7)
+    q, _ = np.linalg.qr(U @ coeffs)
+    return q.T.reshape(7, 3, 3, 3)
+
+
+@dataclass
+class Bound:
+    """Root-trace CRLBs (error-column units) and the reduced Fisher's rank.
+
+    T13, T24 (dimensionless), E13, E24 (nT), tensor (nT/m: RMS over samples of the Frobenius
+    norm), rank and n_global (rank deficiency = the gauge), cov_TE (24, 24) for T13, E13, T24,
+    E24 in RelativeCalibration.as_vector order.
+    """
+
+    T13: float
+    E13: float
+    T24: float
+    E24: float
+    tensor: float
+    rank: int
+    n_global: int
+    cov_TE: np.ndarray
+
+    def as_row(self) -> dict:
+        return {"crlb_T13": self.T13, "crlb_E13": self.E13, "crlb_T24": self.T24, "crlb_E24": self.E24,
+                "crlb_tensor": self.tensor}
+
+
+def _local_pieces(Jg: np.ndarray, Jl: np.ndarray, sigma: float):
+    """W = Jl^+ Jg (n, nl, ng) and Cll0 = sigma^2 (Jl^T Jl)^+ (n, nl, nl), per sample."""
+    pinv_l = np.linalg.pinv(Jl, rcond=1e-10)
+    return pinv_l @ Jg, sigma**2 * (pinv_l @ np.swapaxes(pinv_l, 1, 2))
+
+
+def _reduced_covariance(blocks, sigma: float, ng: int) -> tuple[np.ndarray, int]:
+    """CRLB covariance of the globals with the local blocks eliminated; returns (C, rank).
+
+    blocks: iterable of (Jg (n, m, ng), Jl (n, m, nl) or None) chunks of samples. Each sample's
+    global Jacobian is projected onto the complement of its local columns, J~ = (I - Jl Jl^+) Jg,
+    whose J~^T J~ is the Schur complement of the Fisher matrix without its cancellation (formed
+    as F_gg - F_gl F_ll^-1 F_lg it loses positive definiteness in round-off: the A_k columns
+    are ~5e4 nT). The stacked, column-scaled J~ is reduced chunk by chunk to its QR factor
+    (memory O(chunk)); C = sigma^2 (J~^T J~)^+ from the SVD of that factor, rank = singular
+    values above RANK_RTOL x the largest.
+    """
+    from scipy.linalg import qr
+
+    Rf, scale = np.zeros((0, ng)), None
+    for Jg, Jl in blocks:
+        if scale is None:
+            # Column scale from the Jacobian before the projection: a direction the attitudes
+            # absorb (b0's tangent moves in a uniform field) projects to round-off, which must
+            # stay round-off, not be scaled up to an O(1) column.
+            scale = np.linalg.norm(Jg.reshape(-1, ng), axis=0)
+            scale[scale == 0] = 1.0
+        if Jl is not None:
+            Jg = Jg - Jl @ _local_pieces(Jg, Jl, sigma)[0]
+        Rf = qr(np.vstack([Rf, Jg.reshape(-1, ng) / scale]), mode="r")[0][:ng]
+    _, sv, Vt = np.linalg.svd(Rf, full_matrices=False)
+    keep = sv > RANK_RTOL * sv[0]
+    V = Vt[keep].T / scale[:, None]
+    return sigma**2 * (V / sv[keep] ** 2) @ V.T, int(keep.sum())
+
+
+def _te_jacobian(A: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """d(T13, E13, T24, E24) / d(vec A_k row-major, o_k) (24, 48), analytic."""
+    J = np.zeros((24, 48))
+
+    def ia(k):
+        return slice(9 * k, 9 * k + 9)
+
+    def io(k):
+        return slice(36 + 3 * k, 36 + 3 * k + 3)
+
+    for row, (ref, other) in ((0, (0, 2)), (12, (1, 3))):
+        r, q = ref, other
+        Aq_inv = np.linalg.inv(A[q])
+        T = A[r] @ Aq_inv
+        # dT = dA_r Aq^-1 - T dA_q Aq^-1; dE = do_r - dT o_q - T do_q
+        for a in range(3):
+            for b in range(3):
+                dA = np.zeros((3, 3))
+                dA[a, b] = 1.0
+                dT_r = dA @ Aq_inv
+                dT_q = -T @ dA @ Aq_inv
+                J[row:row + 9, ia(r).start + 3 * a + b] = dT_r.ravel()
+                J[row:row + 9, ia(q).start + 3 * a + b] = dT_q.ravel()
+                J[row + 9:row + 12, ia(r).start + 3 * a + b] = -dT_r @ o[q]
+                J[row + 9:row + 12, ia(q).start + 3 * a + b] = -dT_q @ o[q]
+        J[row + 9:row + 12, io(r)] = np.eye(3)
+        J[row + 9:row + 12, io(q)] = -T
+    return J
+
+
+def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float, *,
+              attitudes: str = "unknown", field_order: int = 2) -> Bound:
+    """CRLB of T13, E13, T24, E24 and of the body-frame tensor for simulated 4-sensor data.
+
+    data: with truth (A, o, B_true) and the true attitudes; field: the scenario's field;
+    center: (3,) m world; sigma_nT: reading noise per axis; attitudes: 'unknown' (estimated
+    per sample, the calibration problem as TI and VMF see it) or 'known'; field_order: 1 or 2.
+    """
+    if data.truth is None or data.attitudes is None or data.n_sensors != 4:
+        raise ValueError("the CRLB needs simulated 4-sensor data with truth and attitudes")
+    if not sigma_nT > 0:
+        raise ValueError("the CRLB needs reading noise sigma > 0")
+    if attitudes not in ("known", "unknown") or field_order not in (1, 2):
+        raise ValueError("attitudes must be 'known' or 'unknown', field_order 1 or 2")
+    A, o = data.truth.A, data.truth.o
+    R = data.attitudes.as_matrix()  # (N, 3, 3) body -> world
+    P = data.positions  # (4, 3) body, m
+    N = data.n_samples
+    r_world = np.einsum("nij,kj->nki", R, P)  # (N, 4, 3) sensor offsets from the centre, world, m
+    # The model's field: the Taylor expansion of the true field about the centre, to field_order.
+    # Every derivative below is of this model (not of the true field), so that the gauges are
+    # exact null directions; the truncation (third order: 0.22 nT at most at the sensors of
+    # dipole.yaml, about twice the noise) is a model error of the bound, stated in the report.
+    b0, G0, H0 = taylor(field, center)
+    if field_order == 1:
+        H0 = np.zeros((3, 3, 3))
+    B_model = b0 + np.einsum("ij,nkj->nki", G0, r_world) + 0.5 * np.einsum("ijl,nkj,nkl->nki", H0, r_world, r_world)
+    u = np.einsum("nji,nkj->nki", R, B_model)  # (N, 4, 3) body-frame field at each sensor
+    t = null_space(b0[None, :]).T * np.linalg.norm(b0)  # (2, 3): b0's tangent moves, nT per rad
+    Gb, Hb = gradient_basis(), second_order_basis()
+    n_field = 2 + 5 + (7 if field_order == 2 else 0)
+    ng = 48 + n_field
+
+    def jacobians(ix):
+        """Jg (n, 12, ng), Jl (n, 12, 3) or None, for the samples ix."""
+        n, Rn, rw, un = len(ix), R[ix], r_world[ix], u[ix]
+        Jg = np.zeros((n, 12, ng))
+        AR = np.einsum("kab,ncb->nkac", A, Rn)  # A_k R_i^T: (n, 4, 3, 3)
+        for k in range(4):
+            rows = slice(3 * k, 3 * k + 3)
+            for a in range(3):  # d m_k / d A_k[a, b] = u_k[b] on row a
+                Jg[:, 3 * k + a, 9 * k + 3 * a:9 * k + 3 * a + 3] = un[:, k]
+            Jg[:, rows, 36 + 3 * k:39 + 3 * k] = np.eye(3)
+            dB = [np.broadcast_to(c, (n, 3)) for c in t]
+            dB += [np.einsum("ij,nj->ni", Gb[j], rw[:, k]) for j in range(5)]
+            if field_order == 2:
+                dB += [0.5 * np.einsum("ijl,nj,nl->ni", Hb[j], rw[:, k], rw[:, k]) for j in range(7)]
+            Jg[:, rows, 48:] = np.einsum("nab,fnb->naf", AR[:, k], np.array(dB))
+        if attitudes == "known":
+            return Jg, None
+        Jl = np.zeros((n, 12, 3))
+        G_sensor = G0 + np.einsum("ijl,nkl->nkij", H0, rw)  # the model's gradient at each sensor
+        G_body = np.einsum("nji,nkjl,nlm->nkim", Rn, G_sensor, Rn)  # R^T G R, (n, 4, 3, 3)
+        for k in range(4):
+            Jl[:, 3 * k:3 * k + 3] = np.einsum("ab,nbc->nac", A[k], _skew(un[:, k]) - G_body[:, k] @ _skew(P[k]))
+        return Jg, Jl
+
+    chunks = [np.arange(i, min(i + CHUNK, N)) for i in range(0, N, CHUNK)]
+    C, rank = _reduced_covariance((jacobians(ix) for ix in chunks), sigma_nT, ng)
+    J_te = _te_jacobian(A, o)
+    cov_TE = J_te @ C[:48, :48] @ J_te.T
+    # Body-frame tensor at the centre, per sample: G_i = R_i^T G R_i; with unknown attitudes its
+    # variance has the attitude's share, from the block inverse: Cov(l_i, g) = -W_i C and
+    # Cov(l_i) = Cll0_i + W_i C W_i^T.
+    E = _skew(np.eye(3))  # [e_a]x for a = 0, 1, 2
+    var = []
+    for ix in chunks:
+        Rn = R[ix]
+        dG = np.zeros((len(ix), 9, ng))  # d vec(G_i) / d globals
+        dG[:, :, 50:55] = np.einsum("nji,fjk,nkl->nilf", Rn, Gb, Rn).reshape(len(ix), 9, 5)
+        v = np.einsum("nia,ab,nib->n", dG, C, dG)
+        Jg, Jl = jacobians(ix)
+        if Jl is not None:
+            W, Cll0 = _local_pieces(Jg, Jl, sigma_nT)
+            Gi = np.einsum("nji,jk,nkl->nil", Rn, G0, Rn)
+            dGl = np.stack([Gi @ E[a] - E[a] @ Gi for a in range(3)], axis=-1).reshape(len(ix), 9, 3)
+            C_lg = -np.einsum("nla,ab->nlb", W, C)
+            C_ll = Cll0 + np.einsum("nla,ab,nmb->nlm", W, C, W)
+            v = v + 2 * np.einsum("nia,nla,nil->n", dG, C_lg, dGl) + np.einsum("nil,nlm,nim->n", dGl, C_ll, dGl)
+        var.append(v)
+    var = np.concatenate(var)
+    tr = [float(np.sqrt(np.trace(cov_TE[s, s]))) for s in (slice(0, 9), slice(9, 12), slice(12, 21), slice(21, 24))]
+    return Bound(*tr, tensor=float(np.sqrt(np.mean(var))), rank=rank, n_global=ng, cov_TE=cov_TE)
+
+
+def taylor(field: Field, center: np.ndarray, step_m: float = 0.01):
+    """b0 (3,) nT, G (3, 3) nT/m, H (3, 3, 3) nT/m^2 of the field about `center`: G symmetric and
+    traceless, H = dG/dx by central differences of the gradient (step 1 cm), made fully
+    symmetric and traceless (a source-free field's are)."""
+    b0 = field.B(center[None])[0]
+    Gb, Hb = gradient_basis(), second_order_basis()
+    G = field.gradient(center)
+    G = np.einsum("f,fij->ij", np.einsum("fij,ij->f", Gb, G), Gb)  # project onto the source-free part
+    H = np.zeros((3, 3, 3))
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = step_m
+        H[:, :, k] = (field.gradient(center + e) - field.gradient(center - e)) / (2 * step_m)
+    H = np.einsum("f,fijk->ijk", np.einsum("fijk,ijk->f", Hb, H), Hb)
+    return b0, G, H
+
+
+def field_gradients(field: Field, points_m: np.ndarray, step_m: float = 1e-3) -> np.ndarray:
+    """dB_i/dx_j (..., 3, 3) nT/m at many world points at once (central differences, as
+    Field.gradient)."""
+    offsets = np.vstack([np.eye(3), -np.eye(3)]) * step_m
+    b = field.B(points_m[..., None, :] + offsets)  # (..., 6, 3)
+    return np.swapaxes(b[..., :3, :] - b[..., 3:, :], -1, -2) / (2 * step_m)
+
+
+def pair_crlb(m_other: np.ndarray, T: np.ndarray, sigma_nT: float) -> np.ndarray:
+    """CRLB covariance (12, 12) of (T row-major, E) in the VMF pair model m_ref = T u + E,
+    m_other = u, with the per-sample field u free and noise sigma on both sensors (nT).
+    m_other: (N, 3) nT, the noise-free readings of the other sensor (u); T: the true T."""
+    N = len(m_other)
+    Jg = np.zeros((N, 6, 12))
+    for a in range(3):
+        Jg[:, a, 3 * a:3 * a + 3] = m_other
+    Jg[:, 0:3, 9:12] = np.eye(3)
+    Jl = np.zeros((N, 6, 3))
+    Jl[:, 0:3] = T
+    Jl[:, 3:6] = np.eye(3)
+    C, rank = _reduced_covariance([(Jg, Jl)], sigma_nT, 12)
+    if rank < 12:
+        raise ValueError(f"pair model not identifiable (Fisher rank {rank} of 12)")
+    return C
+
+
+def scenario_crlb(scn, data: ArrayData, **kw) -> Bound:
+    """full_crlb for a simulated scenario trial (its field, centre and noise)."""
+    field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
+    return full_crlb(data, field, scn.array.center, scn.sensor_errors.noise_rms_nT, **kw)

@@ -1,0 +1,104 @@
+"""ti-sym: the tensor-invariant fit plus the symmetry of the measured tensor.
+
+TI (eq. 19-20) builds the tensor with B_xy averaged from its two measurements, so it throws
+away their difference and cannot tell how the B_xy calibration splits between the two pairs
+(the gauge of ti_model). But a source-free field has a symmetric gradient: the x-pair's
+B_yx = dB_y/dx must equal the y-pair's B_xy = dB_x/dy. ti-sym adds, per sample, the residual
+
+    s = (m1 - T13 m3 - E13)_y / d13 - (m2 - T24 m4 - E24)_x / d24      (nT/m)
+
+to the TI residual I1 - c, each divided by its noise standard deviation so that the two are
+weighted as the measurement noise makes them (linearised at the VMF start, T ~ I: the noise of
+one column is sqrt(2) sigma / d per axis). sigma itself cancels. With the symmetry, all 25
+numbers (T13, E13, T24, E24, c) are identifiable: no gauge is held. Model and Jacobian in
+CasADi, Levenberg-Marquardt (MINPACK) on them.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ..metrics import identifiability
+from .base import CalibrationResult, Estimator
+from .sensor_model import LeastSquares
+from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, _I1_of_columns, data_matrix, start_point, to_physical
+
+
+@lru_cache(maxsize=None)
+def sym_function() -> ca.Function:
+    """(z (25), d (16) = [m1..m4 (12) nT, 1/d13, 1/d24 (1/m), 1/sd_I1, 1/sd_s]) -> (r (2), dr/dz)."""
+    z, d = ca.SX.sym("z", N_UNKNOWNS), ca.SX.sym("d", 16)
+    m, q, w = d[0:12], d[12:14], d[14:16]
+    x = z * ca.DM(SCALES)
+    T13, E13 = ca.reshape(x[0:9], 3, 3).T, x[9:12]
+    T24, E24 = ca.reshape(x[12:21], 3, 3).T, x[21:24]
+    gx = (m[0:3] - ca.mtimes(T13, m[6:9]) - E13) * q[0]
+    gy = (m[3:6] - ca.mtimes(T24, m[9:12]) - E24) * q[1]
+    r = ca.vertcat((_I1_of_columns(gx, gy) - x[24]) * w[0], (gx[1] - gy[0]) * w[1])
+    return ca.Function("ti_sym_rj", [z, d], [r, ca.densify(ca.jacobian(r, z))])
+
+
+@lru_cache(maxsize=None)
+def _dI1_function() -> ca.Function:
+    g = ca.SX.sym("g", 6)
+    return ca.Function("dI1", [g], [ca.jacobian(_I1_of_columns(g[0:3], g[3:6]), g)])
+
+
+def noise_weights(data, z0: np.ndarray, d13: float, d24: float) -> tuple[np.ndarray, float]:
+    """1 / (noise sd) of I1 (per sample) and of s, in units of the per-axis reading noise sigma
+    (which cancels): sd(I1) = sqrt(2) sqrt(|dI1/dgx|^2 / d13^2 + |dI1/dgy|^2 / d24^2),
+    sd(s) = sqrt(2) sqrt(1/d13^2 + 1/d24^2), at the start calibration (T ~ I)."""
+    cal, _ = to_physical(z0)
+    m = data.measurements
+    gx = (m[:, 0] - m[:, 2] @ cal.T13.T - cal.E13) / d13
+    gy = (m[:, 1] - m[:, 3] @ cal.T24.T - cal.E24) / d24
+    dI = np.array(_dI1_function().map(len(m))(np.hstack([gx, gy]).T)).reshape(6, -1, order="F").T
+    sd_I = np.sqrt(2.0) * np.sqrt(np.sum(dI[:, :3] ** 2, axis=1) / d13**2 + np.sum(dI[:, 3:] ** 2, axis=1) / d24**2)
+    sd_s = np.sqrt(2.0) * np.sqrt(1 / d13**2 + 1 / d24**2)
+    return RESIDUAL_SCALE / sd_I, 1.0 / sd_s  # the I1 part of z is in RESIDUAL_SCALE units
+
+
+class TISym(Estimator):
+    """TI with the symmetry residual B_yx - B_xy = 0, noise-weighted; all 25 numbers identified.
+
+    init: 'vmf' or 'identity' start; max_nfev: residual evaluations before giving up
+    (not_converged); xtol, ftol: MINPACK's relative tolerances.
+    """
+
+    name = "ti-sym"
+    n_unknowns = N_UNKNOWNS
+
+    def __init__(self, init: str = "vmf", max_nfev: int = 500, xtol: float = 1e-12, ftol: float = 1e-12):
+        if init not in ("vmf", "identity"):
+            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
+        self.init = init
+        self.max_nfev = int(max_nfev)
+        self.xtol = xtol
+        self.ftol = ftol
+
+    def _fit(self, data, d13, d24):
+        from scipy.optimize import least_squares
+
+        t0 = time.perf_counter()
+        z0 = start_point(data, self.init, d13, d24)
+        w_I, w_s = noise_weights(data, z0, d13, d24)
+        n = data.n_samples
+        D = np.vstack([data_matrix(data.measurements), np.full(n, 1 / d13), np.full(n, 1 / d24),
+                       w_I / RESIDUAL_SCALE, np.full(n, w_s)])
+        problem = LeastSquares(sym_function(), D)
+        build_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        sol = least_squares(problem.residual, z0, jac=problem.jacobian, method="lm", x_scale="jac",
+                            xtol=self.xtol, ftol=self.ftol, gtol=1e-12, max_nfev=self.max_nfev)
+        fit_s = time.perf_counter() - t1
+        cal, c = to_physical(sol.x)
+        finite = bool(np.all(np.isfinite(sol.x)))
+        status = "converged" if sol.status > 0 and finite else ("not_converged" if sol.status == 0 else "failed")
+        return CalibrationResult(
+            estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
+            message=sol.message, iterations=int(sol.njev or 0), nfev=problem.nfev, fit_s=fit_s, build_s=build_s,
+            x=sol.x, extra={"cost": float(sol.cost), **identifiability(problem.jacobian(sol.x))})
