@@ -44,44 +44,35 @@ RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled column
 CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 62 doubles = 30 MB)
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """[v]x (..., 3, 3): [v]x w = v x w."""
-    v = np.asarray(v)
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+def _skew(v):
+    from .full_model import skew
+
+    return skew(v)
 
 
 def gradient_basis() -> np.ndarray:
     """(5, 3, 3): an orthonormal basis of the symmetric, traceless 3 x 3 matrices."""
-    sym = []
-    for i, j in itertools.combinations_with_replacement(range(3), 2):
-        E = np.zeros((3, 3))
-        E[i, j] = E[j, i] = 1.0
-        sym.append(E)
-    S = np.array(sym).reshape(6, 9).T  # columns: 6 symmetric units
-    trace = np.array([np.trace(E) for E in sym])[None, :]
-    coeffs = null_space(trace)  # (6, 5)
-    basis = (S @ coeffs).T.reshape(5, 3, 3)
-    # orthonormal under the Frobenius product
-    q, _ = np.linalg.qr(basis.reshape(5, 9).T)
-    return q.T.reshape(5, 3, 3)
+    from .full_model import harmonic_basis
+
+    return harmonic_basis(1)
 
 
 def second_order_basis() -> np.ndarray:
-    """(7, 3, 3, 3): a basis of the fully symmetric rank-3 tensors with zero trace on any pair,
-    the second derivatives d2B_i / dx_j dx_k of a source-free field."""
-    units = []
-    for idx in itertools.combinations_with_replacement(range(3), 3):
-        T = np.zeros((3, 3, 3))
-        for p in set(itertools.permutations(idx)):
-            T[p] = 1.0
-        units.append(T)
-    U = np.array(units).reshape(10, 27).T  # (27, 10)
-    trace = np.array([np.einsum("iik->k", u.reshape(3, 3, 3)) for u in U.T]).T  # (3, 10)
-    coeffs = null_space(trace)  # (10, 7)
-    q, _ = np.linalg.qr(U @ coeffs)
-    return q.T.reshape(7, 3, 3, 3)
+    """(7, 3, 3, 3): the fully symmetric, traceless rank-3 tensors (second derivatives)."""
+    from .full_model import harmonic_basis
+
+    return harmonic_basis(2)
+
+
+def taylor(field: Field, center: np.ndarray):
+    """b0 (3,) nT, G (3, 3) nT/m, H (3, 3, 3) nT/m^2 of the field about `center` (source-free parts)."""
+    from .full_model import taylor as _taylor
+
+    from .full_model import field_tensors
+
+    b0, coeffs = _taylor(field, center, 2)
+    G, H = field_tensors(coeffs, 2)
+    return b0, G, H
 
 
 @dataclass
@@ -113,17 +104,14 @@ def _local_pieces(Jg: np.ndarray, Jl: np.ndarray, sigma: float):
     return pinv_l @ Jg, sigma**2 * (pinv_l @ np.swapaxes(pinv_l, 1, 2))
 
 
-def _reduced_covariance(blocks, sigma: float, ng: int) -> tuple[np.ndarray, int]:
-    """CRLB covariance of the globals with the local blocks eliminated; returns (C, rank).
+def reduced_singular_values(blocks, ng: int) -> np.ndarray:
+    """Singular values of the stacked Jacobian with the local blocks eliminated (column-scaled),
+    for identifiability: see _reduced_covariance."""
+    return _reduce_qr(blocks, ng)[1]
 
-    blocks: iterable of (Jg (n, m, ng), Jl (n, m, nl) or None) chunks of samples. Each sample's
-    global Jacobian is projected onto the complement of its local columns, J~ = (I - Jl Jl^+) Jg,
-    whose J~^T J~ is the Schur complement of the Fisher matrix without its cancellation (formed
-    as F_gg - F_gl F_ll^-1 F_lg it loses positive definiteness in round-off: the A_k columns
-    are ~5e4 nT). The stacked, column-scaled J~ is reduced chunk by chunk to its QR factor
-    (memory O(chunk)); C = sigma^2 (J~^T J~)^+ from the SVD of that factor, rank = singular
-    values above RANK_RTOL x the largest.
-    """
+
+def _reduce_qr(blocks, ng: int):
+    """(V-scaled factor pieces) -> (Vt, sv, scale) of the projected, column-scaled Jacobian."""
     from scipy.linalg import qr
 
     Rf, scale = np.zeros((0, ng)), None
@@ -135,9 +123,24 @@ def _reduced_covariance(blocks, sigma: float, ng: int) -> tuple[np.ndarray, int]
             scale = np.linalg.norm(Jg.reshape(-1, ng), axis=0)
             scale[scale == 0] = 1.0
         if Jl is not None:
-            Jg = Jg - Jl @ _local_pieces(Jg, Jl, sigma)[0]
+            Jg = Jg - Jl @ _local_pieces(Jg, Jl, 1.0)[0]
         Rf = qr(np.vstack([Rf, Jg.reshape(-1, ng) / scale]), mode="r")[0][:ng]
     _, sv, Vt = np.linalg.svd(Rf, full_matrices=False)
+    return Vt, sv, scale
+
+
+def _reduced_covariance(blocks, sigma: float, ng: int) -> tuple[np.ndarray, int]:
+    """CRLB covariance of the globals with the local blocks eliminated; returns (C, rank).
+
+    blocks: iterable of (Jg (n, m, ng), Jl (n, m, nl) or None) chunks of samples. Each sample's
+    global Jacobian is projected onto the complement of its local columns, J~ = (I - Jl Jl^+) Jg,
+    whose J~^T J~ is the Schur complement of the Fisher matrix without its cancellation (formed
+    as F_gg - F_gl F_ll^-1 F_lg it loses positive definiteness in round-off: the A_k columns
+    are ~5e4 nT). The stacked, column-scaled J~ is reduced chunk by chunk to its QR factor
+    (memory O(chunk)); C = sigma^2 (J~^T J~)^+ from the SVD of that factor, rank = singular
+    values above RANK_RTOL x the largest.
+    """
+    Vt, sv, scale = _reduce_qr(blocks, ng)
     keep = sv > RANK_RTOL * sv[0]
     V = Vt[keep].T / scale[:, None]
     return sigma**2 * (V / sv[keep] ** 2) @ V.T, int(keep.sum())
@@ -174,60 +177,37 @@ def _te_jacobian(A: np.ndarray, o: np.ndarray) -> np.ndarray:
 
 
 def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float, *,
-              attitudes: str = "unknown", field_order: int = 2) -> Bound:
+              attitudes: str = "unknown", field_order: int = 3) -> Bound:
     """CRLB of T13, E13, T24, E24 and of the body-frame tensor for simulated 4-sensor data.
 
-    data: with truth (A, o, B_true) and the true attitudes; field: the scenario's field;
-    center: (3,) m world; sigma_nT: reading noise per axis; attitudes: 'unknown' (estimated
-    per sample, the calibration problem as TI and VMF see it) or 'known'; field_order: 1 or 2.
+    data: with truth (A, o) and the true attitudes (truth.attitudes when the recorded ones are
+    noisy, else data.attitudes); field: the scenario's field; center: (3,) m world; sigma_nT:
+    reading noise per axis; attitudes: 'unknown' (estimated per sample, the calibration problem
+    as TI and VMF see it) or 'known'; field_order: 1, 2 or 3 (the model's Taylor order).
     """
-    if data.truth is None or data.attitudes is None or data.n_sensors != 4:
+    from . import full_model as fm
+
+    att = data.truth.attitudes if data.truth is not None and data.truth.attitudes is not None else data.attitudes
+    if data.truth is None or att is None or data.n_sensors != 4:
         raise ValueError("the CRLB needs simulated 4-sensor data with truth and attitudes")
     if not sigma_nT > 0:
         raise ValueError("the CRLB needs reading noise sigma > 0")
-    if attitudes not in ("known", "unknown") or field_order not in (1, 2):
-        raise ValueError("attitudes must be 'known' or 'unknown', field_order 1 or 2")
+    if attitudes not in ("known", "unknown") or field_order not in (1, 2, 3):
+        raise ValueError("attitudes must be 'known' or 'unknown', field_order 1, 2 or 3")
     A, o = data.truth.A, data.truth.o
-    R = data.attitudes.as_matrix()  # (N, 3, 3) body -> world
+    R = att.as_matrix()  # (N, 3, 3) body -> world
     P = data.positions  # (4, 3) body, m
     N = data.n_samples
-    r_world = np.einsum("nij,kj->nki", R, P)  # (N, 4, 3) sensor offsets from the centre, world, m
     # The model's field: the Taylor expansion of the true field about the centre, to field_order.
-    # Every derivative below is of this model (not of the true field), so that the gauges are
-    # exact null directions; the truncation (third order: 0.22 nT at most at the sensors of
-    # dipole.yaml, about twice the noise) is a model error of the bound, stated in the report.
-    b0, G0, H0 = taylor(field, center)
-    if field_order == 1:
-        H0 = np.zeros((3, 3, 3))
-    B_model = b0 + np.einsum("ij,nkj->nki", G0, r_world) + 0.5 * np.einsum("ijl,nkj,nkl->nki", H0, r_world, r_world)
-    u = np.einsum("nji,nkj->nki", R, B_model)  # (N, 4, 3) body-frame field at each sensor
-    t = null_space(b0[None, :]).T * np.linalg.norm(b0)  # (2, 3): b0's tangent moves, nT per rad
-    Gb, Hb = gradient_basis(), second_order_basis()
-    n_field = 2 + 5 + (7 if field_order == 2 else 0)
-    ng = 48 + n_field
+    # Every derivative is of this model (not of the true field), so that the gauges are exact
+    # null directions. The default third order leaves a remainder far below the noise in
+    # dipole.yaml (the second order alone misses by 0.22 nT, twice the noise).
+    b0, coeffs = fm.taylor(field, center, field_order)
+    G0 = fm.field_tensors(coeffs, field_order)[0]
+    ng = fm.n_global(field_order)
 
     def jacobians(ix):
-        """Jg (n, 12, ng), Jl (n, 12, 3) or None, for the samples ix."""
-        n, Rn, rw, un = len(ix), R[ix], r_world[ix], u[ix]
-        Jg = np.zeros((n, 12, ng))
-        AR = np.einsum("kab,ncb->nkac", A, Rn)  # A_k R_i^T: (n, 4, 3, 3)
-        for k in range(4):
-            rows = slice(3 * k, 3 * k + 3)
-            for a in range(3):  # d m_k / d A_k[a, b] = u_k[b] on row a
-                Jg[:, 3 * k + a, 9 * k + 3 * a:9 * k + 3 * a + 3] = un[:, k]
-            Jg[:, rows, 36 + 3 * k:39 + 3 * k] = np.eye(3)
-            dB = [np.broadcast_to(c, (n, 3)) for c in t]
-            dB += [np.einsum("ij,nj->ni", Gb[j], rw[:, k]) for j in range(5)]
-            if field_order == 2:
-                dB += [0.5 * np.einsum("ijl,nj,nl->ni", Hb[j], rw[:, k], rw[:, k]) for j in range(7)]
-            Jg[:, rows, 48:] = np.einsum("nab,fnb->naf", AR[:, k], np.array(dB))
-        if attitudes == "known":
-            return Jg, None
-        Jl = np.zeros((n, 12, 3))
-        G_sensor = G0 + np.einsum("ijl,nkl->nkij", H0, rw)  # the model's gradient at each sensor
-        G_body = np.einsum("nji,nkjl,nlm->nkim", Rn, G_sensor, Rn)  # R^T G R, (n, 4, 3, 3)
-        for k in range(4):
-            Jl[:, 3 * k:3 * k + 3] = np.einsum("ab,nbc->nac", A[k], _skew(un[:, k]) - G_body[:, k] @ _skew(P[k]))
+        _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R[ix], P, local=attitudes == "unknown")
         return Jg, Jl
 
     chunks = [np.arange(i, min(i + CHUNK, N)) for i in range(0, N, CHUNK)]
@@ -237,6 +217,7 @@ def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float
     # Body-frame tensor at the centre, per sample: G_i = R_i^T G R_i; with unknown attitudes its
     # variance has the attitude's share, from the block inverse: Cov(l_i, g) = -W_i C and
     # Cov(l_i) = Cll0_i + W_i C W_i^T.
+    Gb = fm.harmonic_basis(1)
     E = _skew(np.eye(3))  # [e_a]x for a = 0, 1, 2
     var = []
     for ix in chunks:
@@ -256,23 +237,6 @@ def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float
     var = np.concatenate(var)
     tr = [float(np.sqrt(np.trace(cov_TE[s, s]))) for s in (slice(0, 9), slice(9, 12), slice(12, 21), slice(21, 24))]
     return Bound(*tr, tensor=float(np.sqrt(np.mean(var))), rank=rank, n_global=ng, cov_TE=cov_TE)
-
-
-def taylor(field: Field, center: np.ndarray, step_m: float = 0.01):
-    """b0 (3,) nT, G (3, 3) nT/m, H (3, 3, 3) nT/m^2 of the field about `center`: G symmetric and
-    traceless, H = dG/dx by central differences of the gradient (step 1 cm), made fully
-    symmetric and traceless (a source-free field's are)."""
-    b0 = field.B(center[None])[0]
-    Gb, Hb = gradient_basis(), second_order_basis()
-    G = field.gradient(center)
-    G = np.einsum("f,fij->ij", np.einsum("fij,ij->f", Gb, G), Gb)  # project onto the source-free part
-    H = np.zeros((3, 3, 3))
-    for k in range(3):
-        e = np.zeros(3)
-        e[k] = step_m
-        H[:, :, k] = (field.gradient(center + e) - field.gradient(center - e)) / (2 * step_m)
-    H = np.einsum("f,fijk->ijk", np.einsum("fijk,ijk->f", Hb, H), Hb)
-    return b0, G, H
 
 
 def field_gradients(field: Field, points_m: np.ndarray, step_m: float = 1e-3) -> np.ndarray:

@@ -9,7 +9,8 @@ Recorded data (written by ``magbench simulate``, or by a user from a real array)
   a round trip is exact.
 - ``truth.json`` (optional, simulated data only): T13, E13, T24, E24, per-sensor A and o, the
   drawn sensor errors, and per sample the true fields B_true (N x K x 3, nT, body frame) and
-  the true point gradient G_true (N x 3 x 3, nT/m, body frame, array centre).
+  the true point gradient G_true (N x 3 x 3, nT/m, body frame, array centre), and the true
+  attitudes when the recorded ones in data.csv are noisy (motion.attitude_noise_deg).
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ class Truth:
 
     A: (K, 3, 3) and o: (K, 3) nT, with B_m = A_k B_t + o_k (eq. 10 composed);
     B_true: (N, K, 3) nT, the true field at each sensor in body axes;
-    G_true: (N, 3, 3) nT/m, the true point gradient dB_i/dx_j at the array centre, body frame.
+    G_true: (N, 3, 3) nT/m, the true point gradient dB_i/dx_j at the array centre, body frame;
+    attitudes: the true body-to-world attitudes when the data's own (recorded) ones are noisy,
+    else None (the data's are the truth).
     """
 
     A: np.ndarray
@@ -43,6 +46,7 @@ class Truth:
     B_true: np.ndarray | None = None
     G_true: np.ndarray | None = None
     sensor_errors: dict | None = None  # the drawn error terms (%, deg, nT), for the record
+    attitudes: Rotation | None = None
 
     def relative(self):
         """The paper's eq. (13)-(15) truth: T13 = A1 A3^-1, E13 = o1 - T13 o3, same for 2-4."""
@@ -104,6 +108,7 @@ class ArrayData:
                 truth,
                 B_true=None if truth.B_true is None else truth.B_true[index],
                 G_true=None if truth.G_true is None else truth.G_true[index],
+                attitudes=None if truth.attitudes is None else truth.attitudes[index],
             )
         return replace(
             self,
@@ -153,6 +158,8 @@ def write_recorded(data: ArrayData, out_dir: str | Path) -> tuple[Path, Path | N
             doc["B_true_nT"] = t.B_true.tolist()
         if t.G_true is not None:
             doc["G_true_nT_per_m"] = t.G_true.tolist()
+        if t.attitudes is not None:  # the true attitudes, where data.csv holds noisy recorded ones
+            doc["attitudes_true_quat"] = t.attitudes.as_quat(scalar_first=True).tolist()
         tmp = truth_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(doc))  # json writes floats with repr: exact round trip
         tmp.replace(truth_path)
@@ -266,10 +273,12 @@ def _read_truth(path: Path, positions: np.ndarray, n_rows: int, keep: np.ndarray
     if "positions_m" in doc and not np.allclose(np.array(doc["positions_m"]), positions):
         raise DataFileError(f"{path}: positions_m does not match the scenario's array")
     per_sample = {}
-    for key, shape in (("B_true_nT", (K, 3)), ("G_true_nT_per_m", (3, 3))):
+    for key, shape in (("B_true_nT", (K, 3)), ("G_true_nT_per_m", (3, 3)), ("attitudes_true_quat", (4,))):
         if key in doc:
             a = np.array(doc[key], dtype=float)
             if a.shape != (doc.get("n_samples", -1), *shape) or a.shape[0] != n_rows:
                 raise DataFileError(f"{path}: {key}: has {a.shape[0]} samples, data.csv has {n_rows} rows")
             per_sample[key] = a[keep]
-    return Truth(A, o, per_sample.get("B_true_nT"), per_sample.get("G_true_nT_per_m"), doc.get("sensor_errors"))
+    att = per_sample.get("attitudes_true_quat")
+    return Truth(A, o, per_sample.get("B_true_nT"), per_sample.get("G_true_nT_per_m"), doc.get("sensor_errors"),
+                 attitudes=None if att is None else Rotation.from_quat(att, scalar_first=True))

@@ -4,6 +4,7 @@ C_T constancy alone does not tell a good calibration from a bad one, so next to 
 C_T mean/RMS (Table 3) we report errors against the truth: the L2 (Frobenius) norms of
 estimate - truth for T13, E13, T24, E24 (Table 4's convention), and tensor_rmse, the RMS over
 samples of ||G_est - G_true||_F (nT/m) against the true point gradient at the array centre.
+tensor_rmse_model scores an estimator's own model of the tensor (ml-joint), where it has one.
 """
 
 from __future__ import annotations
@@ -37,14 +38,25 @@ def evaluate(result, data: ArrayData) -> dict[str, float]:
     G = result.tensor(data)
     ct_mean, ct_rms = ct_stats(c_t(G))
     out = {"err_T13": NAN, "err_E13": NAN, "err_T24": NAN, "err_E24": NAN,
-           "ct_mean": ct_mean, "ct_rms": ct_rms, "tensor_rmse": NAN}
+           "ct_mean": ct_mean, "ct_rms": ct_rms, "tensor_rmse": NAN, "tensor_rmse_model": NAN}
     if data.truth is not None:
         truth = data.truth.relative()
         for key in ("T13", "E13", "T24", "E24"):
             out[f"err_{key}"] = float(np.linalg.norm(getattr(result.params, key) - getattr(truth, key)))
         if data.truth.G_true is not None:
             out["tensor_rmse"] = tensor_rmse(G, data.truth.G_true)
+            fitted = getattr(result, "fitted_tensor", None)
+            if fitted is not None and fitted.shape == G.shape:
+                out["tensor_rmse_model"] = tensor_rmse(fitted, data.truth.G_true)
     return out
+
+
+def difference_tensor_rmse(data: ArrayData) -> float:
+    """tensor_rmse of the first-order differences of the TRUE fields (no sensor errors, no
+    noise): the truncation floor of any tensor computed from the four readings (nT/m)."""
+    if data.truth is None or data.truth.B_true is None or data.truth.G_true is None or data.n_sensors != 4:
+        return NAN
+    return tensor_rmse(array_tensor(data.truth.B_true, data.positions), data.truth.G_true)
 
 
 def truth_tensor_rmse(data: ArrayData) -> float:

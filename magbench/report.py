@@ -70,22 +70,28 @@ def ct_table(trials: pd.DataFrame, paper: bool) -> str:
 
 
 def error_table(trials: pd.DataFrame, paper: bool) -> str:
+    model = "tensor_rmse_model" in trials and bool(trials.tensor_rmse_model.notna().any())
     header = ["estimator", "converged", "‖T13 err‖", "‖E13 err‖ nT", "‖T24 err‖", "‖E24 err‖ nT",
-              "tensor RMSE nT/m"]
+              "tensor RMSE nT/m"] + (["model tensor RMSE nT/m"] if model else [])
     rows = []
     for est, g in trials.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
         rows.append([est, f"{(g.status == 'converged').sum()}/{len(g)}", _med(ok.err_T13, 4), _med(ok.err_E13),
-                     _med(ok.err_T24, 4), _med(ok.err_E24), _med(ok.tensor_rmse)])
+                     _med(ok.err_T24, 4), _med(ok.err_E24), _med(ok.tensor_rmse)]
+                    + ([_med(ok.tensor_rmse_model)] if model else []))
     one = trials.drop_duplicates("seed")
-    rows.append(["true T/E (floor)", "", "0", "0", "0", "0", _med(one.tensor_rmse_true_params)])
+    pad = [""] if model else []
+    rows.append(["true T/E (floor of T/E calibrations)", "", "0", "0", "0", "0", _med(one.tensor_rmse_true_params)] + pad)
+    if "tensor_rmse_differences" in one and one.tensor_rmse_differences.notna().any():
+        rows.append(["true fields, no errors (floor of differences)", "", "", "", "", "",
+                     _med(one.tensor_rmse_differences)] + pad)
     if "crlb_E13" in one and one.crlb_E13.notna().any():
         rows.append(["CRLB (full model, root mean square over seeds)", "",
                      *(_fmt(_rms(one[f"crlb_{k}"]), 4 if k[0] == "T" else 3) for k in ("T13", "E13", "T24", "E24")),
-                     _fmt(_rms(one.crlb_tensor))])
+                     "" if model else _fmt(_rms(one.crlb_tensor))] + ([_fmt(_rms(one.crlb_tensor))] if model else []))
     if paper:
         for key, vals in PAPER["errors"].items():
-            rows.append([f"paper {key.upper()}", "", *(_fmt(v, 4) for v in vals), ""])
+            rows.append([f"paper {key.upper()}", "", *(_fmt(v, 4) for v in vals), ""] + pad)
     return _table(header, rows)
 
 
@@ -98,13 +104,14 @@ def efficiency_table(trials: pd.DataFrame) -> str:
     """efficiency = mean(CRLB^2) / mean(error^2) over seeds, per estimator and quantity (1: the
     estimator reaches the bound; a biased estimator can exceed 1 on none of these unless it
     knows more than the model, e.g. VMF's uniform field)."""
-    header = ["estimator", "T13", "E13", "T24", "E24", "tensor"]
+    header = ["estimator", "T13", "E13", "T24", "E24", "tensor (the model's where the estimator has one)"]
     rows = []
     for est, g in trials.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
         cells = []
+        tensor = "tensor_rmse_model" if ok.tensor_rmse_model.notna().any() else "tensor_rmse"
         for err, bound in (("err_T13", "crlb_T13"), ("err_E13", "crlb_E13"), ("err_T24", "crlb_T24"),
-                           ("err_E24", "crlb_E24"), ("tensor_rmse", "crlb_tensor")):
+                           ("err_E24", "crlb_E24"), (tensor, "crlb_tensor")):
             pair = ok[[err, bound]].dropna()
             cells.append(f"{float(np.mean(pair[bound] ** 2) / np.mean(pair[err] ** 2)):.3g}" if len(pair) else "—")
         rows.append([est, *cells])
@@ -247,7 +254,7 @@ def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
     if "crlb_E13" in t and t.crlb_E13.notna().any():
         lines += ["", "## Efficiency against the Cramér–Rao bound", "",
                   "mean(CRLB²) / mean(error²) over the seeds. The bound is that of the full measurement model "
-                  "(every sensor's A and o, the field at the array to second order, the attitudes unknown, |B0| "
+                  "(every sensor's A and o, the field at the array to third order, the attitudes unknown, |B0| "
                   "known; `magbench/crlb.py`): 1 means no unbiased estimator could do better with these data.", "",
                   efficiency_table(t)]
     if scn.survey is not None:

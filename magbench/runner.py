@@ -27,12 +27,14 @@ import pandas as pd
 
 from .errors import MagbenchInputError
 from .estimators import make_estimator
-from .metrics import evaluate, reference_ct, truth_tensor_rmse
+from .metrics import difference_tensor_rmse, evaluate, reference_ct, truth_tensor_rmse
 from .scenario import EstimatorSpec, Scenario
 from .simulate import simulate
 
-ACCURACY_COLUMNS = ["err_T13", "err_E13", "err_T24", "err_E24", "ct_mean", "ct_rms", "tensor_rmse"]
-REFERENCE_COLUMNS = ["ct_theory_mean", "ct_theory_rms", "ct_raw_mean", "ct_raw_rms", "tensor_rmse_true_params"]
+ACCURACY_COLUMNS = ["err_T13", "err_E13", "err_T24", "err_E24", "ct_mean", "ct_rms", "tensor_rmse",
+                    "tensor_rmse_model"]
+REFERENCE_COLUMNS = ["ct_theory_mean", "ct_theory_rms", "ct_raw_mean", "ct_raw_rms", "tensor_rmse_true_params",
+                     "tensor_rmse_differences"]
 # Root-trace Cramér-Rao bounds of the full measurement model (crlb.py), in the units of err_* and
 # tensor_rmse; crlb_rank: rank of the reduced Fisher matrix (62 unknowns; the gauge with unknown
 # attitudes: 3 directions in a gradient field, 5 in a uniform one).
@@ -85,6 +87,7 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
     data = simulate(scn, seed)
     ref = reference_ct(data)
     ref["tensor_rmse_true_params"] = truth_tensor_rmse(data)
+    ref["tensor_rmse_differences"] = difference_tensor_rmse(data)
     ref.update(trial_crlb(scn, data))
     series = None
     if keep_series:

@@ -74,6 +74,7 @@ class MotionSpec:
     path: Path | None = None  # recorded: the data CSV
     truth: Path | None = None  # recorded: optional truth JSON
     sample_rate_hz: float = 10.0
+    attitude_noise_deg: float = 0.0  # RMS error of the recorded attitudes (an IMU), per sample
 
 
 @dataclass(frozen=True)
@@ -371,11 +372,12 @@ def _sensor_errors(c: _Check, node, n_sensors: int) -> SensorErrorSpec:
 
 def _motion(c: _Check, node, base: Path | None) -> MotionSpec:
     c.mapping(node, "motion", ("protocol", "axes", "samples_per_turn", "samples", "path", "truth",
-                               "sample_rate_hz"), required=("protocol",))
+                               "sample_rate_hz", "attitude_noise_deg"), required=("protocol",))
     proto = c.string(node["protocol"], "motion.protocol", MOTION_PROTOCOLS)
     rate = c.number(node.get("sample_rate_hz", 10.0), "motion.sample_rate_hz", lo=0, lo_open=True)
+    att_noise = c.number(node.get("attitude_noise_deg", 0.0), "motion.attitude_noise_deg", lo=0, hi=90)
     if proto == "axis-turns":
-        c.mapping(node, "motion", ("protocol", "axes", "samples_per_turn", "sample_rate_hz"))
+        c.mapping(node, "motion", ("protocol", "axes", "samples_per_turn", "sample_rate_hz", "attitude_noise_deg"))
         axes = node.get("axes", ["-x", "-y", "-z"])
         if not isinstance(axes, list) or not axes:
             c.fail("motion.axes", f"must be a non-empty list like [-x, -y, -z], got {_show(axes)}")
@@ -383,11 +385,12 @@ def _motion(c: _Check, node, base: Path | None) -> MotionSpec:
             if not isinstance(a, str) or a.lstrip("+-") not in AXES or len(a) > 2:
                 c.fail(f"motion.axes[{i}]", f"must be one of x, y, z with an optional sign, got {_show(a)}")
         n = c.integer(node.get("samples_per_turn", 360), "motion.samples_per_turn", lo=1)
-        return MotionSpec(proto, axes=tuple(axes), samples_per_turn=n, sample_rate_hz=rate)
+        return MotionSpec(proto, axes=tuple(axes), samples_per_turn=n, sample_rate_hz=rate,
+                          attitude_noise_deg=att_noise)
     if proto == "random":
-        c.mapping(node, "motion", ("protocol", "samples", "sample_rate_hz"), required=("samples",))
+        c.mapping(node, "motion", ("protocol", "samples", "sample_rate_hz", "attitude_noise_deg"), required=("samples",))
         n = c.integer(node["samples"], "motion.samples", lo=1)
-        return MotionSpec(proto, samples=n, sample_rate_hz=rate)
+        return MotionSpec(proto, samples=n, sample_rate_hz=rate, attitude_noise_deg=att_noise)
     c.mapping(node, "motion", ("protocol", "path", "truth"), required=("path",))
     root = base if base is not None else Path.cwd()
     path = root / c.string(node["path"], "motion.path")

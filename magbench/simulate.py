@@ -16,7 +16,7 @@ from .motion import axis_turns, random_attitudes
 from .scenario import Scenario, SensorErrorSpec
 from .sensors import ERROR_TERMS, SensorErrors, measure
 
-_STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE = 1, 2, 3
+_STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE, _STREAM_ATTITUDE = 1, 2, 3, 4
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
@@ -70,6 +70,15 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
 
     t = np.arange(n) / scn.motion.sample_rate_hz
     truth = Truth(A, o, B_true, G_true, errors.as_dict())
+    if scn.motion.attitude_noise_deg > 0:
+        # The recorded attitudes (an IMU's) are off by a random rotation of this RMS angle; the
+        # truth keeps the real ones. Isotropic: each axis gets 1/sqrt(3) of the RMS.
+        from scipy.spatial.transform import Rotation
+
+        sd = np.radians(scn.motion.attitude_noise_deg) / np.sqrt(3)
+        err = Rotation.from_rotvec(sd * _rng(seed, _STREAM_ATTITUDE).standard_normal((n, 3)))
+        truth = Truth(A, o, B_true, G_true, errors.as_dict(), attitudes=att)
+        att = att * err
     # An ideal scalar magnetometer at the array centre: the array turns about that point, so
     # its total field is one constant (the reference of the scalar-reference calibration).
     scalar = np.full(n, float(np.linalg.norm(field.B(center[None, None, :])[0, 0])))

@@ -50,7 +50,7 @@ def test_gauge_is_the_null_space_the_physics_predicts(name, gauge):
     unknown = crlb.scenario_crlb(scn, data)
     known = crlb.scenario_crlb(scn, data, attitudes="known")
     assert unknown.n_global - unknown.rank == gauge
-    assert known.rank == known.n_global == 62
+    assert known.rank == known.n_global == 71
 
 
 def test_knowing_the_attitudes_can_only_tighten_the_bound():
@@ -106,7 +106,7 @@ def test_runner_reports_the_bound_and_the_efficiency(tmp_path):
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
     r = runner.run(scn, seeds=2, estimators=scenario.parse_estimator_list("ti-sym"))
     t = r.trials
-    assert (t.crlb_rank == 59).all() and (t.crlb_E13 > 0).all()
+    assert (t.crlb_rank == 68).all() and (t.crlb_E13 > 0).all()
     assert (t.err_E13 > t.crlb_E13).all()  # an estimator cannot beat the bound by a factor 50 (measured ~70x above)
     tables, _ = report.render(r, 2)
     assert "## Efficiency against the Cramér–Rao bound" in tables and "| ti-sym |" in tables

@@ -80,6 +80,10 @@ class CalibrationResult:
     x: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
     sensors: tuple[SensorCalibration, ...] | None = None
+    # The estimator's own model of the tensor on the data it was fitted to, (N, 3, 3) nT/m, when
+    # it has one (ml-joint: R_i^T G R_i at the centre). tensor(data) is the estimate from the
+    # readings alone, for any data; metrics score both.
+    fitted_tensor: np.ndarray | None = None
 
     def __post_init__(self):
         if self.status not in STATUSES:
@@ -91,6 +95,10 @@ class CalibrationResult:
         """Apply the calibration: corrected gradient tensors G (N, 3, 3) nT/m, body frame."""
         if self.params is None:
             raise ValueError(f"{self.estimator}: a per-sensor calibration gives no T13/E13/T24/E24 tensor")
+        if self.sensors is not None and len(self.sensors) == data.n_sensors == 4:
+            # A full-model estimate calibrates every sensor, the references too: the tensor from
+            # the four calibrated fields, without the references' own errors.
+            return array_tensor(self.calibrated(data), data.positions, None, bxy)
         return array_tensor(data.measurements, data.positions, self.params, bxy)
 
     def calibrated(self, data: ArrayData) -> np.ndarray:

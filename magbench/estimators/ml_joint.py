@@ -1,0 +1,196 @@
+"""ml-joint: maximum likelihood over the whole measurement model of the turned array.
+
+Unknowns (magbench/full_model.py): every sensor's A_k and o_k, the field at the array as a
+Taylor series to `field_order` (b0 with |b0| fixed, the gradient, and higher orders), and, per
+sample, the attitude (3 numbers, started at the recorded or nominal attitudes). With Gaussian
+reading noise of equal variance on every axis the maximum likelihood is the least squares of
+the readings m_ki against the model.
+
+About 3N + 62 unknowns: the solver is a block Levenberg-Marquardt. Each iteration forms the
+damped normal equations per sample (12 readings: a 62 x 62 global block, a 3 x 3 attitude
+block and their coupling), eliminates the attitude blocks by their Schur complements (3 x 3
+inverses, O(N)), solves the 62 x 62 reduced system and back-substitutes the attitudes. Nothing
+is dense in N, nothing is differenced.
+
+Gauge, fixed explicitly: |b0| = F (option field_nT, else the mean of the data's scalar
+reference, else the mean raw |B| of the reference sensor); the world frame by holding the first
+sample's attitude at its start. (In a uniform field the body frame is also free: the damping
+keeps the steps orthogonal to it, and T13 ... E24 do not depend on it.)
+
+The result carries T13, E13, T24, E24 (from A_k, o_k) and every sensor's calibration. Two
+tensors: tensor(data), from the four calibrated fields of any data (first-order differences,
+without the reference sensors' own errors, but with the differences' truncation: 1.3 nT/m in
+dipole.yaml even for perfect sensors), and fitted_tensor, the model's R_i^T G R_i at the centre
+on the fitted data (the maximum-likelihood estimate, free of truncation).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .. import full_model as fm
+from ..tensor import RelativeCalibration
+from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
+
+ATTITUDES = ("estimate", "fixed")
+
+
+def _relative(A: np.ndarray, o: np.ndarray) -> RelativeCalibration:
+    T13 = A[0] @ np.linalg.inv(A[2])
+    T24 = A[1] @ np.linalg.inv(A[3])
+    return RelativeCalibration(T13, o[0] - T13 @ o[2], T24, o[1] - T24 @ o[3])
+
+
+class MLJoint(Estimator):
+    """Joint maximum likelihood of all sensors, the field and the attitudes.
+
+    field_order: Taylor order of the field model (1, 2 or 3); attitudes: 'estimate' (unknowns,
+    started at the data's attitudes) or 'fixed' (taken as exact); field_nT: |b0| (nT) or None
+    (scalar reference, else the raw magnitude); max_iter: LM iterations; ftol: stop when the
+    cost falls by less than this fraction.
+    """
+
+    name = "ml-joint"
+    n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
+
+    def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,
+                 max_iter: int = 100, ftol: float = 1e-12):
+        if field_order not in (1, 2, 3):
+            raise ValueError(f"field_order must be 1, 2 or 3, got {field_order!r}")
+        if attitudes not in ATTITUDES:
+            raise ValueError(f"attitudes must be one of {', '.join(ATTITUDES)}, got {attitudes!r}")
+        if field_nT is not None and not field_nT > 0:
+            raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
+        self.field_order = field_order
+        self.attitudes = attitudes
+        self.field_nT = field_nT
+        self.max_iter = int(max_iter)
+        self.ftol = ftol
+
+    def _fit(self, data, d13, d24):
+        from scipy.spatial.transform import Rotation
+
+        if data.attitudes is None:
+            raise EstimatorInputError(f"{self.name}: needs attitudes to start from (recorded, or the protocol's)")
+        t0 = time.perf_counter()
+        order, local = self.field_order, self.attitudes == "estimate"
+        y = data.measurements.reshape(data.n_samples, 12)
+        P = data.positions
+        R = data.attitudes.as_matrix()
+        F = (self.field_nT if self.field_nT is not None else
+             float(np.mean(data.scalar)) if data.scalar is not None else
+             float(np.mean(np.linalg.norm(data.measurements[:, 0], axis=1))))
+        b0 = np.einsum("nij,nj->i", R, data.measurements[:, 0]) / data.n_samples
+        b0 *= F / np.linalg.norm(b0)
+        A = np.repeat(np.eye(3)[None], 4, axis=0)
+        o = np.zeros((4, 3))
+        coeffs = np.zeros(fm.n_field(order) - 2)
+
+        def cost_of(A, o, b0, coeffs, R):
+            m, _, _, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=False, jacobians=False)
+            r = y - m
+            return 0.5 * float(np.sum(r * r)), r
+
+        cost, r = cost_of(A, o, b0, coeffs, R)
+        lam, nfev, it, status, message = 1e-3, 1, 0, "not_converged", "iteration limit reached"
+        for it in range(1, self.max_iter + 1):
+            _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
+            if Jl is not None:
+                Jl[0] = 0.0  # the first attitude is held: the world frame's gauge
+            step = self._steps(Jg, Jl, r)
+            accepted = False
+            while lam < 1e12:
+                dg, dl = step(lam)
+                cand = self._update(A, o, b0, coeffs, R, dg, dl)
+                c_new, r_new = cost_of(*cand)
+                nfev += 1
+                if c_new < cost:
+                    accepted = True
+                    break
+                lam *= 4.0
+            if not accepted:
+                status, message = "converged", "no step lowers the cost (at the noise floor)"
+                break
+            drop = (cost - c_new) / max(cost, 1e-300)
+            A, o, b0, coeffs, R = cand
+            cost, r = c_new, r_new
+            lam = max(lam / 3.0, 1e-12)
+            if drop < self.ftol:
+                status, message = "converged", f"relative cost decrease {drop:.2g} < ftol"
+                break
+        fit_s = time.perf_counter() - t0
+        cal = _relative(A, o)
+        sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(4))
+        ident = self._identifiability(A, o, b0, coeffs, R, P, order, local)
+        G_model = fm.evaluate(A, o, b0, coeffs, R, P, local=False, jacobians=False)[3]
+        rms = float(np.sqrt(2 * cost / y.size))
+        return CalibrationResult(
+            estimator=self.name, params=cal, success=status == "converged", status=status, message=message,
+            iterations=it, nfev=nfev, fit_s=fit_s, build_s=0.0, sensors=sensors, fitted_tensor=G_model,
+            extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
+                   "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True), **ident})
+
+    @staticmethod
+    def _steps(Jg, Jl, r):
+        """A function lam -> (dg, dl): the damped Gauss-Newton step with the attitude blocks
+        eliminated per sample (Marquardt scaling: lam times the diagonal)."""
+        flat = Jg.reshape(-1, Jg.shape[-1])
+        Hgg = flat.T @ flat  # BLAS; einsum over (n, 12, 71) would not be
+        gg = flat.T @ r.ravel()
+        Dg = np.diag(Hgg).copy()
+        Dg[Dg == 0] = 1.0
+        if Jl is None:
+            def step(lam):
+                S = Hgg + lam * np.diag(Dg)
+                d = np.sqrt(Dg)
+                return np.linalg.solve(S / np.outer(d, d), gg / d) / d, None
+            return step
+        JlT = np.swapaxes(Jl, 1, 2)
+        Hll = JlT @ Jl
+        Hlg = JlT @ Jg  # (n, 3, ng)
+        gl = (JlT @ r[:, :, None])[:, :, 0]
+        Dl = np.einsum("naa->na", Hll).copy()
+        Dl[Dl == 0] = 1.0
+
+        def step(lam):
+            Hll_d = Hll + lam * np.einsum("na,ab->nab", Dl, np.eye(3))
+            inv = np.linalg.inv(Hll_d)
+            X = inv @ Hlg  # (n, 3, ng)
+            ng = Hlg.shape[2]
+            S = Hgg + lam * np.diag(Dg) - Hlg.reshape(-1, ng).T @ X.reshape(-1, ng)
+            b = gg - Hlg.reshape(-1, ng).T @ (inv @ gl[:, :, None]).reshape(-1)
+            d = np.sqrt(Dg)
+            dg = np.linalg.solve(S / np.outer(d, d), b / d) / d
+            dl = (inv @ (gl - Hlg @ dg)[:, :, None])[:, :, 0]
+            return dg, dl
+        return step
+
+    @staticmethod
+    def _update(A, o, b0, coeffs, R, dg, dl):
+        from scipy.spatial.transform import Rotation
+
+        A = A + dg[:36].reshape(4, 3, 3)
+        o = o + dg[36:48].reshape(4, 3)
+        t = fm.tangent(b0)
+        b = b0 + t.T @ dg[48:50]
+        b0 = b * (np.linalg.norm(b0) / np.linalg.norm(b))
+        coeffs = coeffs + dg[50:]
+        if dl is not None:
+            R = R @ Rotation.from_rotvec(dl).as_matrix()
+        return A, o, b0, coeffs, R
+
+    @staticmethod
+    def _identifiability(A, o, b0, coeffs, R, P, order, local) -> dict:
+        """Rank and condition of the Jacobian with the attitudes eliminated (crlb's reduction)."""
+        from ..crlb import reduced_singular_values
+        from ..metrics import RANK_RTOL
+
+        _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
+        if Jl is not None:
+            Jl[0] = 0.0
+        sv = reduced_singular_values([(Jg, Jl)], Jg.shape[2])
+        rank = int(np.sum(sv > RANK_RTOL * sv[0]))
+        return {"jac_rank": rank, "jac_cond": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
+                "n_free": int(len(sv))}

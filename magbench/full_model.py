@@ -1,0 +1,188 @@
+"""The full measurement model of a turned array, with its Jacobians: shared by the CRLB and ml-joint.
+
+Sensor k at body position p_k (m), sample i with body-to-world attitude R_i about the array
+centre (world frame ENU):
+
+    m_ki = A_k R_i^T B(R_i p_k) + o_k          (nT)
+
+with the field about the centre as a Taylor series of a source-free field,
+
+    B(r) = b0 + sum_{n=1..order} T_n[r, ..., r] / n!,
+
+T_n the (n+1)-rank tensor of n-th derivatives: fully symmetric and traceless (curl- and
+divergence-free), 2n+1 independent numbers (5 for the gradient G, 7 for the second order, 9 for
+the third). |b0| = F is known (a scalar channel or the geomagnetic model), so b0 moves only in
+its two tangent directions (in rad, times F).
+
+Global unknowns, in this order: A_k row-major (36), o_k (12, nT), b0 tangent (2), the field
+coefficients (5 + 7 + 9 up to `order`). Local unknowns per sample (when the attitudes are
+unknown): a body-side rotation increment, R_i -> R_i (I + [phi]x) (3, rad).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import null_space
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]x (..., 3, 3): [v]x w = v x w."""
+    v = np.asarray(v)
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+@lru_cache(maxsize=None)
+def harmonic_basis(order: int) -> np.ndarray:
+    """(2 order + 3, 3, ..., 3): an orthonormal basis of the fully symmetric, traceless tensors of
+    rank order + 1, the order-th derivatives of a source-free field (order 1: the gradient)."""
+    rank = order + 1
+    units = []
+    for idx in itertools.combinations_with_replacement(range(3), rank):
+        T = np.zeros((3,) * rank)
+        for p in set(itertools.permutations(idx)):
+            T[p] = 1.0
+        units.append(T.ravel())
+    U = np.array(units).T  # (3^rank, n_sym)
+    # Trace over the first pair (full symmetry makes every pair's trace the same).
+    trace = np.array([np.einsum("ii...->...", u.reshape((3,) * rank)).ravel() for u in U.T]).T
+    coeffs = null_space(trace)
+    q, _ = np.linalg.qr(U @ coeffs)
+    return np.ascontiguousarray(q.T.reshape((-1,) + (3,) * rank))
+
+
+def n_field(order: int) -> int:
+    return 2 + sum(2 * n + 3 for n in range(1, order + 1))
+
+
+def n_global(order: int) -> int:
+    return 48 + n_field(order)
+
+
+def _contract(T: np.ndarray, r: np.ndarray, times: int) -> np.ndarray:
+    """T[..., r, ..., r] with r (n, 3) contracted into the last `times` slots: (n, 3, ..., 3)."""
+    out = np.broadcast_to(T, (len(r),) + T.shape)
+    for _ in range(times):
+        out = np.einsum("n...j,nj->n...", out, r)
+    return out
+
+
+def tangent(b0: np.ndarray) -> np.ndarray:
+    """(2, 3): b0's tangent directions, nT per rad (|b0| times two unit vectors normal to b0)."""
+    return null_space(b0[None, :]).T * np.linalg.norm(b0)
+
+
+def field_tensors(coeffs: np.ndarray, order: int) -> list[np.ndarray]:
+    """The T_n (n = 1..order) from their basis coefficients (the field part after b0's two)."""
+    out, at = [], 0
+    for n in range(1, order + 1):
+        basis = harmonic_basis(n)
+        out.append(np.tensordot(coeffs[at:at + len(basis)], basis, axes=1))
+        at += len(basis)
+    return out
+
+
+def project_tensors(tensors: list[np.ndarray]) -> np.ndarray:
+    """Basis coefficients of [T_1, ..., T_order] (each projected onto its source-free part)."""
+    return np.concatenate([np.tensordot(harmonic_basis(n), T, axes=T.ndim)
+                           for n, T in enumerate(tensors, start=1)])
+
+
+def _powers(r: np.ndarray, times: int) -> np.ndarray:
+    """r (..., 3) -> r x r x ... (times factors) flattened: (..., 3**times)."""
+    out = np.ones(r.shape[:-1] + (1,))
+    for _ in range(times):
+        out = (out[..., :, None] * r[..., None, :]).reshape(r.shape[:-1] + (-1,))
+    return out
+
+
+@lru_cache(maxsize=None)
+def _design_matrices(order: int):
+    """Per Taylor order n: (basis as (n_b, 3, 3^n) for the field term, and (n_b, 3, 3, 3^(n-1))
+    for its gradient), so that contractions with r become matrix products."""
+    out = []
+    for n in range(1, order + 1):
+        b = harmonic_basis(n)
+        out.append((b.reshape(len(b), 3, 3**n) / math.factorial(n),
+                    b.reshape(len(b), 3, 3, 3 ** (n - 1)) / math.factorial(n - 1)))
+    return out
+
+
+def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
+    """Model readings and Jacobians for samples with attitudes R (n, 3, 3).
+
+    A (4, 3, 3), o (4, 3) nT, b0 (3,) nT, coeffs: the field's basis coefficients (after b0's
+    two tangent numbers), P (4, 3) m. Returns m (n, 12) nT, Jg (n, 12, n_global), Jl (n, 12, 3)
+    or None, and the body-frame gradient at the centre R^T T_1 R (n, 3, 3).
+    """
+    order = _order_of(len(coeffs))
+    n, K = len(R), len(P)
+    r_world = np.einsum("nij,kj->nki", R, P)  # (n, K, 3) m
+    # Field terms: dB[n, k, :, f] = basis_f[r, ..., r] / order!, one column per coefficient f.
+    design, grad_design, at = [], [], 0
+    for m_ord, (Bm, Gm) in enumerate(_design_matrices(order), start=1):
+        nb = len(Bm)
+        pw = _powers(r_world, m_ord).reshape(n * K, -1)  # (nK, 3^m)
+        design.append((pw @ Bm.reshape(nb * 3, -1).T).reshape(n, K, nb, 3).transpose(0, 1, 3, 2))
+        if jacobians and local:  # the gradient at the sensors enters only the attitude Jacobian
+            pw1 = _powers(r_world, m_ord - 1).reshape(n * K, -1)
+            grad_design.append((pw1 @ Gm.reshape(nb * 9, -1).T).reshape(n, K, nb, 3, 3).transpose(0, 1, 3, 4, 2))
+    D = np.concatenate(design, axis=-1) if design else np.zeros((n, K, 3, 0))  # (n, K, 3, nf)
+    B = b0 + D @ coeffs
+    grad = (np.concatenate(grad_design, axis=-1) @ coeffs) if grad_design else np.zeros((n, K, 3, 3))
+    u = B @ R  # body-frame field at each sensor: R^T B, as rows (n, K, 3)
+    m = np.einsum("kab,nkb->nka", A, u, optimize=True) + o
+    T1 = np.tensordot(coeffs[:5], harmonic_basis(1), axes=1) if order else np.zeros((3, 3))
+    G_body_centre = np.swapaxes(R, 1, 2) @ T1 @ R
+    if not jacobians:
+        return m.reshape(n, 3 * K), None, None, G_body_centre
+    ng = 48 + 2 + D.shape[-1]
+    Jg = np.zeros((n, K, 3, ng))
+    for k in range(K):
+        for a in range(3):  # d m_k[a] / d A_k[a, b] = u_k[b]
+            Jg[:, k, a, 9 * k + 3 * a:9 * k + 3 * a + 3] = u[:, k]
+        Jg[:, k, :, 36 + 3 * k:39 + 3 * k] = np.eye(3)
+    AR = A[None] @ np.swapaxes(R, 1, 2)[:, None]  # A_k R_i^T: (n, K, 3, 3)
+    t = tangent(b0)  # (2, 3)
+    # [t, D] per (n, k) is 3 x (2 + nf); one batched product for both blocks.
+    Jg[:, :, :, 48:] = AR @ np.concatenate([np.broadcast_to(t.T, (n, K, 3, 2)), D], axis=-1)
+    Jl = None
+    if local:
+        G_body = np.swapaxes(R, 1, 2)[:, None] @ grad @ R[:, None]  # R^T grad R at each sensor
+        Jl = A[None] @ (skew(u) - G_body @ skew(P)[None])  # (n, K, 3, 3)
+        Jl = Jl.reshape(n, 3 * K, 3)
+    return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, ng), Jl, G_body_centre
+
+
+def _order_of(n_coeffs: int) -> int:
+    for order in range(0, 6):
+        if sum(2 * m + 3 for m in range(1, order + 1)) == n_coeffs:
+            return order
+    raise ValueError(f"{n_coeffs} field coefficients match no Taylor order")
+
+
+def taylor(field, center: np.ndarray, order: int = 2, step_m: float = 0.01):
+    """b0 (3,) nT and the basis coefficients of [T_1 .. T_order] of a field about `center`: T_1
+    from the field's own gradient, higher orders by central differences of the gradient (step
+    1 cm), each projected onto its source-free part."""
+    b0 = field.B(center[None])[0]
+    tensors = [field.gradient(center)]
+    if order >= 2:
+        # T_n[i, j, k...] = d^(n-1) G_ij / dx_k ...: differences of G on a small stencil.
+        def dG(point, depth):
+            if depth == 0:
+                return field.gradient(point)
+            out = []
+            for k in range(3):
+                e = np.zeros(3)
+                e[k] = step_m
+                out.append((dG(point + e, depth - 1) - dG(point - e, depth - 1)) / (2 * step_m))
+            return np.stack(out, axis=-1)
+        for n_ord in range(2, order + 1):
+            tensors.append(dG(center, n_ord - 1))
+    return b0, project_tensors(tensors)

@@ -1,0 +1,119 @@
+"""The full measurement model (full_model.py) and the estimators that use all of it (ml-joint,
+ti-sym), against finite differences, the noise, and the CRLB."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from magbench import full_model as fm
+from magbench import runner, scenario
+from magbench.estimators import make_estimator
+from magbench.metrics import evaluate
+from magbench.simulate import simulate
+from magbench.testing import SCENARIOS, with_changes
+
+
+def random_model(rng, order=3, n=7):
+    A = np.eye(3) + 0.02 * rng.standard_normal((4, 3, 3))
+    o = 10 * rng.standard_normal((4, 3))
+    b0 = np.array([2000.0, 27000.0, -47000.0])
+    coeffs = np.concatenate([200 * rng.standard_normal(5), 100 * rng.standard_normal(7),
+                             50 * rng.standard_normal(9)])[:fm.n_field(order) - 2]
+    R = Rotation.random(n, random_state=7).as_matrix()
+    P = np.array([[0.25, 0, 0], [0, 0.25, 0], [-0.25, 0, 0], [0, -0.25, 0]])
+    return A, o, b0, coeffs, R, P
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_model_jacobians_match_finite_differences(order):
+    rng = np.random.default_rng(3)
+    A, o, b0, coeffs, R, P = random_model(rng, order)
+    m, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=True)
+    x = np.concatenate([A.ravel(), o.ravel(), [0, 0], coeffs])
+    t = fm.tangent(b0)
+
+    def model(x, phi=None):
+        Rx = R if phi is None else R @ Rotation.from_rotvec(phi).as_matrix()
+        return fm.evaluate(x[:36].reshape(4, 3, 3), x[36:48].reshape(4, 3), b0 + t.T @ x[48:50], x[50:], Rx, P,
+                           local=False, jacobians=False)[0]
+
+    h = 1e-4
+    for j in range(len(x)):
+        e = np.zeros_like(x)
+        e[j] = h
+        fd = (model(x + e) - model(x - e)) / (2 * h)
+        assert np.allclose(Jg[:, :, j], fd, rtol=1e-6, atol=1e-6 * np.abs(m).max() * h), j
+    for a in range(3):
+        phi = np.zeros((len(R), 3))
+        phi[:, a] = 1e-6
+        fd = (model(x, phi) - model(x, -phi)) / 2e-6
+        assert np.allclose(Jl[:, :, a], fd, rtol=1e-5, atol=1e-3), a  # nT per rad; readings ~5e4 nT
+
+
+@pytest.fixture(scope="module")
+def random_run():
+    """dipole-random.yaml, 6 seeds: ti-sym and ml-joint beside the CRLB (the committed 20-seed
+    run is results/dipole-random)."""
+    scn = scenario.load(SCENARIOS / "dipole-random.yaml")
+    return runner.run(scn, seeds=6, estimators=scenario.parse_estimator_list("ti-sym,ml-joint")).trials
+
+
+def test_ti_sym_identifies_everything_under_random_attitudes(random_run):
+    g = random_run[random_run.estimator == "ti-sym"]
+    assert (g.status == "converged").all()
+    assert (g.err_T13 < 1e-4).all() and (g.err_T24 < 1e-4).all()
+    assert (g.err_E13 < 2).all() and (g.err_E24 < 2).all()  # nT
+    assert (g.jac_rank == g.n_free).all() and (g.n_free == 25).all()  # no gauge held
+
+
+def test_ml_joint_reaches_the_bound_under_random_attitudes(random_run):
+    """Measured on these 6 seeds: E13/E24 efficiency 0.82 / 0.69, model tensor RMSE at most
+    0.37 nT/m (the CRLB 0.36). With 6 seeds the MSE of 18 error components has a relative
+    standard error of ~33 %, hence the bounds 0.5-1.5 here; the committed 20-seed run is the
+    must-show (results/dipole-random)."""
+    g = random_run[random_run.estimator == "ml-joint"]
+    assert (g.status == "converged").all()
+    assert (g.tensor_rmse_model <= 1.0).all()  # nT/m: the issue's bound
+    for key in ("E13", "E24"):
+        eff = np.mean(g[f"crlb_{key}"] ** 2) / np.mean(g[f"err_{key}"] ** 2)
+        assert 0.5 <= eff <= 1.5, (key, eff)
+
+
+def test_ml_joint_residual_is_the_reading_noise():
+    """At the ML solution the residual RMS is sigma sqrt(1 - p / (12 N)), p = 71 + 3 (N - 1)
+    unknowns: 0.0866 nT for 0.1 nT noise. Measured 0.0876 and 0.0874 on seeds 1 and 2."""
+    scn = scenario.load(SCENARIOS / "dipole-random.yaml")
+    data = simulate(scn, 1)
+    res = make_estimator("ml-joint").fit(data)
+    n = data.n_samples
+    expected = 0.1 * np.sqrt(1 - (71 + 3 * (n - 1)) / (12 * n))
+    assert res.extra["residual_rms_nT"] == pytest.approx(expected, rel=0.03)
+    # The second-order model is too short for this dipole (third-order remainder 0.22 nT):
+    short = make_estimator("ml-joint", {"field_order": 2}).fit(data)
+    assert short.extra["residual_rms_nT"] > 1.3 * expected
+
+
+def test_ml_joint_identifies_the_paper_protocol_that_ti_cannot():
+    """The paper's three turns: TI leaves E13 wrong by tens of nT, the full model does not
+    (measured 0.010-0.024 nT on seeds 1-3, CRLB 0.013 nT)."""
+    scn = scenario.load(SCENARIOS / "dipole.yaml")
+    data = simulate(scn, 1)
+    m_ml = evaluate(make_estimator("ml-joint").fit(data), data)
+    m_ti = evaluate(make_estimator("ti-sym").fit(data), data)
+    assert m_ml["err_E13"] < 0.1 and m_ml["err_E24"] < 0.1  # nT
+    assert m_ti["err_E13"] > 100 * m_ml["err_E13"]
+
+
+def test_ml_joint_starts_from_noisy_imu_attitudes(tmp_path):
+    """5 degree RMS attitude errors at the start: the same solution as from the true attitudes."""
+    raw = with_changes(SCENARIOS / "dipole-random.yaml")
+    raw["motion"] = {**raw["motion"], "attitude_noise_deg": 5.0}
+    noisy = simulate(scenario.from_dict(raw), 1)
+    clean = simulate(scenario.load(SCENARIOS / "dipole-random.yaml"), 1)
+    angle = (noisy.attitudes * noisy.truth.attitudes.inv()).magnitude()
+    assert np.degrees(np.sqrt(np.mean(angle**2))) == pytest.approx(5.0, rel=0.1)
+    assert np.array_equal(noisy.measurements, clean.measurements)
+    a = make_estimator("ml-joint").fit(noisy)
+    b = make_estimator("ml-joint").fit(clean)
+    assert a.success
+    np.testing.assert_allclose(a.params.as_vector(), b.params.as_vector(), rtol=0, atol=1e-7)
