@@ -117,3 +117,18 @@ def test_ml_joint_starts_from_noisy_imu_attitudes(tmp_path):
     b = make_estimator("ml-joint").fit(clean)
     assert a.success
     np.testing.assert_allclose(a.params.as_vector(), b.params.as_vector(), rtol=0, atol=1e-7)
+
+
+def test_ti_full_is_ti_sym_in_factors_and_finds_the_misalignment():
+    """Same objective, factored parameters: the same calibration (measured max difference
+    5.5e-8 on dipole-random seed 1) and the rotation of the true T13's QR split to 0.01 deg."""
+    from magbench.estimators.ti_full import _factor
+
+    scn = scenario.load(SCENARIOS / "dipole-random.yaml")
+    data = simulate(scn, 1)
+    sym, full = make_estimator("ti-sym").fit(data), make_estimator("ti-full").fit(data)
+    assert full.success and np.abs(sym.params.as_vector() - full.params.as_vector()).max() < 1e-6
+    Q, _ = _factor(data.truth.relative().T13)
+    truth_deg = np.degrees(Rotation.from_matrix(Q).as_rotvec())
+    assert np.abs(np.array(full.extra["misalignment13_deg"]) - truth_deg).max() < 0.01
+    assert np.abs(truth_deg).max() > 0.5  # a real misalignment to find (Table 2: up to 2 deg)

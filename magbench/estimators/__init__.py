@@ -19,6 +19,7 @@ REGISTRY: dict[str, str] = {
     "ti-scipy": "magbench.estimators.ti_scipy:TIScipy",
     "ti-casadi": "magbench.estimators.ti_casadi:TICasadi",
     "ti-sym": "magbench.estimators.ti_sym:TISym",
+    "ti-full": "magbench.estimators.ti_full:TIFull",
     "ml-joint": "magbench.estimators.ml_joint:MLJoint",
     # per-sensor calibrations (kind 'sensor'): one-sensor recordings, or each sensor of an array
     "sphere-fit": "magbench.estimators.sphere_fit:SphereFit",
