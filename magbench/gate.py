@@ -71,7 +71,7 @@ def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
     out = {}
     for est, g in _groups(trials):
         ok = g[g.status != "failed"]
-        m = {k: float(np.median(ok[k].dropna())) for k in LOWER_IS_BETTER if ok[k].notna().any()}
+        m = {k: float(np.median(ok[k].dropna())) for k in LOWER_IS_BETTER if k in ok and ok[k].notna().any()}
         m["success_rate"] = float((g.status == "converged").mean())
         out[str(est)] = m
     return out
