@@ -46,6 +46,12 @@ def main(path: str) -> None:
     print(f"- ti-casadi ≤ 5 ms on dipole.yaml: **not met, {tc * 1e3:.1f} ms**. The three-turn problem is "
           "ill-conditioned (Jacobian condition ~1e5) and IPOPT needs ~20-60 iterations at ~0.3 ms of its own "
           "overhead each; under random attitudes (4-5 iterations) N = 1000 takes the time in the scaling table.")
+    for label, target in (("ti-sym", "≤ 5 ms"), ("ml-joint", "≤ 0.2 s")):
+        if label in rows:
+            med = rows[label][0]
+            ok = med <= (0.005 if label == "ti-sym" else 0.2)
+            print(f"- {label} {target} on dipole.yaml: **{'met' if ok else 'not met'}, {med * 1e3:.1f} ms** "
+                  f"({base / med:.0f}× faster than {BASELINE}).")
     big = [x for x in scaling if x[0] == "ti-casadi" and x[1] == 1_000_000]
     if big:
         print(f"- N = 10^6 in ≤ 5 s: **{big[0][2]:.2f} s** (ti-casadi, moment form; linear in N, see µs per sample).")

@@ -15,7 +15,7 @@ from magbench.scenario import parse_estimator_list
 
 from .conftest import random_data
 
-AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-casadi", "ti-casadi[hessian=exact]",
+AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-casadi", "ti-sym", "ti-full", "ml-joint", "ti-casadi[hessian=exact]",
            "ti-casadi[formulation=samples]", "ti-casadi[formulation=samples,jit=true]",
            "ti-casadi[formulation=samples,hessian=exact,jit=true]"]
 
@@ -27,7 +27,7 @@ def test_fit_dipole_1080(benchmark, dipole_data, label):
     est.fit(dipole_data)  # build and cache
     benchmark.group = "dipole.yaml, N = 1080"
     benchmark.extra_info["label"] = label
-    slow = "2-point" in label or label == "ti-scipy"
+    slow = "2-point" in label or label in ("ti-scipy", "ml-joint")
     res = benchmark.pedantic(est.fit, args=(dipole_data,), rounds=3 if slow else 10, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 

@@ -222,16 +222,17 @@ def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float
     var = []
     for ix in chunks:
         Rn = R[ix]
-        dG = np.zeros((len(ix), 9, ng))  # d vec(G_i) / d globals
-        dG[:, :, 50:55] = np.einsum("nji,fjk,nkl->nilf", Rn, Gb, Rn).reshape(len(ix), 9, 5)
-        v = np.einsum("nia,ab,nib->n", dG, C, dG)
+        G5 = slice(50, 55)  # only the gradient coefficients move the tensor at the centre
+        dG = np.einsum("nji,fjk,nkl->nilf", Rn, Gb, Rn).reshape(len(ix), 9, 5)  # d vec(G_i) / d g
+        v = np.einsum("nia,nia->n", dG @ C[G5, G5], dG)
         Jg, Jl = jacobians(ix)
         if Jl is not None:
             W, Cll0 = _local_pieces(Jg, Jl, sigma_nT)
-            Gi = np.einsum("nji,jk,nkl->nil", Rn, G0, Rn)
+            Gi = np.swapaxes(Rn, 1, 2) @ G0 @ Rn
             dGl = np.stack([Gi @ E[a] - E[a] @ Gi for a in range(3)], axis=-1).reshape(len(ix), 9, 3)
-            C_lg = -np.einsum("nla,ab->nlb", W, C)
-            C_ll = Cll0 + np.einsum("nla,ab,nmb->nlm", W, C, W)
+            WC = W @ C  # (n, 3, ng)
+            C_lg = -WC[:, :, G5]  # Cov(l_i, g) restricted to the gradient coefficients
+            C_ll = Cll0 + WC @ np.swapaxes(W, 1, 2)
             v = v + 2 * np.einsum("nia,nla,nil->n", dG, C_lg, dGl) + np.einsum("nil,nlm,nim->n", dGl, C_ll, dGl)
         var.append(v)
     var = np.concatenate(var)

@@ -103,13 +103,15 @@ def _powers(r: np.ndarray, times: int) -> np.ndarray:
 
 @lru_cache(maxsize=None)
 def _design_matrices(order: int):
-    """Per Taylor order n: (basis as (n_b, 3, 3^n) for the field term, and (n_b, 3, 3, 3^(n-1))
-    for its gradient), so that contractions with r become matrix products."""
+    """Per Taylor order n: the basis as (3 n_b, 3^n) rows (component i, basis f) for the field
+    term, and as (n_b, 9, 3^(n-1)) for its gradient, so that contractions with r are matrix
+    products."""
     out = []
     for n in range(1, order + 1):
         b = harmonic_basis(n)
-        out.append((b.reshape(len(b), 3, 3**n) / math.factorial(n),
-                    b.reshape(len(b), 3, 3, 3 ** (n - 1)) / math.factorial(n - 1)))
+        nb = len(b)
+        out.append((b.reshape(nb, 3, 3**n).transpose(1, 0, 2).reshape(3 * nb, 3**n) / math.factorial(n),
+                    b.reshape(nb, 9, 3 ** (n - 1)) / math.factorial(n - 1)))
     return out
 
 
@@ -122,40 +124,44 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
     """
     order = _order_of(len(coeffs))
     n, K = len(R), len(P)
-    r_world = np.einsum("nij,kj->nki", R, P)  # (n, K, 3) m
-    # Field terms: dB[n, k, :, f] = basis_f[r, ..., r] / order!, one column per coefficient f.
-    design, grad_design, at = [], [], 0
+    r_world = (R @ P.T).transpose(0, 2, 1).reshape(n * K, 3)  # sensor offsets, world, m
+    B = np.broadcast_to(b0, (n * K, 3)).copy()
+    grad = np.zeros((n * K, 9))
+    design, at = [], 0
+    want_grad = jacobians and local  # the gradient at the sensors enters only the attitude Jacobian
     for m_ord, (Bm, Gm) in enumerate(_design_matrices(order), start=1):
-        nb = len(Bm)
-        pw = _powers(r_world, m_ord).reshape(n * K, -1)  # (nK, 3^m)
-        design.append((pw @ Bm.reshape(nb * 3, -1).T).reshape(n, K, nb, 3).transpose(0, 1, 3, 2))
-        if jacobians and local:  # the gradient at the sensors enters only the attitude Jacobian
-            pw1 = _powers(r_world, m_ord - 1).reshape(n * K, -1)
-            grad_design.append((pw1 @ Gm.reshape(nb * 9, -1).T).reshape(n, K, nb, 3, 3).transpose(0, 1, 3, 4, 2))
-    D = np.concatenate(design, axis=-1) if design else np.zeros((n, K, 3, 0))  # (n, K, 3, nf)
-    B = b0 + D @ coeffs
-    grad = (np.concatenate(grad_design, axis=-1) @ coeffs) if grad_design else np.zeros((n, K, 3, 3))
-    u = B @ R  # body-frame field at each sensor: R^T B, as rows (n, K, 3)
-    m = np.einsum("kab,nkb->nka", A, u, optimize=True) + o
+        nb = Gm.shape[0]
+        c = coeffs[at:at + nb]
+        at += nb
+        pw = _powers(r_world, m_ord)  # (nK, 3^m)
+        if jacobians:
+            design.append((pw @ Bm.T).reshape(n * K, 3, nb))  # columns: d B_i / d c_f
+            B += design[-1] @ c
+        else:
+            B += pw @ (Bm.reshape(3, nb, -1).transpose(0, 2, 1) @ c).T
+        if want_grad:
+            grad += _powers(r_world, m_ord - 1) @ np.tensordot(c, Gm, axes=1).T
+    B = B.reshape(n, K, 3)
+    u = B @ R  # body-frame field at each sensor, R^T B as rows (n, K, 3)
+    m = (A[None] @ u[..., None])[..., 0] + o
     T1 = np.tensordot(coeffs[:5], harmonic_basis(1), axes=1) if order else np.zeros((3, 3))
     G_body_centre = np.swapaxes(R, 1, 2) @ T1 @ R
     if not jacobians:
         return m.reshape(n, 3 * K), None, None, G_body_centre
-    ng = 48 + 2 + D.shape[-1]
+    nf = sum(d.shape[2] for d in design)
+    ng = 48 + 2 + nf
     Jg = np.zeros((n, K, 3, ng))
     for k in range(K):
         for a in range(3):  # d m_k[a] / d A_k[a, b] = u_k[b]
             Jg[:, k, a, 9 * k + 3 * a:9 * k + 3 * a + 3] = u[:, k]
         Jg[:, k, :, 36 + 3 * k:39 + 3 * k] = np.eye(3)
     AR = A[None] @ np.swapaxes(R, 1, 2)[:, None]  # A_k R_i^T: (n, K, 3, 3)
-    t = tangent(b0)  # (2, 3)
-    # [t, D] per (n, k) is 3 x (2 + nf); one batched product for both blocks.
-    Jg[:, :, :, 48:] = AR @ np.concatenate([np.broadcast_to(t.T, (n, K, 3, 2)), D], axis=-1)
+    dB = np.concatenate([np.broadcast_to(tangent(b0).T, (n * K, 3, 2))] + design, axis=-1)  # (nK, 3, 2 + nf)
+    Jg[:, :, :, 48:] = AR @ dB.reshape(n, K, 3, 2 + nf)
     Jl = None
     if local:
-        G_body = np.swapaxes(R, 1, 2)[:, None] @ grad @ R[:, None]  # R^T grad R at each sensor
-        Jl = A[None] @ (skew(u) - G_body @ skew(P)[None])  # (n, K, 3, 3)
-        Jl = Jl.reshape(n, 3 * K, 3)
+        G_body = np.swapaxes(R, 1, 2)[:, None] @ grad.reshape(n, K, 3, 3) @ R[:, None]  # R^T grad R per sensor
+        Jl = (A[None] @ (skew(u) - G_body @ skew(P)[None])).reshape(n, 3 * K, 3)
     return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, ng), Jl, G_body_centre
 
 

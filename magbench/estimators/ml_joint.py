@@ -94,6 +94,9 @@ class MLJoint(Estimator):
             return 0.5 * float(np.sum(r * r)), r
 
         cost, r = cost_of(A, o, b0, coeffs, R)
+        # Start damped: undamped Gauss-Newton from A = I (lam = 1e-9) took 6 instead of 19
+        # iterations on dipole.yaml but fell into a local minimum (residual 0.22 nT instead of
+        # the noise's 0.087 nT) on seed 2 of dipole-random.
         lam, nfev, it, status, message = 1e-3, 1, 0, "not_converged", "iteration limit reached"
         for it in range(1, self.max_iter + 1):
             _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
