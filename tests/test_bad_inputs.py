@@ -38,7 +38,7 @@ CATALOGUE = [
     # Real recordings (the data directory is this folder, see run()) and estimator kinds.
     ("recording_file_missing.yaml", 2, "recording.file: " + str(HERE / "broad" / "no_such_trial.mat")
      + " not found; download it from https://github.com/dlaidig/broad"),
-    ("recording_not_mat.yaml", 2, "not_a_mat.mat: not a readable MATLAB file"),
+    ("recording_not_mat.yaml", 2, "not_matlab.txt: not a readable MATLAB file"),
     ("recording_with_field.yaml", 2, "field: not used with a recording"),
     ("recording_bad_window.yaml", 2, "recording.window_s: must be [start, end] s with 0 <= start < end"),
     ("recording_too_many_trials.yaml", 2, "trials: a recording has 4 distinct hold-out fold(s)"),

@@ -1,3 +1,3 @@
 name: recording-not-mat
-recording: {format: broad, file: broad/not_a_mat.mat}
+recording: {format: broad, file: broad/not_matlab.txt}
 estimators: [attitude-fit]
