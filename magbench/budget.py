@@ -131,7 +131,7 @@ def render(scn: Scenario, single: pd.DataFrame, array: pd.DataFrame, paper: dict
            "and a 2° misalignment), x axis:", "",
            "| | scale + non-orthogonality + offset | misalignment 2° | misalignment share |",
            "|---|---|---|---|",
-           f"| paper | 54.471 nT | −1 779.274 nT | 97.03 % |",
+           "| paper | 54.471 nT | −1 779.274 nT | 97.03 % |",
            f"| ours, every component +max | {paper['sensor_plus']:+.3f} nT | {paper['mis_plus']:+.3f} nT | "
            f"{100 * paper['share_plus']:.2f} % |",
            f"| ours, worst signs | {paper['sensor_worst']:+.3f} nT | {paper['mis_worst']:+.3f} nT | "

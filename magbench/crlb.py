@@ -31,11 +31,9 @@ order in sigma / |B|, which is how the bounds are checked against Monte Carlo (t
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import null_space
 
 from .data import ArrayData
 from .fields import Field

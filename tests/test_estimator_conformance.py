@@ -15,7 +15,6 @@ magnitude fits cannot see).
 """
 
 import inspect
-import math
 
 import numpy as np
 import pytest

@@ -5,7 +5,6 @@ stated at each; the physics bounds are the raw scores and the readings' noise fl
 """
 
 import numpy as np
-import pytest
 from scipy.io import loadmat
 
 from magbench import recordings, runner, scenario

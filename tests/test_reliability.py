@@ -1,6 +1,5 @@
 """Nothing lost when a run is killed; identical seeds give identical numbers; bad motion warns."""
 
-import os
 import signal
 import subprocess
 import sys

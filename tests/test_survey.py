@@ -1,6 +1,5 @@
 """The survey line (paper Fig. 11): raw data hide the pipe, calibrated data show it."""
 
-import numpy as np
 import pytest
 
 from magbench import runner, scenario

@@ -25,8 +25,8 @@ from ..metrics import identifiability
 from ..tensor import RelativeCalibration
 from .base import CalibrationResult, Estimator
 from .sensor_model import LeastSquares
-from .ti_model import E_SCALE, N_UNKNOWNS, RESIDUAL_SCALE, _I1_of_columns, data_matrix, start_point, to_physical
-from .ti_sym import noise_weights
+from .ti_model import E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical
+from .ti_sym import sym_data
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 
@@ -112,11 +112,7 @@ class TIFull(Estimator):
         t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
         cal0, c0 = to_physical(z0)
-        w_I, w_s = noise_weights(data, z0, d13, d24)
-        n = data.n_samples
-        D = np.vstack([data_matrix(data.measurements), np.full(n, 1 / d13), np.full(n, 1 / d24),
-                       w_I / RESIDUAL_SCALE, np.full(n, w_s)])
-        problem = LeastSquares(full_function(), D)
+        problem = LeastSquares(full_function(), sym_data(data, z0, d13, d24))
         build_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         sol = least_squares(problem.residual, _to_x(cal0, c0), jac=problem.jacobian, method="lm", x_scale="jac",

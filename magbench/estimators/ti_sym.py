@@ -62,6 +62,14 @@ def noise_weights(data, z0: np.ndarray, d13: float, d24: float) -> tuple[np.ndar
     return RESIDUAL_SCALE / sd_I, 1.0 / sd_s  # the I1 part of z is in RESIDUAL_SCALE units
 
 
+def sym_data(data, z0: np.ndarray, d13: float, d24: float) -> np.ndarray:
+    """(16, N): the per-sample data of sym_function (readings, 1/d, noise weights at z0)."""
+    w_I, w_s = noise_weights(data, z0, d13, d24)
+    n = data.n_samples
+    return np.vstack([data_matrix(data.measurements), np.full(n, 1 / d13), np.full(n, 1 / d24),
+                      w_I / RESIDUAL_SCALE, np.full(n, w_s)])
+
+
 class TISym(Estimator):
     """TI with the symmetry residual B_yx - B_xy = 0, noise-weighted; all 25 numbers identified.
 
@@ -85,11 +93,7 @@ class TISym(Estimator):
 
         t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
-        w_I, w_s = noise_weights(data, z0, d13, d24)
-        n = data.n_samples
-        D = np.vstack([data_matrix(data.measurements), np.full(n, 1 / d13), np.full(n, 1 / d24),
-                       w_I / RESIDUAL_SCALE, np.full(n, w_s)])
-        problem = LeastSquares(sym_function(), D)
+        problem = LeastSquares(sym_function(), sym_data(data, z0, d13, d24))
         build_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         sol = least_squares(problem.residual, z0, jac=problem.jacobian, method="lm", x_scale="jac",
