@@ -205,7 +205,11 @@ def sensor_render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str
     folds = (f"Trial k fits on the recording without its hold-out blocks ({rec.holdout_block_s:g} s blocks, "
              f"every {rec.holdout_every}th held out, starting at block k) and scores both parts."
              if rec and rec.holdout_every else "All samples are fitted; no hold-out.")
-    dropped = t.drop_duplicates("seed").dropped_rows.max() if "dropped_rows" in t else 0
+    # Rows dropped for a missing attitude, per recording (NaN for simulated data).
+    per = t.groupby(list(result.sweep_keys), sort=False) if result.sweep_keys else [("", t)]
+    counts = [(k[0] if isinstance(k, tuple) else k, int(g.dropped_rows.fillna(0).max())) for k, g in per]
+    dropped = sum(c for _, c in counts)
+    dropped_text = ", ".join(f"{c} ({k})" if k else str(c) for k, c in counts)
     lines = [f"# {scn.name}: per-sensor calibration, {what}, {seeds} trial(s)", "",
              "Median over trials [min – max], all in nT. ‖B‖ RMS: RMS of |B_cal| − reference (the scalar "
              "magnetometer where there is one, else the magnitude the estimator fixed, else the mean |B_cal| "
@@ -213,7 +217,7 @@ def sensor_render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str
              "field turned into the world frame by the recorded attitudes against one constant vector "
              "(the estimator's b_w, else the mean over the fitted samples; calibrations blind to rotation, such as the "
              "magnitude fits, after the constant rotation that best fits their fitted samples). " + folds +
-             (f" Samples without a valid attitude dropped: {int(dropped)}." if dropped and dropped == dropped else "") +
+             (f" Samples without a valid attitude dropped: {dropped_text}." if dropped > 0 else "") +
              (" Noise floor: the readings' white noise per axis from first differences, "
               f"{_med(t.drop_duplicates('seed').noise_floor)} nT (an upper bound where the field changes between "
               "samples); no calibration scores below it." if rec else
