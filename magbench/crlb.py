@@ -5,9 +5,9 @@ with body-to-world attitude R_i about the array centre c (world frame ENU):
 
     m_ki = A_k R_i^T B(c + R_i p_k) + o_k + n_ki,     n ~ N(0, sigma^2 I) per axis (nT)
 
-Unknowns. Global: every sensor's A_k (9) and o_k (3, nT); the field at the array, as its
-Taylor expansion B(c + r) = b0 + G r + H[r, r] / 2 with G symmetric and traceless (5 numbers,
-nT/m) and, for field_order 2, H fully symmetric and traceless (7 numbers, nT/m^2); |b0| is
+Unknowns (magbench/full_model.py). Global: every sensor's A_k (9) and o_k (3, nT); the field at
+the array, as its Taylor expansion about the centre to field_order (default 3): the gradient G
+(symmetric, traceless: 5 numbers, nT/m) and the higher derivatives (7 and 9 numbers); |b0| is
 known (a scalar channel, or the geomagnetic model), so b0 moves only in its two tangent
 directions. Local, one block per sample: the attitude increments (3, rad), unless the
 attitudes are known. The Fisher information J^T J / sigma^2 is formed per sample and the local
@@ -35,42 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import full_model as fm
 from .data import ArrayData
 from .fields import Field
 
 RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled columns) are the gauge
-CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 62 doubles = 30 MB)
-
-
-def _skew(v):
-    from .full_model import skew
-
-    return skew(v)
-
-
-def gradient_basis() -> np.ndarray:
-    """(5, 3, 3): an orthonormal basis of the symmetric, traceless 3 x 3 matrices."""
-    from .full_model import harmonic_basis
-
-    return harmonic_basis(1)
-
-
-def second_order_basis() -> np.ndarray:
-    """(7, 3, 3, 3): the fully symmetric, traceless rank-3 tensors (second derivatives)."""
-    from .full_model import harmonic_basis
-
-    return harmonic_basis(2)
-
-
-def taylor(field: Field, center: np.ndarray):
-    """b0 (3,) nT, G (3, 3) nT/m, H (3, 3, 3) nT/m^2 of the field about `center` (source-free parts)."""
-    from .full_model import taylor as _taylor
-
-    from .full_model import field_tensors
-
-    b0, coeffs = _taylor(field, center, 2)
-    G, H = field_tensors(coeffs, 2)
-    return b0, G, H
+CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 71 doubles = 34 MB)
 
 
 @dataclass
@@ -109,7 +79,8 @@ def reduced_singular_values(blocks, ng: int) -> np.ndarray:
 
 
 def _reduce_qr(blocks, ng: int):
-    """(V-scaled factor pieces) -> (Vt, sv, scale) of the projected, column-scaled Jacobian."""
+    """SVD (Vt, sv) of the projected, column-scaled Jacobian, and the column scale; see
+    _reduced_covariance."""
     from scipy.linalg import qr
 
     Rf, scale = np.zeros((0, ng)), None
@@ -183,8 +154,6 @@ def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float
     reading noise per axis; attitudes: 'unknown' (estimated per sample, the calibration problem
     as TI and VMF see it) or 'known'; field_order: 1, 2 or 3 (the model's Taylor order).
     """
-    from . import full_model as fm
-
     att = data.truth.attitudes if data.truth is not None and data.truth.attitudes is not None else data.attitudes
     if data.truth is None or att is None or data.n_sensors != 4:
         raise ValueError("the CRLB needs simulated 4-sensor data with truth and attitudes")
@@ -209,21 +178,23 @@ def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float
         return Jg, Jl
 
     chunks = [np.arange(i, min(i + CHUNK, N)) for i in range(0, N, CHUNK)]
-    C, rank = _reduced_covariance((jacobians(ix) for ix in chunks), sigma_nT, ng)
+    # One chunk (N <= CHUNK, the usual case): keep its Jacobians for the second pass below.
+    kept = [jacobians(chunks[0])] if len(chunks) == 1 else None
+    C, rank = _reduced_covariance(kept or (jacobians(ix) for ix in chunks), sigma_nT, ng)
     J_te = _te_jacobian(A, o)
     cov_TE = J_te @ C[:48, :48] @ J_te.T
     # Body-frame tensor at the centre, per sample: G_i = R_i^T G R_i; with unknown attitudes its
     # variance has the attitude's share, from the block inverse: Cov(l_i, g) = -W_i C and
     # Cov(l_i) = Cll0_i + W_i C W_i^T.
     Gb = fm.harmonic_basis(1)
-    E = _skew(np.eye(3))  # [e_a]x for a = 0, 1, 2
+    E = fm.skew(np.eye(3))  # [e_a]x for a = 0, 1, 2
+    G5 = slice(50, 55)  # only the gradient coefficients move the tensor at the centre
     var = []
-    for ix in chunks:
+    for c, ix in enumerate(chunks):
         Rn = R[ix]
-        G5 = slice(50, 55)  # only the gradient coefficients move the tensor at the centre
         dG = np.einsum("nji,fjk,nkl->nilf", Rn, Gb, Rn).reshape(len(ix), 9, 5)  # d vec(G_i) / d g
         v = np.einsum("nia,nia->n", dG @ C[G5, G5], dG)
-        Jg, Jl = jacobians(ix)
+        Jg, Jl = kept[c] if kept else jacobians(ix)
         if Jl is not None:
             W, Cll0 = _local_pieces(Jg, Jl, sigma_nT)
             Gi = np.swapaxes(Rn, 1, 2) @ G0 @ Rn
@@ -236,14 +207,6 @@ def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float
     var = np.concatenate(var)
     tr = [float(np.sqrt(np.trace(cov_TE[s, s]))) for s in (slice(0, 9), slice(9, 12), slice(12, 21), slice(21, 24))]
     return Bound(*tr, tensor=float(np.sqrt(np.mean(var))), rank=rank, n_global=ng, cov_TE=cov_TE)
-
-
-def field_gradients(field: Field, points_m: np.ndarray, step_m: float = 1e-3) -> np.ndarray:
-    """dB_i/dx_j (..., 3, 3) nT/m at many world points at once (central differences, as
-    Field.gradient)."""
-    offsets = np.vstack([np.eye(3), -np.eye(3)]) * step_m
-    b = field.B(points_m[..., None, :] + offsets)  # (..., 6, 3)
-    return np.swapaxes(b[..., :3, :] - b[..., 3:, :], -1, -2) / (2 * step_m)
 
 
 def pair_crlb(m_other: np.ndarray, T: np.ndarray, sigma_nT: float) -> np.ndarray:

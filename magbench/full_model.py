@@ -64,14 +64,6 @@ def n_global(order: int) -> int:
     return 48 + n_field(order)
 
 
-def _contract(T: np.ndarray, r: np.ndarray, times: int) -> np.ndarray:
-    """T[..., r, ..., r] with r (n, 3) contracted into the last `times` slots: (n, 3, ..., 3)."""
-    out = np.broadcast_to(T, (len(r),) + T.shape)
-    for _ in range(times):
-        out = np.einsum("n...j,nj->n...", out, r)
-    return out
-
-
 def tangent(b0: np.ndarray) -> np.ndarray:
     """(2, 3): b0's tangent directions, nT per rad (|b0| times two unit vectors normal to b0)."""
     return null_space(b0[None, :]).T * np.linalg.norm(b0)
@@ -167,7 +159,7 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
 
 def _order_of(n_coeffs: int) -> int:
     for order in range(0, 6):
-        if sum(2 * m + 3 for m in range(1, order + 1)) == n_coeffs:
+        if n_field(order) - 2 == n_coeffs:
             return order
     raise ValueError(f"{n_coeffs} field coefficients match no Taylor order")
 

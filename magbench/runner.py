@@ -119,17 +119,9 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
                 raise MagbenchInputError(f"{name}: calibrates each sensor on its own, not the array's T13/E13/T24/E24; "
                                          "run it on a one-sensor scenario or a recording")
             res = est.fit(data)
-            finite = res.finite()
-            status, message = (res.status, res.message) if finite else ("failed", "non-finite parameters")
-            ident = {k: res.extra.get(k, math.nan) for k in ("jac_rank", "jac_cond", "n_free")}
-            row.update(ident)
-            if ident["jac_rank"] < ident["n_free"]:
-                message += (f"; NOT IDENTIFIABLE: Jacobian rank {ident['jac_rank']} of {ident['n_free']} "
-                            "(the motion does not excite every parameter)")
-                warnings.warn(f"{scn.name}, seed {seed}, {name}: parameters not identifiable from this motion "
-                              f"(Jacobian rank {ident['jac_rank']} of {ident['n_free']})", stacklevel=2)
-            row.update(status=status, message=message, iterations=res.iterations, nfev=res.nfev,
-                       build_s=res.build_s, fit_s=res.fit_s, c=math.nan if res.c is None else res.c)
+            fields = result_fields(res, f"{scn.name}, seed {seed}, {name}", warn_unidentifiable=True)
+            finite, status = res.finite(), fields["status"]
+            row.update(fields, c=math.nan if res.c is None else res.c)
             row.update(evaluate(res, data) if finite else {k: math.nan for k in ACCURACY_COLUMNS})
             estimates.append({"estimator": name, "seed": seed, "status": status, "params": res.params.as_dict(),
                               "c": res.c})
@@ -141,16 +133,38 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
             if keep_series and finite:
                 series[name] = c_t(res.tensor(data))
         except Exception as exc:  # one failing estimator must not end the run
-            msg = f"{type(exc).__name__}: {exc}".splitlines()[0]
-            if os.environ.get("MAGBENCH_DEBUG"):
-                traceback.print_exc()
-            row.update(status="failed", message=msg, iterations=0, nfev=0, build_s=math.nan, fit_s=math.nan,
-                       c=math.nan, jac_rank=math.nan, jac_cond=math.nan, n_free=math.nan,
-                       **{k: math.nan for k in ACCURACY_COLUMNS})
-            if isinstance(exc, MagbenchInputError):
-                warnings.warn(f"{scn.name}, seed {seed}, {name}: {exc}", stacklevel=2)
+            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
         rows.append(row)
     return rows, estimates, series
+
+
+def result_fields(res, where: str, warn_unidentifiable: bool = False) -> dict:
+    """The row columns every estimator's result gives: status (failed when an estimate is not
+    finite), message (with a NOT IDENTIFIABLE note when the Jacobian is rank deficient),
+    iterations, nfev, build_s, fit_s, jac_rank, jac_cond, n_free."""
+    finite = res.finite()
+    status, message = (res.status, res.message) if finite else ("failed", "non-finite parameters")
+    ident = {k: res.extra.get(k, math.nan) for k in ("jac_rank", "jac_cond", "n_free")}
+    if ident["jac_rank"] < ident["n_free"]:
+        message += (f"; NOT IDENTIFIABLE: Jacobian rank {ident['jac_rank']} of {ident['n_free']} "
+                    "(the motion does not excite every parameter)")
+        if warn_unidentifiable:
+            warnings.warn(f"{where}: parameters not identifiable from this motion "
+                          f"(Jacobian rank {ident['jac_rank']} of {ident['n_free']})", stacklevel=3)
+    return {**ident, "status": status, "message": message, "iterations": res.iterations, "nfev": res.nfev,
+            "build_s": res.build_s, "fit_s": res.fit_s}
+
+
+def failed_fields(exc: Exception, where: str) -> dict:
+    """The row columns of an estimator that raised: status failed, the exception's first line as
+    the message, NaN elsewhere; bad input (MagbenchInputError) also warns, naming `where`."""
+    if os.environ.get("MAGBENCH_DEBUG"):
+        traceback.print_exc()
+    if isinstance(exc, MagbenchInputError):
+        warnings.warn(f"{where}: {exc}", stacklevel=3)
+    return {"status": "failed", "message": f"{type(exc).__name__}: {exc}".splitlines()[0], "iterations": 0,
+            "nfev": 0, "build_s": math.nan, "fit_s": math.nan, "c": math.nan, "jac_rank": math.nan,
+            "jac_cond": math.nan, "n_free": math.nan, **{k: math.nan for k in ACCURACY_COLUMNS}}
 
 
 def trial_crlb(scn: Scenario, data) -> dict:

@@ -20,9 +20,6 @@ field_rmse (nT, after the best rotation for estimators that cannot fix it) and e
 from __future__ import annotations
 
 import math
-import os
-import traceback
-import warnings
 
 import numpy as np
 
@@ -105,7 +102,7 @@ def _series(data, B_all) -> np.ndarray:
 
 def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
     """All estimators on one trial of a one-sensor scenario -> (rows, estimates, series)."""
-    from .runner import ACCURACY_COLUMNS, label
+    from .runner import ACCURACY_COLUMNS, failed_fields, label, result_fields
     from .simulate import simulate
 
     data = simulate(scn, seed)
@@ -143,14 +140,9 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
                                          f"{data.n_sensors} sensor(s): use a per-sensor estimator (sphere-fit, "
                                          "attitude-fit, scalar-fit)")
             res = est.fit(fit)
-            finite = res.finite()
-            status, message = (res.status, res.message) if finite else ("failed", "non-finite parameters")
-            ident = {k: res.extra.get(k, NAN) for k in ("jac_rank", "jac_cond", "n_free")}
-            if ident["jac_rank"] < ident["n_free"]:
-                message += (f"; NOT IDENTIFIABLE: Jacobian rank {ident['jac_rank']} of {ident['n_free']} "
-                            "(the motion does not excite every parameter)")
-            row.update(ident, status=status, message=message, iterations=res.iterations, nfev=res.nfev,
-                       build_s=res.build_s, fit_s=res.fit_s, c=NAN, **{k: NAN for k in ACCURACY_COLUMNS})
+            fields = result_fields(res, f"{scn.name}, seed {seed}, {name}")
+            finite, status = res.finite(), fields["status"]
+            row.update(fields, c=NAN, **{k: NAN for k in ACCURACY_COLUMNS})
             if finite:
                 B_all = res.calibrated(data)
                 blind = not getattr(est, "determines_rotation", False)
@@ -166,11 +158,6 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
                               "sensors": [s.as_dict() for s in res.sensors or ()],
                               **{k: res.extra[k] for k in ("field_nT", "b_world_nT") if k in res.extra}})
         except Exception as exc:  # one failing estimator must not end the run
-            if os.environ.get("MAGBENCH_DEBUG"):
-                traceback.print_exc()
-            row.update(status="failed", message=f"{type(exc).__name__}: {exc}".splitlines()[0], iterations=0, nfev=0,
-                       build_s=NAN, fit_s=NAN, c=NAN, jac_rank=NAN, jac_cond=NAN, n_free=NAN)
-            if isinstance(exc, MagbenchInputError):
-                warnings.warn(f"{scn.name}, seed {seed}, {name}: {exc}", stacklevel=2)
+            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
         rows.append(row)
     return rows, estimates, series

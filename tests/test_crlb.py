@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from magbench import crlb, scenario
+from magbench import full_model as fm
 from magbench.estimators import make_estimator
 from magbench.fields import Field
 from magbench.simulate import simulate
@@ -17,7 +18,7 @@ def trial(name, seed=1):
 
 
 def test_bases_span_the_source_free_fields():
-    G, H = crlb.gradient_basis(), crlb.second_order_basis()
+    G, H = fm.harmonic_basis(1), fm.harmonic_basis(2)
     assert np.allclose(G.reshape(5, 9) @ G.reshape(5, 9).T, np.eye(5))
     assert np.allclose([np.trace(g) for g in G], 0) and all(np.allclose(g, g.T) for g in G)
     assert np.allclose(H.reshape(7, 27) @ H.reshape(7, 27).T, np.eye(7))
@@ -32,7 +33,8 @@ def test_taylor_expansion_reproduces_the_dipole_field_at_the_sensors():
     twice the 0.1 nT noise); the first-order model misses by 3.3 nT."""
     scn, _ = trial("dipole")
     field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
-    b0, G, H = crlb.taylor(field, np.zeros(3))
+    b0, coeffs = fm.taylor(field, np.zeros(3), 2)
+    G, H = fm.field_tensors(coeffs, 2)
     r = np.array([[0.25, 0, 0], [0, 0.25, 0], [-0.25, 0, 0], [0, -0.25, 0], [0.15, 0.1, 0.15]])
     model = b0 + r @ G.T + 0.5 * np.einsum("ijk,nj,nk->ni", H, r, r)
     first = b0 + r @ G.T
