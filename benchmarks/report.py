@@ -43,18 +43,16 @@ def main(path: str) -> None:
     print("\n## Targets of the speed issue, as measured here\n")
     print(f"- ti-casadi ≥ 30× faster than {BASELINE} on dipole.yaml: **{base / tc:.0f}×** "
           f"({tc * 1e3:.1f} ms vs {base:.2f} s); note the baseline stops at its evaluation limit, not converged.")
-    print(f"- ti-casadi ≤ 5 ms on dipole.yaml: **not met, {tc * 1e3:.1f} ms**. The three-turn problem is "
-          "ill-conditioned (Jacobian condition ~1e5) and IPOPT needs ~20-60 iterations at ~0.3 ms of its own "
-          "overhead each; under random attitudes (4-5 iterations) N = 1000 takes the time in the scaling table.")
-    for label, target in (("ti-sym", "≤ 5 ms"), ("ml-joint", "≤ 0.2 s")):
+    for label, limit in (("ti-casadi", 0.005), ("ti-sym", 0.005), ("ml-joint", 0.2)):
         if label in rows:
             med = rows[label][0]
-            ok = med <= (0.005 if label == "ti-sym" else 0.2)
-            print(f"- {label} {target} on dipole.yaml: **{'met' if ok else 'not met'}, {med * 1e3:.1f} ms** "
-                  f"({base / med:.0f}× faster than {BASELINE}).")
+            target = f"≤ {limit * 1e3:g} ms" if limit < 0.1 else f"≤ {limit:g} s"
+            print(f"- {label} {target} on dipole.yaml: **{'met' if med <= limit else 'not met'}, {med * 1e3:.1f} ms** "
+                  f"({base / med:.0f}× faster than {BASELINE}; {rows[label][5]} iterations).")
     big = [x for x in scaling if x[0] == "ti-casadi" and x[1] == 1_000_000]
     if big:
-        print(f"- N = 10^6 in ≤ 5 s: **{big[0][2]:.2f} s** (ti-casadi, moment form; linear in N, see µs per sample).")
+        print(f"- N = 10^6 in ≤ 5 s: **{'met' if big[0][2] <= 5 else 'not met'}, {big[0][2]:.2f} s** "
+              "(ti-casadi, moment form; linear in N, see µs per sample).")
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|")

@@ -51,22 +51,29 @@ def test_gauge_rows_are_invisible_to_I1_exactly_for_E(small):
     assert B.shape == (25, 21) and np.allclose(gauge_rows(0.5, 0.5, "bxy-split") @ B, 0)
 
 
-def test_hessian_choices_and_jit_reach_the_same_minimum(dipole):
+def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     data = simulate(dipole, 2)
-    gn = make_estimator("ti-casadi", {"formulation": "samples"}).fit(data)
-    ex = make_estimator("ti-casadi", {"formulation": "samples", "hessian": "exact"}).fit(data)
-    jit = make_estimator("ti-casadi", {"formulation": "samples", "jit": True}).fit(data)
-    mom = make_estimator("ti-casadi").fit(data)
-    mom_ex = make_estimator("ti-casadi", {"hessian": "exact"}).fit(data)
-    assert gn.success and ex.success and jit.success and mom.success and mom_ex.success
+    ipopt = {"solver": "ipopt"}
+    gn = make_estimator("ti-casadi", {**ipopt, "formulation": "samples"}).fit(data)
+    ex = make_estimator("ti-casadi", {**ipopt, "formulation": "samples", "hessian": "exact"}).fit(data)
+    jit = make_estimator("ti-casadi", {**ipopt, "formulation": "samples", "jit": True}).fit(data)
+    mom = make_estimator("ti-casadi", ipopt).fit(data)
+    mom_ex = make_estimator("ti-casadi", {**ipopt, "hessian": "exact"}).fit(data)
+    newton = make_estimator("ti-casadi").fit(data)
+    assert all(r.success for r in (gn, ex, jit, mom, mom_ex, newton))
     # One minimum. Measured on seeds 2-3: costs equal to 1e-11 relative, T13 to 3e-9, E13 to
-    # 2.5e-4 nT (the solver tolerance along the flat valley); JIT code is bit-identical.
+    # 2.5e-4 nT (IPOPT's tolerance along the flat valley); JIT code is bit-identical.
     assert ex.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
     assert np.allclose(ex.params.T13, gn.params.T13, atol=1e-7) and np.allclose(ex.params.E13, gn.params.E13, atol=1e-3)
     assert np.allclose(jit.params.as_vector(), gn.params.as_vector(), rtol=1e-12, atol=1e-12)
-    for m in (mom, mom_ex):
+    for m in (mom, mom_ex, newton):
         assert m.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
         assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7) and np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
+    # Newton stops at the working-precision minimum: never above IPOPT's cost by more than
+    # round-off (the costs are good to ~1e-13 relative).
+    assert newton.extra["cost"] <= gn.extra["cost"] * (1 + 1e-12)
+    assert newton.extra["jac_rank"] == gn.extra["jac_rank"] == 21
+    assert newton.extra["jac_cond"] == pytest.approx(gn.extra["jac_cond"], rel=1e-3)
 
 
 def test_moment_objective_equals_the_per_sample_objective(dipole):

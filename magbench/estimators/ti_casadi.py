@@ -1,6 +1,14 @@
-"""TI in CasADi, solved with IPOPT: the same objective as ti-scipy (ti_model), another solver.
+"""TI in CasADi: the same objective as ti-scipy (ti_model), other solvers.
 
-Two exact formulations of the same objective 0.5 sum_i r_i^2 (tests check they agree):
+Two solvers of the same minimum (tests check the costs agree to 1e-10):
+
+- solver='newton' (default, newton.py): Newton's method with an exact line search on the
+  moment form, whose f, gradient and exact Hessian are exact polynomials in the unknowns
+  (ti_moments.MomentObjective). ~36 iterations of ~80 µs on dipole.yaml; no solver to build.
+- solver='ipopt': IPOPT (MUMPS) through CasADi's nlpsol, on either formulation below. IPOPT
+  needs 20-60 iterations here at ~0.4 ms each of its own bookkeeping.
+
+Two exact formulations of the same objective 0.5 sum_i r_i^2 for IPOPT (tests check they agree):
 
 - formulation='moments' (default, ti_moments): the data enter only through a 91 x 91 centred
   moment matrix of products of [e13, m3, e24, m4, 1], computed once in O(N) with BLAS; the NLP
@@ -26,14 +34,15 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..metrics import identifiability
+from ..metrics import identifiability_gram
 from .base import CalibrationResult, Estimator
-from . import ti_moments
-from .ti_model import (GAUGES, N_UNKNOWNS, curvature_map, data_matrix, free_basis, sample_functions, start_point,
-                       to_physical)
+from . import newton, ti_moments
+from .ti_model import (GAUGES, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis, sample_functions,
+                       start_point, to_physical)
 
 HESSIANS = ("gauss-newton", "exact")
 FORMULATIONS = ("moments", "samples")
+SOLVERS = ("newton", "ipopt")
 
 JIT_OPTIONS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
 _SOLVERS: dict[tuple, ca.Function] = {}
@@ -121,21 +130,27 @@ def solver(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float
 
 
 class TICasadi(Estimator):
-    """Tensor-invariant calibration (eq. 19-20) with CasADi + IPOPT (MUMPS).
+    """Tensor-invariant calibration (eq. 19-20), CasADi model, Newton or IPOPT (MUMPS).
 
     init: start point, 'vmf' or 'identity'; gauge: directions held at the start point,
-    'bxy-split' or 'exact' (see ti_model); hessian: 'exact' or 'gauss-newton'; tol: IPOPT's
-    convergence tolerance on the scaled NLP error (at 1e-10 IPOPT stalls in line searches at
-    round-off level after reaching ~1e-9 on dipole.yaml, so 1e-8 is the default); max_iter: IPOPT iterations before giving up
-    (status not_converged); jit: compile the NLP functions to C with the system compiler
-    (seconds of build per size; falls back to the interpreter when no compiler works).
+    'bxy-split' or 'exact' (see ti_model); solver: 'newton' (moment form, exact Hessian, stops
+    when the Newton decrement is below 1e-12 of the cost: the working-precision minimum) or
+    'ipopt'; max_iter: iterations before giving up (status not_converged).
+    IPOPT only: formulation, 'moments' or 'samples'; hessian, 'gauss-newton' or 'exact'; tol,
+    IPOPT's convergence tolerance on the scaled NLP error (at 1e-10 IPOPT stalls in line searches
+    at round-off level after reaching ~1e-9 on dipole.yaml, so 1e-8 is the default); jit,
+    compile the sample-form NLP functions to C with the system compiler (seconds of build per
+    size; falls back to the interpreter when no compiler works).
     """
 
     name = "ti-casadi"
     n_unknowns = N_UNKNOWNS
 
-    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", hessian: str = "gauss-newton", tol: float = 1e-8,
-                 max_iter: int = 300, jit: bool = False, formulation: str = "moments"):
+    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", solver: str = "newton",
+                 hessian: str = "gauss-newton", tol: float = 1e-8, max_iter: int = 300, jit: bool = False,
+                 formulation: str = "moments"):
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
         if formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
         if init not in ("vmf", "identity"):
@@ -144,19 +159,24 @@ class TICasadi(Estimator):
             raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
         if hessian not in HESSIANS:
             raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
-        self.init = init
-        self.gauge = gauge
-        self.hessian = hessian
-        self.tol = tol
-        self.max_iter = max_iter
+        if solver == "newton" and (formulation != "moments" or jit or hessian != "gauss-newton"):
+            raise ValueError("formulation, hessian and jit are IPOPT's options: add solver=ipopt")
         if jit and formulation == "moments":
             raise ValueError("jit applies to formulation=samples (the moment NLP is N-independent and small; "
                              "compiling it took 42 s for a 10% gain)")
+        self.init = init
+        self.gauge = gauge
+        self.solver = solver
+        self.hessian = hessian
+        self.tol = tol
+        self.max_iter = int(max_iter)
         self.jit = bool(jit)
         self.formulation = formulation
 
     def _fit(self, data, d13, d24):
         B = free_basis(d13, d24, self.gauge)
+        if self.solver == "newton":
+            return self._fit_newton(data, d13, d24, B)
         if self.formulation == "moments":
             S, build_s, compiled = _cached(("moments", B.shape[1], self.hessian, self.tol, self.max_iter, self.jit),
                                            _build_moments)
@@ -165,8 +185,9 @@ class TICasadi(Estimator):
                                           self.max_iter, self.jit)
         t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
+        mom = ti_moments.moments(data.measurements, z0)
         if self.formulation == "moments":
-            p = p_moments = ti_moments.parameters(ti_moments.moments(data.measurements, z0), d13, d24, z0, B)
+            p = ti_moments.parameters(mom, d13, d24, z0, B)
         else:
             p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
                                 B.ravel(order="F"), z0])
@@ -174,21 +195,34 @@ class TICasadi(Estimator):
         fit_s = time.perf_counter() - t0
         stats = S.stats()
         w = np.asarray(sol["x"]).ravel()
-        z = z0 + B @ w
-        if self.formulation != "moments":
-            p_moments = ti_moments.parameters(ti_moments.moments(data.measurements, z0), d13, d24, z0, B)
-        ident = identifiability(np.asarray(ti_moments.jacobian_function(B.shape[1])(w, p_moments)))
-        cal, c = to_physical(z)
         ret = stats.get("return_status", "")
-        if stats.get("success", False) and np.all(np.isfinite(z)):
+        if stats.get("success", False) and np.all(np.isfinite(w)):
             status = "converged"
         elif ret in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Solved_To_Acceptable_Level"):
             status = "not_converged"
         else:
             status = "failed"
+        return self._result(z0, B, w, ti_moments.MomentObjective(mom, d13, d24, z0, B, scale=RESIDUAL_SCALE**2),
+                            status, ret, int(stats.get("iter_count", 0)), int(stats.get("n_call_nlp_f", 0)), fit_s,
+                            build_s, {"cost": float(sol["f"]), "jit": compiled})
+
+    def _fit_newton(self, data, d13, d24, B):
+        t0 = time.perf_counter()
+        z0 = start_point(data, self.init, d13, d24)
+        obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), d13, d24, z0, B,
+                                         scale=RESIDUAL_SCALE**2)
+        w, info = newton.minimize(obj, np.zeros(B.shape[1]), max_iter=self.max_iter)
+        fit_s = time.perf_counter() - t0
+        return self._result(z0, B, w, obj, info.status, info.message, info.iterations, info.nfev, fit_s, 0.0,
+                            {"cost": obj.value(w), "newton_decrement": info.decrement})
+
+    def _result(self, z0, B, w, obj, status, message, iterations, nfev, fit_s, build_s, extra):
+        z = z0 + B @ w
+        cal, c = to_physical(z)
+        if status == "converged" and not np.all(np.isfinite(z)):
+            status = "failed"
+        # Identifiability from the per-sample J^T J (exact in the moment form).
+        ident = identifiability_gram(obj.derivatives(w, gauss_newton=True)[2]) if np.all(np.isfinite(w)) else {}
         return CalibrationResult(
-            estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
-            message=ret, iterations=int(stats.get("iter_count", 0)),
-            nfev=int(stats.get("n_call_nlp_f", 0)), fit_s=fit_s, build_s=build_s, x=z,
-            extra={"cost": float(sol["f"]), "jit": compiled, **ident},
-        )
+            estimator=self.name, params=cal, c=c, success=status == "converged", status=status, message=message,
+            iterations=iterations, nfev=nfev, fit_s=fit_s, build_s=build_s, x=z, extra={**extra, **ident})

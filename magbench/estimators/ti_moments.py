@@ -37,12 +37,20 @@ CHUNK = 100_000  # samples per block while accumulating S_c (bounds memory to ~7
 
 @dataclass(frozen=True)
 class TIMoments:
-    """Sufficient statistics of one data set for the TI objective about the start point z0."""
+    """Sufficient statistics of one data set for the TI objective about the start point z0.
+
+    With per-sample residual weights u_i (1 when unweighted), sum_i u_i^2 (I1_i - c)^2 =
+    kappa^T S_c kappa + W (kappa . v_mean - c)^2 with S_c, v_mean the u^2-weighted centred
+    moment and mean of the products v_i and W = sum_i u_i^2 (= N unweighted). P = sum_i phi_i
+    phi_i^T (13 x 13, unweighted) serves residuals linear in phi (ti-sym's symmetry).
+    """
 
     S_c: np.ndarray  # (91, 91)
     v_mean: np.ndarray  # (91,)
     n: int
     sigma: np.ndarray  # (13,) RMS of each feature (nT, or 1 for the constant)
+    W: float = 0.0  # sum of the squared weights (N when unweighted)
+    P: np.ndarray | None = None  # (13, 13) second moment of the scaled features
 
     def factor(self) -> np.ndarray:
         """L (91, 91) with L^T L = S_c, so kappa^T S_c kappa = ||L kappa||^2."""
@@ -51,40 +59,65 @@ class TIMoments:
 
 
 def _features(measurements: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    """phi (13, N), one column a sample: [e13, m3, e24, m4, 1] (nT, and 1)."""
     cal, _ = to_physical(z0)
-    m = measurements
-    e13 = m[:, 0] - m[:, 2] @ cal.T13.T - cal.E13
-    e24 = m[:, 1] - m[:, 3] @ cal.T24.T - cal.E24
-    return np.hstack([e13, m[:, 2], e24, m[:, 3], np.ones((m.shape[0], 1))])
+    m = np.transpose(measurements, (1, 2, 0))  # (4, 3, N)
+    e13 = m[0] - cal.T13 @ m[2] - cal.E13[:, None]
+    e24 = m[1] - cal.T24 @ m[3] - cal.E24[:, None]
+    return np.vstack([e13, m[2], e24, m[3], np.ones((1, m.shape[2]))])
 
 
-def moments(measurements: np.ndarray, z0: np.ndarray) -> TIMoments:
-    """S_c, v_mean and N for readings (N, 4, 3) nT about the internal start vector z0.
+def _products(phi: np.ndarray) -> np.ndarray:
+    """V (91, N): the products phi_a phi_b, a <= b, in _IU order (row-wise slices: 9x faster
+    than fancy indexing)."""
+    V = np.empty((N_PRODUCTS, phi.shape[1]))
+    at = 0
+    for a in range(N_FEATURES):
+        np.multiply(phi[a], phi[a:], out=V[at:at + N_FEATURES - a])
+        at += N_FEATURES - a
+    return V
+
+
+def moments(measurements: np.ndarray, z0: np.ndarray, weights: np.ndarray | None = None) -> TIMoments:
+    """S_c, v_mean, W and P for readings (N, 4, 3) nT about the internal start vector z0;
+    weights: per-sample residual weights u_i (N,), or None for 1.
 
     One pass over blocks of CHUNK samples (bounded memory). The cross products are taken about
-    the first block's mean s, S_c = sum (v - s)(v - s)^T - N (v_mean - s)(v_mean - s)^T, which is
-    as accurate as exact centring when s is close to v_mean. The feature scale sigma (RMS of
-    each feature) also comes from the first block: any fixed scale gives the same objective.
+    the first block's mean s, S_c = sum u^2 (v - s)(v - s)^T - W (v_mean - s)(v_mean - s)^T,
+    which is as accurate as exact centring when s is close to v_mean. The feature scale sigma
+    (RMS of each feature) also comes from the first block: any fixed scale gives the same
+    objective.
     """
     n = measurements.shape[0]
+    u = None if weights is None else np.asarray(weights, dtype=float)
     first = _features(measurements[:CHUNK], z0)
-    sigma = np.sqrt(np.mean(first**2, axis=0))
+    sigma = np.sqrt(np.mean(first**2, axis=1))
     sigma[sigma == 0] = 1.0
     shift = None
     v_sum = np.zeros(N_PRODUCTS)
+    W = 0.0
     S = np.zeros((N_PRODUCTS, N_PRODUCTS), order="F")
+    P = np.zeros((N_FEATURES, N_FEATURES))
     for start in range(0, n, CHUNK):
-        phi = (first if start == 0 else _features(measurements[start:start + CHUNK], z0)) / sigma
-        V = phi[:, _IU[0]] * phi[:, _IU[1]]
+        phi = (first if start == 0 else _features(measurements[start:start + CHUNK], z0)) / sigma[:, None]
+        P += phi @ phi.T
+        V = _products(phi)
         if shift is None:
-            shift = V.mean(axis=0)
-        V -= shift
-        v_sum += V.sum(axis=0)
-        # Symmetric rank-k update: half the flops of V.T @ V; fills the upper triangle.
-        S = blas.dsyrk(1.0, V.T, beta=1.0, c=S, trans=0, lower=0, overwrite_c=1)
+            shift = V.mean(axis=1)
+        V -= shift[:, None]
+        if u is None:
+            W += V.shape[1]
+            v_sum += V.sum(axis=1)
+        else:
+            ub = u[start:start + CHUNK]
+            W += float(ub @ ub)
+            v_sum += V @ (ub * ub)
+            V *= ub  # columns u (v - s): the rank-k update below then carries u^2
+        # Symmetric rank-k update of V V^T (V.T is Fortran-ordered: no copy); upper triangle.
+        S = blas.dsyrk(1.0, V.T, beta=1.0, c=S, trans=1, lower=0, overwrite_c=1)
     S = np.triu(S) + np.triu(S, 1).T
-    dv = v_sum / n
-    return TIMoments(S - n * np.outer(dv, dv), shift + dv, n, sigma)
+    dv = v_sum / W
+    return TIMoments(S - W * np.outer(dv, dv), shift + dv, n, sigma, W, P)
 
 
 @lru_cache(maxsize=None)
@@ -131,9 +164,9 @@ def nlp_functions(n_free: int, hessian: str):
     return w, p, f, grad, hess
 
 
-def kappa_and_c(z, z0, sigma, q):
-    """kappa (91): I1_i = kappa . v_i for the scaled products v_i; c (nT^2/m^2)."""
-    x = z * ca.DM(SCALES)
+def columns_matrix(z, z0, sigma, q):
+    """G (6 x 13), affine in z: the calibrated columns [dB/dx; dB/dy] (nT/m) of a sample are
+    G phi_s, phi_s its features divided by sigma."""
     dx = (z - z0) * ca.DM(SCALES)
     dT13 = ca.reshape(dx[0:9], 3, 3).T
     dT24 = ca.reshape(dx[12:21], 3, 3).T
@@ -141,32 +174,152 @@ def kappa_and_c(z, z0, sigma, q):
     eye3 = ca.SX.eye(3) if isinstance(z, ca.SX) else ca.MX.eye(3)
     rows_x = ca.horzcat(eye3, -dT13, zero3, zero3, -dx[9:12]) * q[0]
     rows_y = ca.horzcat(zero3, zero3, eye3, -dT24, -dx[21:24]) * q[1]
-    G = ca.mtimes(ca.vertcat(rows_x, rows_y), ca.diag(sigma))  # g = G phi_scaled
+    return ca.mtimes(ca.vertcat(rows_x, rows_y), ca.diag(sigma))
+
+
+def kappa_and_c(z, z0, sigma, q):
+    """kappa (91): I1_i = kappa . v_i for the scaled products v_i; c (nT^2/m^2)."""
+    G = columns_matrix(z, z0, sigma, q)  # g = G phi_scaled
     g = ca.SX.sym("g", 6)
     C = ca.DM(ca.evalf(ca.hessian(_I1_of_columns(g[0:3], g[3:6]), g)[0]))
     K = 0.5 * ca.mtimes([G.T, C, G])  # I1 = phi^T K phi
     kappa = ca.vertcat(*[K[a, b] * (1 if a == b else 2) for a, b in zip(*_IU)])
-    return kappa, x[24]
+    return kappa, (z * ca.DM(SCALES))[24]
 
 
 def parameters(mom: TIMoments, d13: float, d24: float, z0: np.ndarray, B: np.ndarray) -> np.ndarray:
-    return np.concatenate([mom.factor().ravel(order="F"), mom.v_mean, [np.sqrt(mom.n)], mom.sigma,
+    return np.concatenate([mom.factor().ravel(order="F"), mom.v_mean, [np.sqrt(mom.W)], mom.sigma,
                            [1 / d13, 1 / d24], z0, B.ravel(order="F")])
 
 
+# ----------------------------------------------------------------------------- Newton on moments
 @lru_cache(maxsize=None)
-def jacobian_function(n_free: int) -> ca.Function:
-    """J_rho(w, p) (92 x n_free): J_rho^T J_rho equals sum_i grad r_i grad r_i^T of the per-sample
-    form exactly, so its singular values are those of the per-sample Jacobian."""
-    w, p, _, _, _ = nlp_functions(n_free, "gauss-newton")
-    L = ca.reshape(p[:N_PRODUCTS * N_PRODUCTS], N_PRODUCTS, N_PRODUCTS)
-    o = N_PRODUCTS * N_PRODUCTS
-    v_mean, sqrt_n = p[o:o + N_PRODUCTS], p[o + N_PRODUCTS]
-    o += N_PRODUCTS + 1
-    sigma, q = p[o:o + N_FEATURES], p[o + N_FEATURES:o + N_FEATURES + 2]
-    o += N_FEATURES + 2
-    z0, B = p[o:o + N_UNKNOWNS], ca.reshape(p[o + N_UNKNOWNS:], N_UNKNOWNS, n_free)
-    kappa, J, c, dc = kappa_function(n_free)[0](w, sigma, q, z0, B)
-    J1 = ca.mtimes(L, J) / RESIDUAL_SCALE
-    j2 = sqrt_n * (ca.mtimes(J.T, v_mean) - dc) / RESIDUAL_SCALE
-    return ca.Function("ti_moment_jac", [w, p], [ca.vertcat(J1, j2.T)], ["w", "p"], ["J"])
+def _I1_hessian() -> np.ndarray:
+    """C (6, 6) = d2 I1 / dg2 for g = [dB/dx, dB/dy]: I1 = g^T C g / 2, a constant."""
+    g = ca.SX.sym("g", 6)
+    return np.array(ca.DM(ca.evalf(ca.hessian(_I1_of_columns(g[0:3], g[3:6]), g)[0])))
+
+
+def _columns_derivative(sigma: np.ndarray, q) -> tuple[np.ndarray, np.ndarray]:
+    """G0 (6, 13) and dG/dz (25, 6, 13) of columns_matrix (G is affine in z: constants)."""
+    G0 = np.zeros((6, N_FEATURES))
+    Gz = np.zeros((N_UNKNOWNS, 6, N_FEATURES))
+    for pair, (e0, m0, t0, o0) in enumerate(((0, 3, 0, 9), (6, 9, 12, 21))):
+        rows = slice(3 * pair, 3 * pair + 3)
+        G0[rows, e0:e0 + 3] = np.eye(3) * q[pair]
+        for a in range(3):
+            for b in range(3):  # T[a, b] multiplies feature m_b of the reference sensor
+                Gz[t0 + 3 * a + b, 3 * pair + a, m0 + b] = -q[pair] * SCALES[t0 + 3 * a + b]
+            Gz[o0 + a, 3 * pair + a, 12] = -q[pair] * SCALES[o0 + a]  # the offset E[a]
+    return G0 * sigma, Gz * sigma
+
+
+def _pack(X: np.ndarray) -> np.ndarray:
+    """kappa-packing of X (..., 13, 13): X_ab + X_ba for a < b, X_aa on the diagonal, so that
+    phi^T X phi = pack(X) . v with v the products phi_a phi_b (a <= b)."""
+    return (X + np.swapaxes(X, -1, -2))[..., _IU[0], _IU[1]] * np.where(_IU[0] == _IU[1], 0.5, 1.0)
+
+
+class MomentObjective:
+    """f(w) = 0.5 [kappa^T S_c kappa + W (kappa . v_mean - c)^2 + ws^2 a^T P a] / scale, exactly
+    the per-sample 0.5 sum_i (u_i^2 (I1_i - c)^2 + ws^2 s_i^2) / scale (ws = 0: plain TI), with
+    its exact gradient and Hessian in the free coordinates w (z = z0 + B w).
+
+    The calibrated columns are g_i = G(w) phi_i with G affine in w, so kappa(w) = packed
+    0.5 G^T C G is an exact quadratic, k0 + K1 w + 0.5 [w^T H_j w]_j, c(w) = c0 + dc . w and
+    ti-sym's B_yx - B_xy = a(w) . phi_i with a affine. The coefficients are built once per data
+    set (~0.2 ms); then f costs ~15 µs and (f, g, H) ~40 µs for 21 unknowns, whatever N is.
+    scale: any positive number (the minimiser is the same); the TI estimators use
+    RESIDUAL_SCALE^2 so that f equals their sample-form cost.
+    """
+
+    def __init__(self, mom: TIMoments, d13: float, d24: float, z0: np.ndarray, B: np.ndarray,
+                 sym_weight: float = 0.0, scale: float = 1.0):
+        m = B.shape[1]
+        self.m = m
+        G0, Gz = _columns_derivative(mom.sigma, (1 / d13, 1 / d24))
+        Gw = np.tensordot(B.T, Gz, axes=1)  # (m, 6, 13): dG / dw_l
+        C = _I1_hessian()
+        CG0 = C @ G0
+        self.k0 = _pack(0.5 * G0.T @ CG0)
+        self.K1 = np.ascontiguousarray(_pack(np.swapaxes(Gw, 1, 2) @ CG0).T)  # (91, m)
+        # Z[(l, a), (l', b)] = (G_l^T C G_l')_ab; H_j[l, l'] = pack over (a, b) of it.
+        Gt = np.swapaxes(Gw, 1, 2).reshape(m * N_FEATURES, 6)
+        Z = (Gt @ C @ Gt.T).reshape(m, N_FEATURES, m, N_FEATURES).transpose(1, 3, 0, 2)
+        H = _pack(np.moveaxis(Z, (0, 1), (2, 3)))  # (m, m, 91)
+        self._Ha = np.ascontiguousarray(np.moveaxis(H, 2, 0)).reshape(N_PRODUCTS * m, m)
+        self._Hb = self._Ha.reshape(N_PRODUCTS, m * m)
+        self.c0, self.dc = float(z0[24] * SCALES[24]), SCALES[24] * B[24]
+        self.S, self.v, self.sW = mom.S_c / scale, mom.v_mean, np.sqrt(mom.W / scale)
+        self.ws = float(sym_weight)
+        self._at = None
+        if self.ws:
+            self.a0 = G0[1] - G0[3]
+            self.A1 = np.ascontiguousarray((Gw[:, 1] - Gw[:, 3]).T)  # (13, m)
+            self.P = mom.P * (self.ws**2 / scale)
+            self._PA1 = self.P @ self.A1
+            self._Hsym = self.A1.T @ self._PA1  # constant: s is linear in w
+
+    def kappa(self, w):
+        """(kappa (91,), rows H_j w (91, m)) at w."""
+        Hw = (self._Ha @ w).reshape(N_PRODUCTS, self.m)
+        return self.k0 + self.K1 @ w + 0.5 * (Hw @ w), Hw
+
+    def c(self, w) -> float:
+        """The TI constant (nT^2/m^2) at w."""
+        return self.c0 + float(self.dc @ w)
+
+    def value(self, w) -> float:
+        k, _ = self.kappa(w)
+        r2 = self.sW * (k @ self.v - self.c(w))
+        f = 0.5 * (k @ (self.S @ k) + r2 * r2)
+        if self.ws:
+            a = self.a0 + self.A1 @ w
+            f += 0.5 * a @ (self.P @ a)
+        return float(f)
+
+    def derivatives(self, w, gauss_newton: bool = False):
+        """(f, gradient (m,), Hessian (m, m)); gauss_newton: J^T J of the per-sample residuals
+        instead of the exact Hessian (its eigenvalues are the squared singular values of the
+        per-sample Jacobian: the identifiability)."""
+        k, Hw = self.kappa(w)
+        J = self.K1 + Hw  # d kappa / d w
+        Sk = self.S @ k
+        self._at = (w.copy(), k, J, Sk)  # for along()
+        r2 = self.sW * (k @ self.v - self.c(w))
+        j2 = self.sW * (self.v @ J - self.dc)
+        f = 0.5 * (k @ Sk + r2 * r2)
+        g = Sk @ J + r2 * j2
+        H = J.T @ (self.S @ J) + np.outer(j2, j2)
+        if not gauss_newton:
+            H += ((Sk + (r2 * self.sW) * self.v) @ self._Hb).reshape(self.m, self.m)
+        if self.ws:
+            a = self.a0 + self.A1 @ w
+            f += 0.5 * a @ (self.P @ a)
+            g = g + a @ self._PA1
+            H = H + self._Hsym
+        return float(f), g, H
+
+    def along(self, w, d):
+        """(c4, c3, c2, c1, c0): f(w + t d) as a quartic in t. kappa(w + t d) = k + t a + t^2 b
+        with a = J d, b = 0.5 [d^T H_j d]_j; c and s are linear in t."""
+        if self._at is not None and np.array_equal(self._at[0], w):
+            _, k, J, Sk = self._at
+        else:
+            k, Hw = self.kappa(w)
+            J, Sk = self.K1 + Hw, self.S @ k
+        a = J @ d
+        b = 0.5 * ((self._Ha @ d).reshape(N_PRODUCTS, self.m) @ d)
+        Sa, Sb = self.S @ a, self.S @ b
+        c4, c3, c2, c1, c0 = 0.5 * b @ Sb, a @ Sb, 0.5 * a @ Sa + k @ Sb, k @ Sa, 0.5 * k @ Sk
+        # 0.5 r2(t)^2 with r2 = sW (kappa . v - c) = p0 + p1 t + p2 t^2
+        p0 = self.sW * (k @ self.v - self.c(w))
+        p1 = self.sW * (a @ self.v - self.dc @ d)
+        p2 = self.sW * (b @ self.v)
+        c4, c3 = c4 + 0.5 * p2 * p2, c3 + p1 * p2
+        c2, c1, c0 = c2 + 0.5 * p1 * p1 + p0 * p2, c1 + p0 * p1, c0 + 0.5 * p0 * p0
+        if self.ws:  # 0.5 (a0 + A1 (w + t d))^T P (...): quadratic in t
+            s0, s1 = self.a0 + self.A1 @ w, self.A1 @ d
+            Ps1 = self.P @ s1
+            c2, c1, c0 = c2 + 0.5 * s1 @ Ps1, c1 + s0 @ Ps1, c0 + 0.5 * s0 @ (self.P @ s0)
+        return float(c4), float(c3), float(c2), float(c1), float(c0)

@@ -10,8 +10,12 @@ B_yx = dB_y/dx must equal the y-pair's B_xy = dB_x/dy. ti-sym adds, per sample, 
 to the TI residual I1 - c, each divided by its noise standard deviation so that the two are
 weighted as the measurement noise makes them (linearised at the VMF start, T ~ I: the noise of
 one column is sqrt(2) sigma / d per axis). sigma itself cancels. With the symmetry, all 25
-numbers (T13, E13, T24, E24, c) are identifiable: no gauge is held. Model and Jacobian in
-CasADi, Levenberg-Marquardt (MINPACK) on them.
+numbers (T13, E13, T24, E24, c) are identifiable: no gauge is held.
+
+Solvers: 'newton' (default): the same objective in moment form (ti_moments.MomentObjective
+with the per-sample weights in the moments and the symmetry term from the 13 x 13 feature
+moment), Newton with exact line search (newton.py); 'lm': the per-sample residuals and their
+CasADi Jacobian, Levenberg-Marquardt (MINPACK). Tests check they reach the same minimum.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..metrics import identifiability
+from ..metrics import identifiability, identifiability_gram
+from . import newton, ti_moments
 from .base import CalibrationResult, Estimator
 from .sensor_model import LeastSquares
 from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, _I1_of_columns, data_matrix, start_point, to_physical
@@ -70,25 +75,37 @@ def sym_data(data, z0: np.ndarray, d13: float, d24: float) -> np.ndarray:
                       w_I / RESIDUAL_SCALE, np.full(n, w_s)])
 
 
+SOLVERS = ("newton", "lm")
+
+
 class TISym(Estimator):
     """TI with the symmetry residual B_yx - B_xy = 0, noise-weighted; all 25 numbers identified.
 
-    init: 'vmf' or 'identity' start; max_nfev: residual evaluations before giving up
-    (not_converged); xtol, ftol: MINPACK's relative tolerances.
+    init: 'vmf' or 'identity' start; solver: 'newton' (moment form; stops when the Newton
+    decrement is below 1e-12 of the cost) or 'lm' (MINPACK on the per-sample residuals);
+    max_iter: Newton iterations, or for 'lm' max_nfev residual evaluations, before giving up
+    (not_converged); xtol, ftol: MINPACK's relative tolerances ('lm' only).
     """
 
     name = "ti-sym"
     n_unknowns = N_UNKNOWNS
 
-    def __init__(self, init: str = "vmf", max_nfev: int = 500, xtol: float = 1e-12, ftol: float = 1e-12):
+    def __init__(self, init: str = "vmf", solver: str = "newton", max_iter: int = 300, max_nfev: int = 500,
+                 xtol: float = 1e-12, ftol: float = 1e-12):
         if init not in ("vmf", "identity"):
             raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
         self.init = init
+        self.solver = solver
+        self.max_iter = int(max_iter)
         self.max_nfev = int(max_nfev)
         self.xtol = xtol
         self.ftol = ftol
 
     def _fit(self, data, d13, d24):
+        if self.solver == "newton":
+            return self._fit_newton(data, d13, d24)
         from scipy.optimize import least_squares
 
         t0 = time.perf_counter()
@@ -106,3 +123,20 @@ class TISym(Estimator):
             estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
             message=sol.message, iterations=int(sol.njev or 0), nfev=problem.nfev, fit_s=fit_s, build_s=build_s,
             x=sol.x, extra={"cost": float(sol.cost), **identifiability(problem.jacobian(sol.x))})
+
+    def _fit_newton(self, data, d13, d24):
+        t0 = time.perf_counter()
+        z0 = start_point(data, self.init, d13, d24)
+        w_I, w_s = noise_weights(data, z0, d13, d24)
+        mom = ti_moments.moments(data.measurements, z0, weights=w_I / RESIDUAL_SCALE)
+        obj = ti_moments.MomentObjective(mom, d13, d24, z0, np.eye(N_UNKNOWNS), sym_weight=w_s)
+        w, info = newton.minimize(obj, np.zeros(N_UNKNOWNS), max_iter=self.max_iter)
+        fit_s = time.perf_counter() - t0
+        z = z0 + w
+        cal, c = to_physical(z)
+        status = info.status if np.all(np.isfinite(z)) else "failed"
+        ident = identifiability_gram(obj.derivatives(w, gauss_newton=True)[2]) if status != "failed" else {}
+        return CalibrationResult(
+            estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
+            message=info.message, iterations=info.iterations, nfev=info.nfev, fit_s=fit_s, build_s=0.0, x=z,
+            extra={"cost": obj.value(w), "newton_decrement": info.decrement, **ident})

@@ -1,0 +1,122 @@
+"""Newton's method with an exact line search, for objectives that are quartic polynomials.
+
+The TI objectives in moment form (ti_moments.MomentObjective) are sums of squares of quadratics
+in the unknowns, so along any direction d, f(w + t d) is a quartic in t whose five coefficients
+cost a few matrix-vector products. Each iteration here takes the Newton direction (the Hessian
+shifted just enough to be positive definite where it is not: TI's valley is curved and the
+Hessian is indefinite on the way along it) and moves to the minimum of that quartic over t > 0.
+
+Measured on dipole.yaml seed 1 (21 unknowns, the three-turn protocol): 36 iterations and no
+rejected steps, against 54 iterations and 70 extra evaluations for Levenberg-Marquardt on the
+same exact Hessian, 61 for IPOPT with J^T J and more than 200 for Gauss-Newton LM (the TI
+residuals are not small next to their curvature, so J^T J is a poor model here).
+
+Stopping: the Newton decrement 0.5 g^T H^-1 g (the decrease a full Newton step would still
+give, H positive definite) falls to dtol |f|; or the line step no longer lowers f (round-off),
+which counts as converged only if the decrement is already below STALL_DTOL |f|.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+SHIFT_MAX = 1e16  # relative Hessian shift beyond which the direction is hopeless: failed
+FLOOR = 1e-14  # of the starting cost: below it, f is round-off (a zero-residual problem)
+STALL_DTOL = 1e-6  # when no step lowers f any more, converged if the decrement is this small
+
+
+@dataclass
+class NewtonInfo:
+    status: str  # converged, not_converged (iteration limit) or failed (not finite / no descent)
+    message: str
+    iterations: int
+    nfev: int  # evaluations of (f, g, H)
+    decrement: float  # 0.5 g^T H^-1 g at the end (inf where H is not positive definite)
+
+
+def _chol(M):
+    """Upper Cholesky factor, or None when M is not positive definite (LAPACK directly: the
+    scipy.linalg wrappers cost several times the factorisation of a 21 x 21 matrix)."""
+    U, info = lapack.dpotrf(M, lower=0, clean=0)
+    return U if info == 0 else None
+
+
+def _cubic_roots(a: float, b: float, c: float, d: float) -> list[float]:
+    """Real roots of a t^3 + b t^2 + c t + d (Cardano; np.roots costs 45 µs, this ~3 µs)."""
+    if a == 0 or not math.isfinite(b / a):
+        return [float(r.real) for r in np.roots([a, b, c, d]) if abs(r.imag) <= 1e-12 * (1 + abs(r))]
+    b, c, d = b / a, c / a, d / a
+    p, q = c - b * b / 3, 2 * b**3 / 27 - b * c / 3 + d
+    disc = (q / 2) ** 2 + (p / 3) ** 3
+    if disc >= 0:
+        s = math.sqrt(disc)
+        u = -q / 2 + s
+        v = -q / 2 - s
+        roots = [math.copysign(abs(u) ** (1 / 3), u) + math.copysign(abs(v) ** (1 / 3), v)]
+    else:
+        r = 2 * math.sqrt(-p / 3)
+        phi = math.acos(max(-1.0, min(1.0, 3 * q / (p * r)))) / 3
+        roots = [r * math.cos(phi - 2 * math.pi * k / 3) for k in range(3)]
+    out = []
+    for t in (t - b / 3 for t in roots):  # one Newton polish on the monic cubic
+        dp = 3 * t * t + 2 * b * t + c
+        out.append(t - (t**3 + b * t * t + c * t + d) / dp if dp else t)
+    return out
+
+
+def line_minimum(coeffs) -> float:
+    """argmin over t > 0 of the quartic c4 t^4 + c3 t^3 + c2 t^2 + c1 t + c0 (c1 < 0: descent);
+    1 when it has no positive stationary point (cannot happen for c4 > 0)."""
+    c4, c3, c2, c1, _ = coeffs
+    ts = [t for t in _cubic_roots(4 * c4, 3 * c3, 2 * c2, c1) if t > 0 and math.isfinite(t)]
+    if not ts:
+        return 1.0
+    return min(ts, key=lambda t: (((c4 * t + c3) * t + c2) * t + c1) * t)
+
+
+def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e-12) -> tuple[np.ndarray, NewtonInfo]:
+    """Minimise a quartic objective from w0.
+
+    objective.derivatives(w) -> (f, g, H) with H the exact Hessian; objective.along(w, d) ->
+    the coefficients (c4, c3, c2, c1, c0) of f(w + t d). max_iter: Newton iterations; dtol:
+    stop when the Newton decrement is below dtol |f| (1e-12: the TI costs are good to ~1e-13
+    relative, so this is the minimum at working precision).
+    """
+    w = np.asarray(w0, dtype=float).copy()
+    m = len(w)
+    eye = np.eye(m)
+    f, g, H = objective.derivatives(w)
+    f0 = abs(f)
+    nfev, dec = 1, np.inf
+    for it in range(max_iter + 1):
+        if not (math.isfinite(f) and math.isfinite(float(g @ g))):  # a non-finite H fails below
+            return w, NewtonInfo("failed", "the objective is not finite", it, nfev, dec)
+        # The floor keeps a zero-residual problem (f -> 0 with the decrement) from never stopping.
+        floor = max(abs(f), FLOOR * f0)
+        U, shift = _chol(H), 0.0
+        mu = max(abs(np.trace(H)) / m, 1e-300) if U is None else 0.0
+        while U is None:  # indefinite: the smallest shift (a factor 4 apart) that makes it definite
+            shift = max(4 * shift, 1e-8)
+            if shift > SHIFT_MAX:
+                return w, NewtonInfo("failed", "no positive definite shift of the Hessian", it, nfev, dec)
+            U = _chol(H + (shift * mu) * eye)
+        d = -lapack.dpotrs(U, g, lower=0)[0]
+        dec = -0.5 * float(g @ d) if shift == 0 else np.inf
+        if dec <= dtol * floor:
+            return w, NewtonInfo("converged", f"Newton decrement {dec:.2g} <= {dtol:g} |f|", it, nfev, dec)
+        if it == max_iter:
+            break
+        w_new = w + line_minimum(objective.along(w, d)) * d
+        f_new, g_new, H_new = objective.derivatives(w_new)
+        nfev += 1
+        if not f_new < f:  # no decrease left at working precision: stop where we are
+            ok = dec <= STALL_DTOL * floor
+            return w, NewtonInfo("converged" if ok else "failed",
+                                 f"no decrease along the Newton direction; Newton decrement {dec:.2g}", it, nfev, dec)
+        w, f, g, H = w_new, f_new, g_new, H_new
+    return w, NewtonInfo("not_converged", f"iteration limit {max_iter} reached, Newton decrement {dec:.2g}",
+                         max_iter, nfev, dec)

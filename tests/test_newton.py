@@ -1,0 +1,116 @@
+"""The moment-form TI objectives against their per-sample definitions, and the Newton solver."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from magbench.estimators import make_estimator, newton, ti_moments
+from magbench.estimators.ti_model import RESIDUAL_SCALE, data_matrix, free_basis, sample_functions, start_point
+from magbench.estimators.ti_sym import noise_weights, sym_data, sym_function
+from magbench.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def data(dipole):
+    return simulate(dipole, 3)
+
+
+def _sample_form(data, z):
+    """f, gradient and J^T J of the ti-sym objective from its per-sample residuals (in z)."""
+    z0 = start_point(data, "vmf", 0.5, 0.5)
+    r, J = sym_function().map(data.n_samples)(z, ca.DM(sym_data(data, z0, 0.5, 0.5)))
+    r = np.asarray(r).ravel(order="F")
+    J = np.asarray(J).reshape(2, data.n_samples, 25).transpose(1, 0, 2).reshape(-1, 25)  # block k: sample k
+    return 0.5 * r @ r, J.T @ r, J.T @ J
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-4, 1e-2])  # at the start, near it and far from it
+def test_weighted_moment_objective_with_symmetry_equals_the_per_sample_one(data, scale):
+    z0 = start_point(data, "vmf", 0.5, 0.5)
+    w_I, w_s = noise_weights(data, z0, 0.5, 0.5)
+    obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0, weights=w_I / RESIDUAL_SCALE),
+                                     0.5, 0.5, z0, np.eye(25), sym_weight=w_s)
+    w = np.random.default_rng(7).normal(size=25) * scale
+    f_s, g_s, JtJ = _sample_form(data, z0 + w)
+    f, g, H_gn = obj.derivatives(w, gauss_newton=True)
+    # Measured (seed 3): f to 7e-15 relative, g to 2e-13 and J^T J to 1e-13 of their largest
+    # entries; the tolerances leave room for the moments' cancellation on other data.
+    assert f == pytest.approx(f_s, rel=1e-10)
+    assert np.allclose(g, g_s, rtol=0, atol=1e-8 * np.abs(g_s).max())
+    assert np.allclose(H_gn, JtJ, rtol=0, atol=1e-8 * np.abs(JtJ).max())
+
+
+def test_exact_hessian_and_line_quartic_match_the_function_values(data):
+    z0 = start_point(data, "vmf", 0.5, 0.5)
+    B = free_basis(0.5, 0.5, "bxy-split")
+    obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), 0.5, 0.5, z0, B,
+                                     scale=RESIDUAL_SCALE**2)
+    rng = np.random.default_rng(3)
+    w, d = rng.normal(size=B.shape[1]) * 1e-4, rng.normal(size=B.shape[1]) * 1e-4
+    f, g, H = obj.derivatives(w)
+    # The per-sample TI cost (ti_model's residual) at w.
+    f_r, _ = sample_functions()
+    r = np.asarray(f_r.map(data.n_samples)(z0 + B @ w, ca.DM(data_matrix(data.measurements)), [2, 2])).ravel()
+    assert f == pytest.approx(0.5 * r @ r, rel=1e-10)
+    # Central differences of the exact gradient (step 1e-7; measured agreement 1e-8 of max |H|,
+    # the differences' round-off).
+    h = 1e-7
+    fd = np.column_stack([(obj.derivatives(w + h * e)[1] - obj.derivatives(w - h * e)[1]) / (2 * h)
+                          for e in np.eye(B.shape[1])])
+    assert np.allclose(H, fd, rtol=0, atol=1e-6 * np.abs(H).max())
+    coeffs = obj.along(w, d)
+    for t in (-2.0, 0.3, 1.0, 5.0):
+        assert np.polyval(coeffs, t) == pytest.approx(obj.value(w + t * d), rel=1e-10)
+
+
+def test_cubic_roots_and_line_minimum():
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        c = rng.normal(size=4)
+        ref = sorted(r.real for r in np.roots(c) if abs(r.imag) < 1e-9)
+        got = sorted(newton._cubic_roots(*c))
+        assert len(got) == len(ref) and np.allclose(got, ref, rtol=1e-8, atol=1e-9)
+    assert sorted(newton._cubic_roots(1.0, -6.0, 11.0, -6.0)) == pytest.approx([1.0, 2.0, 3.0], abs=1e-12)
+    # q(t) = (t - 2)^2 (t + 1)^2 - 5 t^0 ... minimum over t > 0 at t = 2.
+    q = np.polymul(np.polymul([1, -2], [1, -2]), np.polymul([1, 1], [1, 1]))
+    assert newton.line_minimum(tuple(q)) == pytest.approx(2.0, abs=1e-12)
+
+
+class Rosenbrock:
+    """f = 0.5 [(10 (y - x^2))^2 + (1 - x)^2]: a quartic with a curved valley, minimum at (1, 1)."""
+
+    def derivatives(self, w, gauss_newton=False):
+        x, y = w
+        r = np.array([10 * (y - x * x), 1 - x])
+        J = np.array([[-20 * x, 10.0], [-1.0, 0.0]])
+        H = J.T @ J + (0.0 if gauss_newton else r[0] * np.array([[-20.0, 0], [0, 0]]))
+        return 0.5 * float(r @ r), J.T @ r, H
+
+    def along(self, w, d):
+        t = np.polynomial.Polynomial
+        x, y = t([w[0], d[0]]), t([w[1], d[1]])
+        c = (0.5 * ((10 * (y - x * x)) ** 2 + (1 - x) ** 2)).coef
+        return tuple(np.pad(c, (0, 5 - len(c)))[::-1])
+
+
+def test_newton_minimises_a_curved_quartic_and_reports_its_status():
+    w, info = newton.minimize(Rosenbrock(), np.array([-1.2, 1.0]))
+    assert info.status == "converged" and np.allclose(w, [1.0, 1.0], atol=1e-8)
+    assert info.iterations < 30 and info.nfev == info.iterations + 1
+    _, info = newton.minimize(Rosenbrock(), np.array([-1.2, 1.0]), max_iter=2)
+    assert info.status == "not_converged" and info.iterations == 2
+    _, info = newton.minimize(Rosenbrock(), np.array([np.nan, 1.0]))
+    assert info.status == "failed"
+
+
+def test_ti_sym_newton_reaches_the_per_sample_minimum(dipole):
+    """Seed 1: MINPACK on the per-sample residuals and Newton on the moments find one minimum
+    (measured: costs equal to 1e-12, T to 1e-9, E to 1e-4 nT). On seed 3 MINPACK stops at a
+    higher cost (272.04 against 271.93): Newton's result is never the worse one."""
+    data = simulate(dipole, 1)
+    nw, lm = make_estimator("ti-sym").fit(data), make_estimator("ti-sym", {"solver": "lm"}).fit(data)
+    assert nw.success and lm.success
+    assert nw.extra["cost"] <= lm.extra["cost"] * (1 + 1e-12)
+    assert nw.extra["cost"] == pytest.approx(lm.extra["cost"], rel=1e-10)
+    assert np.allclose(nw.params.T13, lm.params.T13, atol=1e-7) and np.allclose(nw.params.E13, lm.params.E13, atol=1e-2)
+    assert nw.extra["jac_rank"] == lm.extra["jac_rank"] == 25
