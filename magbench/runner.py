@@ -314,10 +314,10 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     if dask is not None and todo:
         _run_dask(dask, workers, [(scn, specs, b) for b in _batches(todo, workers)], finished)
     elif workers > 1 and len(todo) > 1:
-        with _OneThreadBLAS():
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_ignore_sigint)
-        with pool:
+        # The pool starts its workers lazily, at submit: the one-thread environment has to be in
+        # place until then (it was not, and two 2-thread BLAS pools made ml-joint 5x slower).
+        with _OneThreadBLAS(), ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                                   initializer=_ignore_sigint) as pool:
             futures = [pool.submit(_batch_worker, (scn, specs, b)) for b in _batches(todo, workers)]
             try:
                 for fut in as_completed(futures):

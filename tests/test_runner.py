@@ -114,6 +114,33 @@ def test_accuracy_is_deterministic_across_runs_and_processes(geomagnetic):
     pd.testing.assert_frame_equal(a[cols], b[cols])
 
 
+class OneBLASThread(Estimator):
+    """VMF that refuses to run unless its process was started with one BLAS thread."""
+
+    name = "one-blas-thread"
+    assumes_uniform_field = True
+
+    def __init__(self):
+        pass
+
+    def _fit(self, data, d13, d24):
+        import os
+
+        from magbench.estimators.vmf import VMF
+
+        if os.environ.get("OPENBLAS_NUM_THREADS") != "1":
+            raise RuntimeError(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')!r} in the worker")
+        return VMF()._fit(data, d13, d24)
+
+
+def test_worker_processes_start_with_one_blas_thread(geomagnetic):
+    """The pool starts its workers at the first submit: the one-thread environment must still be
+    in place then (it was not, and two 2-thread BLAS pools made ml-joint 5x slower)."""
+    specs = scenario.parse_estimator_list(f"{__name__}:OneBLASThread")
+    t = runner.run(geomagnetic, seeds=2, estimators=specs, jobs=2).trials
+    assert t.status.tolist() == ["converged", "converged"], t.message.tolist()
+
+
 def test_recorded_scenario_gives_the_same_estimates_as_in_memory(tmp_path, dipole):
     from magbench.data import write_recorded
 
