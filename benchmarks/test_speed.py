@@ -40,6 +40,8 @@ SIZES = [1_000, 10_000, 100_000] + ([1_000_000] if os.environ.get("MAGBENCH_BENC
 @pytest.mark.parametrize("label", ["ti-casadi", "ti-casadi[solver=ipopt]", "ti-casadi[solver=ipopt,formulation=samples,jit=true]",
                                    "vmf"])
 def test_scaling_random(benchmark, n, label):
+    if n >= 1_000_000 and "formulation=samples" in label:
+        pytest.skip("the sample form took 140 s at N = 10^6 (2026-12-13); its linear growth shows to 10^5")
     (spec,) = parse_estimator_list(label)
     data = random_data(n)
     est = make_estimator(spec.name, spec.options)

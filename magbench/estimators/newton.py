@@ -78,18 +78,22 @@ def line_minimum(coeffs) -> float:
     return min(ts, key=lambda t: (((c4 * t + c3) * t + c2) * t + c1) * t)
 
 
-def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e-12) -> tuple[np.ndarray, NewtonInfo]:
+def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e-12,
+             gauss_newton_steps: int = 0) -> tuple[np.ndarray, NewtonInfo]:
     """Minimise a quartic objective from w0.
 
-    objective.derivatives(w) -> (f, g, H) with H the exact Hessian; objective.along(w, d) ->
-    the coefficients (c4, c3, c2, c1, c0) of f(w + t d). max_iter: Newton iterations; dtol:
-    stop when the Newton decrement is below dtol |f| (1e-12: the TI costs are good to ~1e-13
-    relative, so this is the minimum at working precision).
+    objective.derivatives(w, gauss_newton=False) -> (f, g, H) with H the exact Hessian (or
+    J^T J); objective.along(w, d) -> the coefficients (c4, c3, c2, c1, c0) of f(w + t d).
+    max_iter: iterations; dtol: stop when the Newton decrement is below dtol |f| (1e-12: the TI
+    costs are good to ~1e-13 relative, so this is the minimum at working precision);
+    gauss_newton_steps: first take up to this many steps along the Gauss-Newton direction (same
+    line search), whose convex model picks the basin differently from the exact Hessian's.
     """
     w = np.asarray(w0, dtype=float).copy()
     m = len(w)
     eye = np.eye(m)
-    f, g, H = objective.derivatives(w)
+    gn = gauss_newton_steps > 0
+    f, g, H = objective.derivatives(w, gauss_newton=gn)
     f0 = abs(f)
     nfev, dec = 1, np.inf
     for it in range(max_iter + 1):
@@ -106,13 +110,23 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
             U = _chol(H + (shift * mu) * eye)
         d = -lapack.dpotrs(U, g, lower=0)[0]
         dec = -0.5 * float(g @ d) if shift == 0 else np.inf
+        if gn and (it >= gauss_newton_steps or dec <= dtol * floor):  # on to the exact Hessian
+            gn = False
+            f, g, H = objective.derivatives(w)
+            nfev += 1
+            continue
         if dec <= dtol * floor:
             return w, NewtonInfo("converged", f"Newton decrement {dec:.2g} <= {dtol:g} |f|", it, nfev, dec)
         if it == max_iter:
             break
         w_new = w + line_minimum(objective.along(w, d)) * d
-        f_new, g_new, H_new = objective.derivatives(w_new)
+        f_new, g_new, H_new = objective.derivatives(w_new, gauss_newton=gn)
         nfev += 1
+        if not f_new < f and gn:  # the Gauss-Newton phase is over
+            gn = False
+            f, g, H = objective.derivatives(w)
+            nfev += 1
+            continue
         if not f_new < f:  # no decrease left at working precision: stop where we are
             ok = dec <= STALL_DTOL * floor
             return w, NewtonInfo("converged" if ok else "failed",

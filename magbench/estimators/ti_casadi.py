@@ -2,9 +2,10 @@
 
 Two solvers of the same minimum (tests check the costs agree to 1e-10):
 
-- solver='newton' (default, newton.py): Newton's method with an exact line search on the
-  moment form, whose f, gradient and exact Hessian are exact polynomials in the unknowns
-  (ti_moments.MomentObjective). ~36 iterations of ~80 µs on dipole.yaml; no solver to build.
+- solver='newton' (default, newton.py): Gauss-Newton then Newton steps with an exact line
+  search on the moment form, whose f, gradient and exact Hessian are exact polynomials in the
+  unknowns (ti_moments.MomentObjective). 15-18 iterations of ~80 µs on dipole.yaml; no solver
+  to build.
 - solver='ipopt': IPOPT (MUMPS) through CasADi's nlpsol, on either formulation below. IPOPT
   needs 20-60 iterations here at ~0.4 ms each of its own bookkeeping.
 
@@ -135,7 +136,11 @@ class TICasadi(Estimator):
     init: start point, 'vmf' or 'identity'; gauge: directions held at the start point,
     'bxy-split' or 'exact' (see ti_model); solver: 'newton' (moment form, exact Hessian, stops
     when the Newton decrement is below 1e-12 of the cost: the working-precision minimum) or
-    'ipopt'; max_iter: iterations before giving up (status not_converged).
+    'ipopt'; max_iter: iterations before giving up (status not_converged); gauss_newton_steps
+    (newton): first steps along the Gauss-Newton direction. Exact Newton from the VMF start ended
+    in a higher local minimum than IPOPT on dipole.yaml seeds 10 and 14 (cost 0.04881 vs 0.04774,
+    0.04528 vs 0.04440); with 15 Gauss-Newton steps first it reached IPOPT's minimum on all 20
+    seeds, in 15-18 iterations instead of 29-71.
     IPOPT only: formulation, 'moments' or 'samples'; hessian, 'gauss-newton' or 'exact'; tol,
     IPOPT's convergence tolerance on the scaled NLP error (at 1e-10 IPOPT stalls in line searches
     at round-off level after reaching ~1e-9 on dipole.yaml, so 1e-8 is the default); jit,
@@ -148,7 +153,7 @@ class TICasadi(Estimator):
 
     def __init__(self, init: str = "vmf", gauge: str = "bxy-split", solver: str = "newton",
                  hessian: str = "gauss-newton", tol: float = 1e-8, max_iter: int = 300, jit: bool = False,
-                 formulation: str = "moments"):
+                 formulation: str = "moments", gauss_newton_steps: int = 15):
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
         if formulation not in FORMULATIONS:
@@ -172,6 +177,7 @@ class TICasadi(Estimator):
         self.max_iter = int(max_iter)
         self.jit = bool(jit)
         self.formulation = formulation
+        self.gauss_newton_steps = int(gauss_newton_steps)
 
     def _fit(self, data, d13, d24):
         B = free_basis(d13, d24, self.gauge)
@@ -211,7 +217,8 @@ class TICasadi(Estimator):
         z0 = start_point(data, self.init, d13, d24)
         obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), d13, d24, z0, B,
                                          scale=RESIDUAL_SCALE**2)
-        w, info = newton.minimize(obj, np.zeros(B.shape[1]), max_iter=self.max_iter)
+        w, info = newton.minimize(obj, np.zeros(B.shape[1]), max_iter=self.max_iter,
+                                  gauss_newton_steps=self.gauss_newton_steps)
         fit_s = time.perf_counter() - t0
         return self._result(z0, B, w, obj, info.status, info.message, info.iterations, info.nfev, fit_s, 0.0,
                             {"cost": obj.value(w), "newton_decrement": info.decrement})

@@ -82,7 +82,9 @@ class TISym(Estimator):
     """TI with the symmetry residual B_yx - B_xy = 0, noise-weighted; all 25 numbers identified.
 
     init: 'vmf' or 'identity' start; solver: 'newton' (moment form; stops when the Newton
-    decrement is below 1e-12 of the cost) or 'lm' (MINPACK on the per-sample residuals);
+    decrement is below 1e-12 of the cost; exact Hessian from the start: on dipole.yaml it never
+    ended above MINPACK's cost in 20 seeds and below it on 2, while Gauss-Newton steps first, as
+    ti-casadi takes them, ended higher on 6) or 'lm' (MINPACK on the per-sample residuals);
     max_iter: Newton iterations, or for 'lm' max_nfev residual evaluations, before giving up
     (not_converged); xtol, ftol: MINPACK's relative tolerances ('lm' only).
     """
