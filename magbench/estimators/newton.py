@@ -1,19 +1,22 @@
-"""Newton's method with an exact line search, for objectives that are quartic polynomials.
+"""Gauss-Newton and Newton steps with an exact line search, for objectives that are quartics.
 
 The TI objectives in moment form (ti_moments.MomentObjective) are sums of squares of quadratics
 in the unknowns, so along any direction d, f(w + t d) is a quartic in t whose five coefficients
-cost a few matrix-vector products. Each iteration here takes the Newton direction (the Hessian
-shifted just enough to be positive definite where it is not: TI's valley is curved and the
-Hessian is indefinite on the way along it) and moves to the minimum of that quartic over t > 0.
+cost a few matrix-vector products. Each iteration takes a direction from a Cholesky solve
+(the Gauss-Newton J^T J for the first `gauss_newton_steps`, then the exact Hessian, shifted just
+enough to be positive definite where it is not: TI's valley is curved and the Hessian is
+indefinite on the way along it) and moves to the minimum of that quartic over t > 0.
 
-Measured on dipole.yaml seed 1 (21 unknowns, the three-turn protocol): 36 iterations and no
-rejected steps, against 54 iterations and 70 extra evaluations for Levenberg-Marquardt on the
-same exact Hessian, 61 for IPOPT with J^T J and more than 200 for Gauss-Newton LM (the TI
-residuals are not small next to their curvature, so J^T J is a poor model here).
+Measured on dipole.yaml seed 1 (21 unknowns, the three-turn protocol): 17 iterations with 15
+Gauss-Newton steps first (ti-casadi's default), 36 with the exact Hessian throughout, against 54
+for Levenberg-Marquardt on the same exact Hessian, 61 for IPOPT with J^T J and more than 200 for
+Gauss-Newton LM (the TI residuals are not small next to their curvature, so Gauss-Newton needs
+the line search and the exact Hessian at the end).
 
 Stopping: the Newton decrement 0.5 g^T H^-1 g (the decrease a full Newton step would still
-give, H positive definite) falls to dtol |f|; or the line step no longer lowers f (round-off),
-which counts as converged only if the decrement is already below STALL_DTOL |f|.
+give, H the exact, positive definite Hessian) falls to dtol |f|; or the line step no longer
+lowers f (round-off), which counts as converged only if the decrement is already below
+STALL_DTOL |f|.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ STALL_DTOL = 1e-6  # when no step lowers f any more, converged if the decrement 
 class NewtonInfo:
     status: str  # converged, not_converged (iteration limit) or failed (not finite / no descent)
     message: str
-    iterations: int
+    iterations: int  # steps taken
     nfev: int  # evaluations of (f, g, H)
     decrement: float  # 0.5 g^T H^-1 g at the end (inf where H is not positive definite)
 
@@ -95,10 +98,10 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
     gn = gauss_newton_steps > 0
     f, g, H = objective.derivatives(w, gauss_newton=gn)
     f0 = abs(f)
-    nfev, dec = 1, np.inf
-    for it in range(max_iter + 1):
+    steps, nfev, dec = 0, 1, np.inf
+    while True:
         if not (math.isfinite(f) and math.isfinite(float(g @ g))):  # a non-finite H fails below
-            return w, NewtonInfo("failed", "the objective is not finite", it, nfev, dec)
+            return w, NewtonInfo("failed", "the objective is not finite", steps, nfev, dec)
         # The floor keeps a zero-residual problem (f -> 0 with the decrement) from never stopping.
         floor = max(abs(f), FLOOR * f0)
         U, shift = _chol(H), 0.0
@@ -106,31 +109,32 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
         while U is None:  # indefinite: the smallest shift (a factor 4 apart) that makes it definite
             shift = max(4 * shift, 1e-8)
             if shift > SHIFT_MAX:
-                return w, NewtonInfo("failed", "no positive definite shift of the Hessian", it, nfev, dec)
+                return w, NewtonInfo("failed", "no positive definite shift of the Hessian", steps, nfev, dec)
             U = _chol(H + (shift * mu) * eye)
         d = -lapack.dpotrs(U, g, lower=0)[0]
         dec = -0.5 * float(g @ d) if shift == 0 else np.inf
-        if gn and (it >= gauss_newton_steps or dec <= dtol * floor):  # on to the exact Hessian
+        if gn and (steps >= gauss_newton_steps or dec <= dtol * floor):  # on to the exact Hessian
             gn = False
             f, g, H = objective.derivatives(w)
             nfev += 1
             continue
         if dec <= dtol * floor:
-            return w, NewtonInfo("converged", f"Newton decrement {dec:.2g} <= {dtol:g} |f|", it, nfev, dec)
-        if it == max_iter:
-            break
+            return w, NewtonInfo("converged", f"Newton decrement {dec:.2g} <= {dtol:g} |f|", steps, nfev, dec)
+        if steps == max_iter:
+            return w, NewtonInfo("not_converged", f"iteration limit {max_iter} reached, Newton decrement {dec:.2g}",
+                                 steps, nfev, dec)
         w_new = w + line_minimum(objective.along(w, d)) * d
         f_new, g_new, H_new = objective.derivatives(w_new, gauss_newton=gn)
         nfev += 1
-        if not f_new < f and gn:  # the Gauss-Newton phase is over
-            gn = False
-            f, g, H = objective.derivatives(w)
-            nfev += 1
-            continue
-        if not f_new < f:  # no decrease left at working precision: stop where we are
-            ok = dec <= STALL_DTOL * floor
+        if not f_new < f:
+            if gn:  # the Gauss-Newton phase is over
+                gn = False
+                f, g, H = objective.derivatives(w)
+                nfev += 1
+                continue
+            ok = dec <= STALL_DTOL * floor  # no decrease left at working precision: stop here
             return w, NewtonInfo("converged" if ok else "failed",
-                                 f"no decrease along the Newton direction; Newton decrement {dec:.2g}", it, nfev, dec)
+                                 f"no decrease along the Newton direction; Newton decrement {dec:.2g}", steps, nfev,
+                                 dec)
         w, f, g, H = w_new, f_new, g_new, H_new
-    return w, NewtonInfo("not_converged", f"iteration limit {max_iter} reached, Newton decrement {dec:.2g}",
-                         max_iter, nfev, dec)
+        steps += 1

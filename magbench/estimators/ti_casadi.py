@@ -4,7 +4,7 @@ Two solvers of the same minimum (tests check the costs agree to 1e-10):
 
 - solver='newton' (default, newton.py): Gauss-Newton then Newton steps with an exact line
   search on the moment form, whose f, gradient and exact Hessian are exact polynomials in the
-  unknowns (ti_moments.MomentObjective). 15-18 iterations of ~80 µs on dipole.yaml; no solver
+  unknowns (ti_moments.MomentObjective). 15-48 steps (median 16) of ~80 µs on dipole.yaml; no solver
   to build.
 - solver='ipopt': IPOPT (MUMPS) through CasADi's nlpsol, on either formulation below. IPOPT
   needs 20-60 iterations here at ~0.4 ms each of its own bookkeeping.
@@ -35,11 +35,10 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..metrics import identifiability_gram
-from .base import CalibrationResult, Estimator
+from .base import Estimator
 from . import newton, ti_moments
 from .ti_model import (GAUGES, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis, sample_functions,
-                       start_point, to_physical)
+                       start_point)
 
 HESSIANS = ("gauss-newton", "exact")
 FORMULATIONS = ("moments", "samples")
@@ -140,7 +139,7 @@ class TICasadi(Estimator):
     (newton): first steps along the Gauss-Newton direction. Exact Newton from the VMF start ended
     in a higher local minimum than IPOPT on dipole.yaml seeds 10 and 14 (cost 0.04881 vs 0.04774,
     0.04528 vs 0.04440); with 15 Gauss-Newton steps first it reached IPOPT's minimum on all 20
-    seeds, in 15-18 iterations instead of 29-71.
+    seeds, in 15-48 steps (median 16) instead of 29-71.
     IPOPT only: formulation, 'moments' or 'samples'; hessian, 'gauss-newton' or 'exact'; tol,
     IPOPT's convergence tolerance on the scaled NLP error (at 1e-10 IPOPT stalls in line searches
     at round-off level after reaching ~1e-9 on dipole.yaml, so 1e-8 is the default); jit,
@@ -191,8 +190,8 @@ class TICasadi(Estimator):
                                           self.max_iter, self.jit)
         t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
-        mom = ti_moments.moments(data.measurements, z0)
         if self.formulation == "moments":
+            mom = ti_moments.moments(data.measurements, z0)
             p = ti_moments.parameters(mom, d13, d24, z0, B)
         else:
             p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
@@ -208,9 +207,12 @@ class TICasadi(Estimator):
             status = "not_converged"
         else:
             status = "failed"
-        return self._result(z0, B, w, ti_moments.MomentObjective(mom, d13, d24, z0, B, scale=RESIDUAL_SCALE**2),
-                            status, ret, int(stats.get("iter_count", 0)), int(stats.get("n_call_nlp_f", 0)), fit_s,
-                            build_s, {"cost": float(sol["f"]), "jit": compiled})
+        if self.formulation != "moments":  # for the identifiability, outside the timed solve
+            mom = ti_moments.moments(data.measurements, z0)
+        obj = ti_moments.MomentObjective(mom, d13, d24, z0, B, scale=RESIDUAL_SCALE**2)
+        return ti_moments.result(self.name, z0 + B @ w, obj, w, status, ret, int(stats.get("iter_count", 0)),
+                                 int(stats.get("n_call_nlp_f", 0)), fit_s, build_s,
+                                 {"cost": float(sol["f"]), "jit": compiled})
 
     def _fit_newton(self, data, d13, d24, B):
         t0 = time.perf_counter()
@@ -220,16 +222,5 @@ class TICasadi(Estimator):
         w, info = newton.minimize(obj, np.zeros(B.shape[1]), max_iter=self.max_iter,
                                   gauss_newton_steps=self.gauss_newton_steps)
         fit_s = time.perf_counter() - t0
-        return self._result(z0, B, w, obj, info.status, info.message, info.iterations, info.nfev, fit_s, 0.0,
-                            {"cost": obj.value(w), "newton_decrement": info.decrement})
-
-    def _result(self, z0, B, w, obj, status, message, iterations, nfev, fit_s, build_s, extra):
-        z = z0 + B @ w
-        cal, c = to_physical(z)
-        if status == "converged" and not np.all(np.isfinite(z)):
-            status = "failed"
-        # Identifiability from the per-sample J^T J (exact in the moment form).
-        ident = identifiability_gram(obj.derivatives(w, gauss_newton=True)[2]) if np.all(np.isfinite(w)) else {}
-        return CalibrationResult(
-            estimator=self.name, params=cal, c=c, success=status == "converged", status=status, message=message,
-            iterations=iterations, nfev=nfev, fit_s=fit_s, build_s=build_s, x=z, extra={**extra, **ident})
+        return ti_moments.result(self.name, z0 + B @ w, obj, w, info.status, info.message, info.iterations, info.nfev,
+                                 fit_s, 0.0, {"cost": obj.value(w), "newton_decrement": info.decrement})

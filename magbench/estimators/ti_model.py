@@ -93,6 +93,13 @@ def _I1_of_columns(gx, gy):
 
 
 @lru_cache(maxsize=None)
+def I1_hessian() -> np.ndarray:
+    """C (6, 6) = d2 I1 / dg2 for g = [dB/dx, dB/dy] (I1 is quadratic in g: I1 = g^T C g / 2)."""
+    g = ca.SX.sym("g", 6)
+    return np.array(ca.DM(ca.evalf(ca.hessian(_I1_of_columns(g[0:3], g[3:6]), g)[0])))
+
+
+@lru_cache(maxsize=None)
 def sample_functions() -> tuple[ca.Function, ca.Function]:
     """Per-sample SX functions: r(z, m, q) and (r, dr/dz)(z, m, q); q = (1/d13, 1/d24) in 1/m."""
     z = ca.SX.sym("z", N_UNKNOWNS)
@@ -136,8 +143,7 @@ def curvature_map(d13: float, d24: float) -> np.ndarray:
     [m4, 1]. Summed over samples it needs only the 8 x 8 weighted moment M: O(N) work with
     BLAS instead of N per-sample 25 x 25 Hessians.
     """
-    g = ca.SX.sym("g", 6)
-    C = np.array(ca.DM(ca.evalf(ca.hessian(_I1_of_columns(g[0:3], g[3:6]), g)[0])))
+    C = I1_hessian()
 
     def dgdz(pair: int, comp: int, j: int) -> tuple[int, float]:
         """(index in z, coefficient of feature j) of d g_(pair, comp) / dz."""

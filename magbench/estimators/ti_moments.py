@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import blas
 
-from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, _I1_of_columns, to_physical
+from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, to_physical
 
 N_FEATURES = 13
 _IU = np.triu_indices(N_FEATURES)  # the 91 pairs a <= b
@@ -180,9 +180,7 @@ def columns_matrix(z, z0, sigma, q):
 def kappa_and_c(z, z0, sigma, q):
     """kappa (91): I1_i = kappa . v_i for the scaled products v_i; c (nT^2/m^2)."""
     G = columns_matrix(z, z0, sigma, q)  # g = G phi_scaled
-    g = ca.SX.sym("g", 6)
-    C = ca.DM(ca.evalf(ca.hessian(_I1_of_columns(g[0:3], g[3:6]), g)[0]))
-    K = 0.5 * ca.mtimes([G.T, C, G])  # I1 = phi^T K phi
+    K = 0.5 * ca.mtimes([G.T, ca.DM(I1_hessian()), G])  # I1 = phi^T K phi
     kappa = ca.vertcat(*[K[a, b] * (1 if a == b else 2) for a, b in zip(*_IU)])
     return kappa, (z * ca.DM(SCALES))[24]
 
@@ -194,24 +192,19 @@ def parameters(mom: TIMoments, d13: float, d24: float, z0: np.ndarray, B: np.nda
 
 # ----------------------------------------------------------------------------- Newton on moments
 @lru_cache(maxsize=None)
-def _I1_hessian() -> np.ndarray:
-    """C (6, 6) = d2 I1 / dg2 for g = [dB/dx, dB/dy]: I1 = g^T C g / 2, a constant."""
-    g = ca.SX.sym("g", 6)
-    return np.array(ca.DM(ca.evalf(ca.hessian(_I1_of_columns(g[0:3], g[3:6]), g)[0])))
+def _columns_function() -> ca.Function:
+    """(sigma, q) -> G0 (6 x 13) and dG/dz (78 x 25, rows vec(G) column-major) of
+    columns_matrix at z = z0: G is affine in z, so these are its exact coefficients."""
+    z, sigma, q = ca.SX.sym("z", N_UNKNOWNS), ca.SX.sym("sigma", N_FEATURES), ca.SX.sym("q", 2)
+    G = columns_matrix(z, ca.SX.zeros(N_UNKNOWNS), sigma, q)
+    G0 = ca.substitute(G, z, ca.DM.zeros(N_UNKNOWNS))
+    return ca.Function("ti_columns", [sigma, q], [ca.densify(G0), ca.densify(ca.jacobian(ca.vec(G), z))])
 
 
 def _columns_derivative(sigma: np.ndarray, q) -> tuple[np.ndarray, np.ndarray]:
-    """G0 (6, 13) and dG/dz (25, 6, 13) of columns_matrix (G is affine in z: constants)."""
-    G0 = np.zeros((6, N_FEATURES))
-    Gz = np.zeros((N_UNKNOWNS, 6, N_FEATURES))
-    for pair, (e0, m0, t0, o0) in enumerate(((0, 3, 0, 9), (6, 9, 12, 21))):
-        rows = slice(3 * pair, 3 * pair + 3)
-        G0[rows, e0:e0 + 3] = np.eye(3) * q[pair]
-        for a in range(3):
-            for b in range(3):  # T[a, b] multiplies feature m_b of the reference sensor
-                Gz[t0 + 3 * a + b, 3 * pair + a, m0 + b] = -q[pair] * SCALES[t0 + 3 * a + b]
-            Gz[o0 + a, 3 * pair + a, 12] = -q[pair] * SCALES[o0 + a]  # the offset E[a]
-    return G0 * sigma, Gz * sigma
+    """G0 (6, 13) and dG/dz (25, 6, 13) of columns_matrix."""
+    G0, Gz = (np.asarray(x) for x in _columns_function()(sigma, q))
+    return G0, Gz.reshape(N_FEATURES, 6, N_UNKNOWNS).transpose(2, 1, 0)
 
 
 def _pack(X: np.ndarray) -> np.ndarray:
@@ -239,7 +232,7 @@ class MomentObjective:
         self.m = m
         G0, Gz = _columns_derivative(mom.sigma, (1 / d13, 1 / d24))
         Gw = np.tensordot(B.T, Gz, axes=1)  # (m, 6, 13): dG / dw_l
-        C = _I1_hessian()
+        C = I1_hessian()
         CG0 = C @ G0
         self.k0 = _pack(0.5 * G0.T @ CG0)
         self.K1 = np.ascontiguousarray(_pack(np.swapaxes(Gw, 1, 2) @ CG0).T)  # (91, m)
@@ -323,3 +316,21 @@ class MomentObjective:
             Ps1 = self.P @ s1
             c2, c1, c0 = c2 + 0.5 * s1 @ Ps1, c1 + s0 @ Ps1, c0 + 0.5 * s0 @ (self.P @ s0)
         return float(c4), float(c3), float(c2), float(c1), float(c0)
+
+
+def result(name: str, z: np.ndarray, obj: MomentObjective, w: np.ndarray, status: str, message: str,
+           iterations: int, nfev: int, fit_s: float, build_s: float, extra: dict):
+    """The CalibrationResult of a TI estimator that solved in the free coordinates w of obj:
+    z (25) internal; non-finite numbers mark it failed; identifiability from the exact
+    per-sample J^T J of the moment form."""
+    from ..metrics import identifiability_gram
+    from .base import CalibrationResult
+
+    cal, c = to_physical(z)
+    finite = bool(np.all(np.isfinite(z)))
+    if not finite:
+        status = "failed"
+    ident = identifiability_gram(obj.derivatives(w, gauss_newton=True)[2]) if finite else {}
+    return CalibrationResult(estimator=name, params=cal, c=c, success=status == "converged", status=status,
+                             message=message, iterations=iterations, nfev=nfev, fit_s=fit_s, build_s=build_s, x=z,
+                             extra={**extra, **ident})

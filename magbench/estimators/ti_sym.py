@@ -26,7 +26,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..metrics import identifiability, identifiability_gram
+from ..metrics import identifiability
 from . import newton, ti_moments
 from .base import CalibrationResult, Estimator
 from .sensor_model import LeastSquares
@@ -134,11 +134,5 @@ class TISym(Estimator):
         obj = ti_moments.MomentObjective(mom, d13, d24, z0, np.eye(N_UNKNOWNS), sym_weight=w_s)
         w, info = newton.minimize(obj, np.zeros(N_UNKNOWNS), max_iter=self.max_iter)
         fit_s = time.perf_counter() - t0
-        z = z0 + w
-        cal, c = to_physical(z)
-        status = info.status if np.all(np.isfinite(z)) else "failed"
-        ident = identifiability_gram(obj.derivatives(w, gauss_newton=True)[2]) if status != "failed" else {}
-        return CalibrationResult(
-            estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
-            message=info.message, iterations=info.iterations, nfev=info.nfev, fit_s=fit_s, build_s=0.0, x=z,
-            extra={"cost": obj.value(w), "newton_decrement": info.decrement, **ident})
+        return ti_moments.result(self.name, z0 + w, obj, w, info.status, info.message, info.iterations, info.nfev,
+                                 fit_s, 0.0, {"cost": obj.value(w), "newton_decrement": info.decrement})
