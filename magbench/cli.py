@@ -32,6 +32,20 @@ class _Progress:
             self.bar.close()
 
 
+JOBS_HELP = ("worker processes (default 0: one per available core; 1: serial, in this process)")
+
+
+def _jobs(text: str) -> int:
+    """--jobs: an integer >= 0."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (0: one per available core), got {text!r}")
+    return n
+
+
 def cmd_run(args) -> int:
     from . import report, runner, scenario
 
@@ -178,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seeds", type=int, help="number of trials (overrides the scenario's 'trials')")
     r.add_argument("--estimators", help='e.g. "vmf,ti-scipy[jac=2-point],ti-casadi" or "pkg.mod:Class"')
     r.add_argument("--out", default="results", help="output directory (default: results)")
-    r.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    r.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     r.add_argument("--dask", metavar="ADDRESS", help="run trials on Dask: 'local' (a LocalCluster of --jobs "
                    "workers) or a scheduler address such as tcp://127.0.0.1:8786")
     r.add_argument("--quiet", action="store_true", help="print no tables and no progress")
@@ -190,14 +204,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("scenarios", nargs="+", help="scenario YAML files")
     b.add_argument("--out", required=True, help="baseline JSON to write, e.g. results/baseline.json")
     b.add_argument("--seeds", type=int, help="trials per scenario (default: each scenario's 'trials')")
-    b.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    b.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     b.set_defaults(func=cmd_baseline)
 
     c = sub.add_parser("check", parents=[data], help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
     c.add_argument("baseline", help="baseline JSON written by `magbench baseline`")
     c.add_argument("scenarios", nargs="*", help="only these scenarios (default: all in the baseline)")
     c.add_argument("--results", help="read finished runs from DIR/<scenario>/trials.csv instead of running")
-    c.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")
+    c.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     c.add_argument("--verbose", action="store_true", help="show every metric, not only the regressions")
     c.set_defaults(func=cmd_check)
 

@@ -251,7 +251,20 @@ def _batch_worker(args):
     """One unit of work for a pool or a Dask worker: several trials, so that millisecond trials
     do not drown in scheduling. Solvers are built (and cached) inside the worker process."""
     scn, specs, items = args
-    return [(k, run_trial(scn, specs, seed, keep)) for k, seed, keep in items]
+    # Warnings travel back with the results: the parent shows them in its own format (a worker
+    # process would print them raw, with a source line, on the shared stderr).
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        outs = [(k, run_trial(scn, specs, seed, keep)) for k, seed, keep in items]
+    return outs, [(str(w.message), w.category) for w in caught]
+
+
+def available_cores() -> int:
+    """Cores this process may run on (the affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # macOS, Windows
+        return max(1, os.cpu_count() or 1)
 
 
 def _batches(items: list, workers: int) -> list[list]:
@@ -278,8 +291,9 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
         jobs: int = 1, dask: str | None = None, progress=None, journal: str | Path | None = None) -> RunResult:
     """Run `seeds` trials (default: the scenario's `trials`) of every estimator.
 
-    Executors: serial (jobs=1), local processes (jobs > 1), or Dask (dask='local' for a
-    LocalCluster of `jobs` single-threaded worker processes, or a scheduler address). Same seeds
+    Executors: serial (jobs=1), local processes (jobs > 1; jobs=0: one per available core), or
+    Dask (dask='local' for a LocalCluster of `jobs` single-threaded worker processes, or a
+    scheduler address). Same seeds
     give the same numbers on every executor. progress: optional callable(done, total, elapsed_s).
     journal: a JSONL file of finished trials; those in it are not run again (resume).
     """
@@ -299,8 +313,11 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     _STOP.clear()
     count = 0
 
-    def finished(batch_out):
+    def finished(batch):
         nonlocal count
+        batch_out, caught = batch
+        for message, category in caught:
+            warnings.warn(message, category, stacklevel=2)
         for k, out in batch_out:
             results[k] = out
             jr.add(keys[k], out[0], out[1], out[2])
@@ -310,7 +327,9 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
         if _STOP.is_set():
             raise KeyboardInterrupt
 
-    workers = max(1, jobs)
+    if jobs < 0:
+        raise MagbenchInputError(f"jobs: must be >= 0 (0: one per available core), got {jobs}")
+    workers = jobs if jobs >= 1 else available_cores()
     if dask is not None and todo:
         _run_dask(dask, workers, [(scn, specs, b) for b in _batches(todo, workers)], finished)
     elif workers > 1 and len(todo) > 1:
@@ -334,7 +353,9 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     trials = pd.DataFrame(rows, columns=COLUMNS)
     truth = None
     try:  # the first seed's truth, for the report (cheap to recompute; not journalled)
-        first = simulate(scn, scn.seed)
+        with warnings.catch_warnings():  # its warnings came with the trial already
+            warnings.simplefilter("ignore")
+            first = simulate(scn, scn.seed)
         truth = first.truth.relative() if first.truth is not None and first.n_sensors == 4 else None
     except Exception:
         truth = None

@@ -93,3 +93,22 @@ def test_recording_without_a_data_directory_says_how_to_get_it(tmp_path):
 def test_data_dir_option_must_be_a_folder(tmp_path):
     proc = run("run", "recording_file_missing.yaml", "--quiet", "--out", tmp_path, "--data-dir", tmp_path / "nope")
     assert proc.returncode == 2 and proc.stderr.strip() == f"magbench: error: --data-dir: {tmp_path / 'nope'} is not a folder"
+
+
+def test_warnings_from_worker_processes_look_like_the_serial_ones(tmp_path):
+    """Trials in worker processes warn through the parent: one 'magbench: warning:' line each."""
+    outs = {}
+    for jobs in (1, 2):
+        proc = run("run", "single_axis_motion.yaml", "--quiet", "--seeds", 2, "--jobs", jobs, "--out", tmp_path,
+                   "--force")
+        assert proc.returncode == 0, proc.stderr
+        outs[jobs] = [line for line in proc.stderr.splitlines() if not line.startswith("wrote ")]
+    assert len(outs[1]) == 2 and all(line.startswith("magbench: warning: ") for line in outs[1]), outs[1]
+    assert sorted(outs[2]) == sorted(outs[1])
+
+
+@pytest.mark.parametrize("value", ["-1", "two"])
+def test_jobs_must_be_a_count(tmp_path, value):
+    proc = run("run", "zero_baseline.yaml", "--jobs", value, "--out", tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"argument --jobs: must be an integer >= 0 (0: one per available core), got '{value}'" in proc.stderr

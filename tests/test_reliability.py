@@ -30,10 +30,11 @@ def wait_for_lines(path: Path, n: int, timeout_s: float = 120) -> int:
     raise AssertionError(f"{path} did not reach {n} lines in {timeout_s} s")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
-def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig):
+@pytest.mark.parametrize("sig, jobs", [(signal.SIGKILL, "0"), (signal.SIGINT, "0"), (signal.SIGINT, "1")],
+                         ids=["SIGKILL-processes", "SIGINT-processes", "SIGINT-serial"])
+def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig, jobs):
     scn = SCENARIOS / "geomagnetic.yaml"
-    common = ["--estimators", "vmf,ti-casadi", "--out", tmp_path, "--quiet"]
+    common = ["--estimators", "vmf,ti-casadi", "--out", tmp_path, "--quiet", "--jobs", jobs]
     first = magbench("run", scn, "--seeds", 2, *common)
     assert first.wait(timeout=120) == 0
     out = tmp_path / "geomagnetic"
