@@ -147,9 +147,18 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
         for a in range(3):  # d m_k[a] / d A_k[a, b] = u_k[b]
             Jg[:, k, a, 9 * k + 3 * a:9 * k + 3 * a + 3] = u[:, k]
         Jg[:, k, :, 36 + 3 * k:39 + 3 * k] = np.eye(3)
-    AR = A[None] @ np.swapaxes(R, 1, 2)[:, None]  # A_k R_i^T: (n, K, 3, 3)
-    dB = np.concatenate([np.broadcast_to(tangent(b0).T, (n * K, 3, 2))] + design, axis=-1)  # (nK, 3, 2 + nf)
-    Jg[:, :, :, 48:] = AR @ dB.reshape(n, K, 3, 2 + nf)
+    # A_k R_i^T (n, K, 3, 3) as one matrix product: (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b].
+    AR = (A.reshape(3 * K, 3) @ R.reshape(3 * n, 3).T).reshape(K, 3, n, 3).transpose(2, 0, 1, 3)
+    # Field columns d m / d (b0 tangent, coeffs) = A_k R_i^T dB/d(.): the tangent part is one
+    # matrix for all samples; the design part sums three broadcast products over the world
+    # axis (numpy's batched 3 x 3 matmul over n K samples was 3x slower).
+    Jg[..., 48:50] = AR @ tangent(b0).T
+    col = 50
+    for dm in design:
+        dm = dm.reshape(n, K, 3, -1)
+        Jg[..., col:col + dm.shape[3]] = (AR[..., 0, None] * dm[:, :, None, 0] + AR[..., 1, None] * dm[:, :, None, 1]
+                                          + AR[..., 2, None] * dm[:, :, None, 2])
+        col += dm.shape[3]
     Jl = None
     if local:
         G_body = np.swapaxes(R, 1, 2)[:, None] @ grad.reshape(n, K, 3, 3) @ R[:, None]  # R^T grad R per sensor

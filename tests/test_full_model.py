@@ -132,3 +132,45 @@ def test_ti_full_is_ti_sym_in_factors_and_finds_the_misalignment():
     truth_deg = np.degrees(Rotation.from_matrix(Q).as_rotvec())
     assert np.abs(np.array(full.extra["misalignment13_deg"]) - truth_deg).max() < 0.01
     assert np.abs(truth_deg).max() > 0.5  # a real misalignment to find (Table 2: up to 2 deg)
+
+
+def test_ml_joint_damping_rule_reaches_the_plain_rules_minimum_in_fewer_iterations(monkeypatch):
+    """The gain-ratio damping (ml_joint.LAM_DOWN on a well-predicted step) against the plain
+    lam / 3 after every accepted step: same residual, fewer iterations (dipole.yaml seed 1)."""
+    from magbench.estimators import ml_joint
+
+    data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
+    fast = make_estimator("ml-joint").fit(data)
+    monkeypatch.setattr(ml_joint, "LAM_DOWN", 3.0)
+    monkeypatch.setattr(ml_joint, "LAM_DOWN_POOR", 3.0)
+    plain = make_estimator("ml-joint").fit(data)
+    assert fast.success and plain.success
+    assert fast.extra["residual_rms_nT"] == pytest.approx(plain.extra["residual_rms_nT"], abs=1e-9)  # nT
+    assert np.linalg.norm(fast.params.E13 - plain.params.E13) < 1e-3  # nT, against a 0.024 nT error
+    assert fast.iterations < plain.iterations
+
+
+def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
+    """crlb.reduced_identifiability (Gram eigenvalues) against the QR reduction's singular
+    values on ml-joint's Jacobian: dipole.yaml (full rank) and a uniform field (rank 68 of 71)."""
+    from magbench import crlb
+    from magbench.metrics import RANK_RTOL
+
+    rng = np.random.default_rng(3)
+    for scn_name in ("dipole", "geomagnetic"):
+        data = simulate(scenario.load(SCENARIOS / f"{scn_name}.yaml"), 1)
+        A = np.eye(3) + 0.01 * rng.standard_normal((4, 3, 3))
+        o = 5 * rng.standard_normal((4, 3))
+        b0 = np.mean(np.einsum("nij,nj->ni", data.attitudes.as_matrix(), data.measurements[:, 0]), axis=0)
+        coeffs = np.zeros(21)  # a uniform field
+        if scn_name == "dipole":  # a gradient of a few hundred nT/m, as in random_model
+            coeffs = np.concatenate([200 * rng.standard_normal(5), 100 * rng.standard_normal(7),
+                                     50 * rng.standard_normal(9)])
+        _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, data.attitudes.as_matrix(), data.positions, local=True)
+        Jl[0] = 0.0
+        sv = crlb._reduce_qr([(Jg, Jl)], Jg.shape[2])[1]
+        got = crlb.reduced_identifiability(Jg, Jl)
+        assert got["jac_rank"] == int(np.sum(sv > RANK_RTOL * sv[0]))
+        if got["jac_rank"] == len(sv):
+            assert got["jac_cond"] == pytest.approx(sv[0] / sv[-1], rel=1e-6)
+    assert got["jac_rank"] == 68
