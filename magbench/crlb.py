@@ -72,20 +72,28 @@ def _local_pieces(Jg: np.ndarray, Jl: np.ndarray, sigma: float):
     return pinv_l @ Jg, sigma**2 * (pinv_l @ np.swapaxes(pinv_l, 1, 2))
 
 
-def reduced_identifiability(Jg: np.ndarray, Jl: np.ndarray | None) -> dict:
+def reduced_identifiability(blocks) -> dict:
     """identifiability() of the column-scaled Jacobian with the local blocks eliminated (the
-    projection of _reduced_covariance), from its Gram matrix: a 71-column GEMM instead of the
-    QR of n m x 71 (3 ms against 30 ms at N = 1080); the Gram resolves singular values down to
-    ~1e-8 of the largest, RANK_RTOL is 1e-6 (metrics.identifiability_gram)."""
+    projection of _reduced_covariance), from its Gram matrix summed over the chunks of samples
+    in blocks ((Jg, Jl) pairs as for _reduced_covariance): a 71-column GEMM instead of a QR of
+    n m x 71 (3 ms against 30 ms at N = 1080). The Gram resolves singular values down to ~1e-8
+    of the largest, RANK_RTOL is 1e-6 (metrics.identifiability_gram)."""
     from .metrics import identifiability_gram
 
-    ng = Jg.shape[2]
-    scale = np.linalg.norm(Jg.reshape(-1, ng), axis=0)
+    gram, colsq = None, None
+    for Jg, Jl in blocks:
+        ng = Jg.shape[2]
+        flat0 = Jg.reshape(-1, ng)
+        sq = np.einsum("ij,ij->j", flat0, flat0)
+        if Jl is not None:
+            Jg = Jg - Jl @ _local_pieces(Jg, Jl, 1.0)[0]
+        flat = Jg.reshape(-1, ng)
+        gram = flat.T @ flat if gram is None else gram + flat.T @ flat
+        colsq = sq if colsq is None else colsq + sq
+    # Scaled by the column norms before the projection (see _reduce_qr).
+    scale = np.sqrt(colsq)
     scale[scale == 0] = 1.0
-    if Jl is not None:
-        Jg = Jg - Jl @ _local_pieces(Jg, Jl, 1.0)[0]
-    flat = Jg.reshape(-1, ng) / scale
-    return identifiability_gram(flat.T @ flat)
+    return identifiability_gram(gram / np.outer(scale, scale))
 
 
 def _reduce_qr(blocks, ng: int):

@@ -112,58 +112,118 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
 
     A (4, 3, 3), o (4, 3) nT, b0 (3,) nT, coeffs: the field's basis coefficients (after b0's
     two tangent numbers), P (4, 3) m. Returns m (n, 12) nT, Jg (n, 12, n_global), Jl (n, 12, 3)
-    or None, and the body-frame gradient at the centre R^T T_1 R (n, 3, 3).
+    or None, and the body-frame gradient at the centre R^T T_1 R (n, 3, 3). Jg is dense;
+    evaluate_pieces gives its nonzero blocks (what ml-joint's normal equations use).
+    """
+    n, K = len(R), len(P)
+    m, u, F, L, G_body_centre = evaluate_pieces(A, o, b0, coeffs, R, P, local=local, jacobians=jacobians)
+    if not jacobians:
+        return m.reshape(n, 3 * K), None, None, G_body_centre
+    Jg = np.zeros((n, K, 3, 48 + F.shape[3]))
+    for k in range(K):
+        for a in range(3):  # d m_k[a] / d A_k[a, b] = u_k[b]
+            Jg[:, k, a, 9 * k + 3 * a:9 * k + 3 * a + 3] = u[:, k]
+        Jg[:, k, :, 36 + 3 * k:39 + 3 * k] = np.eye(3)
+    Jg[..., 48:] = F
+    Jl = None if L is None else L.reshape(n, 3 * K, 3)
+    return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, Jg.shape[3]), Jl, G_body_centre
+
+
+def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
+    """The model and the nonzero blocks of its Jacobian, per sample i and sensor k:
+
+    m (n, K, 3) nT; u (n, K, 3) nT, the body-frame field R_i^T B(R_i p_k), which is
+    d m_k[a] / d A_k[a, :] (the o_k columns are the identity); F (n, K, 3, 2 + nf), the field
+    columns d m_k / d(b0 tangent, coeffs); L (n, K, 3, 3), d m_k / d(attitude increment), or
+    None unless local; G_body_centre (n, 3, 3) nT/m. F and L are None without jacobians.
     """
     order = _order_of(len(coeffs))
     n, K = len(R), len(P)
     r_world = (R @ P.T).transpose(0, 2, 1).reshape(n * K, 3)  # sensor offsets, world, m
     B = np.broadcast_to(b0, (n * K, 3)).copy()
     grad = np.zeros((n * K, 9))
-    design, at = [], 0
+    nf = len(coeffs)
+    design = np.empty((n * K, 3, nf)) if jacobians else None  # columns: d B / d coeffs (world)
+    at = 0
     want_grad = jacobians and local  # the gradient at the sensors enters only the attitude Jacobian
     for m_ord, (Bm, Gm) in enumerate(_design_matrices(order), start=1):
         nb = Gm.shape[0]
         c = coeffs[at:at + nb]
-        at += nb
         pw = _powers(r_world, m_ord)  # (nK, 3^m)
         if jacobians:
-            design.append((pw @ Bm.T).reshape(n * K, 3, nb))  # columns: d B_i / d c_f
-            B += design[-1] @ c
+            design[:, :, at:at + nb] = (pw @ Bm.T).reshape(n * K, 3, nb)
         else:
             B += pw @ (Bm.reshape(3, nb, -1).transpose(0, 2, 1) @ c).T
         if want_grad:
             grad += _powers(r_world, m_ord - 1) @ np.tensordot(c, Gm, axes=1).T
+        at += nb
+    if jacobians:
+        B += design @ coeffs
     B = B.reshape(n, K, 3)
     u = B @ R  # body-frame field at each sensor, R^T B as rows (n, K, 3)
     m = (A[None] @ u[..., None])[..., 0] + o
     T1 = np.tensordot(coeffs[:5], harmonic_basis(1), axes=1) if order else np.zeros((3, 3))
     G_body_centre = np.swapaxes(R, 1, 2) @ T1 @ R
     if not jacobians:
-        return m.reshape(n, 3 * K), None, None, G_body_centre
-    nf = sum(d.shape[2] for d in design)
-    ng = 48 + 2 + nf
-    Jg = np.zeros((n, K, 3, ng))
-    for k in range(K):
-        for a in range(3):  # d m_k[a] / d A_k[a, b] = u_k[b]
-            Jg[:, k, a, 9 * k + 3 * a:9 * k + 3 * a + 3] = u[:, k]
-        Jg[:, k, :, 36 + 3 * k:39 + 3 * k] = np.eye(3)
-    # A_k R_i^T (n, K, 3, 3) as one matrix product: (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b].
-    AR = (A.reshape(3 * K, 3) @ R.reshape(3 * n, 3).T).reshape(K, 3, n, 3).transpose(2, 0, 1, 3)
-    # Field columns d m / d (b0 tangent, coeffs) = A_k R_i^T dB/d(.): the tangent part is one
-    # matrix for all samples; the design part sums three broadcast products over the world
-    # axis (numpy's batched 3 x 3 matmul over n K samples was 3x slower).
-    Jg[..., 48:50] = AR @ tangent(b0).T
-    col = 50
-    for dm in design:
-        dm = dm.reshape(n, K, 3, -1)
-        Jg[..., col:col + dm.shape[3]] = (AR[..., 0, None] * dm[:, :, None, 0] + AR[..., 1, None] * dm[:, :, None, 1]
-                                          + AR[..., 2, None] * dm[:, :, None, 2])
-        col += dm.shape[3]
-    Jl = None
+        return m, u, None, None, G_body_centre
+    # A_k R_i^T (n, K, 3, 3) as one matrix product, (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b],
+    # made contiguous: the batched products below were 10x slower on the transposed view.
+    AR = np.ascontiguousarray((A.reshape(3 * K, 3) @ R.reshape(3 * n, 3).T).reshape(K, 3, n, 3).transpose(2, 0, 1, 3))
+    F = np.empty((n, K, 3, 2 + nf))  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
+    F[..., 0:2] = (AR.reshape(-1, 3) @ tangent(b0).T).reshape(n, K, 3, 2)
+    F[..., 2:] = AR @ design.reshape(n, K, 3, nf)
+    L = None
     if local:
         G_body = np.swapaxes(R, 1, 2)[:, None] @ grad.reshape(n, K, 3, 3) @ R[:, None]  # R^T grad R per sensor
-        Jl = (A[None] @ (skew(u) - G_body @ skew(P)[None])).reshape(n, 3 * K, 3)
-    return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, ng), Jl, G_body_centre
+        L = A[None] @ (skew(u) - G_body @ skew(P)[None])
+    return m, u, F, L, G_body_centre
+
+
+def normal_equations(u, F, L, r):
+    """J^T J and J^T r of the globals, and the attitude blocks, from evaluate_pieces' blocks and
+    the residuals r (n, K, 3) nT, without forming the dense Jacobian (n, 12, n_global):
+
+    Hgg (ng, ng), gg (ng,); with L: Hll (n, 3, 3), Hlg (n, 3, ng), gl (n, 3) (else None).
+    Equal to Jg^T Jg etc. of evaluate's dense Jacobians (a test checks it); 4 to 10x less work.
+    """
+    n, K, _, nF = F.shape
+    ng = 48 + nF
+    H = np.zeros((ng, ng))
+    g = np.zeros(ng)
+    fld = slice(48, ng)
+    for k in range(K):
+        uk, Fk, rk = u[:, k], F[:, k], r[:, k]
+        U = uk.T @ uk
+        su = uk.sum(axis=0)
+        UF = (uk.T @ Fk.reshape(n, 3 * nF)).reshape(3, 3, nF)  # [b, a, f] = sum_i u_b F_af
+        sF = Fk.sum(axis=0)  # (3, nF)
+        ur = uk.T @ rk  # [b, a] = sum_i u_b r_a
+        for a in range(3):
+            ia, io = slice(9 * k + 3 * a, 9 * k + 3 * a + 3), 36 + 3 * k + a
+            H[ia, ia] = U
+            H[ia, io] = H[io, ia] = su
+            H[ia, fld] = UF[:, a]
+            H[fld, ia] = UF[:, a].T
+            g[ia] = ur[:, a]
+        io = slice(36 + 3 * k, 39 + 3 * k)
+        H[io, io] = n * np.eye(3)
+        H[io, fld] = sF
+        H[fld, io] = sF.T
+        g[io] = rk.sum(axis=0)
+    Ff = F.reshape(-1, nF)
+    H[fld, fld] = Ff.T @ Ff
+    g[fld] = Ff.T @ r.reshape(-1)
+    if L is None:
+        return H, g, None, None, None
+    Lt = L.transpose(0, 3, 1, 2)  # [i, l, k, a] = d m_k[a] / d phi_l
+    Hlg = np.empty((n, 3, ng))
+    Hlg[:, :, :36] = (Lt[..., None] * u[:, None, :, None, :]).reshape(n, 3, 36)
+    Hlg[:, :, 36:48] = Lt.reshape(n, 3, 12)
+    Lf = L.reshape(n, 3 * K, 3)
+    Hlg[:, :, 48:] = np.swapaxes(Lf, 1, 2) @ F.reshape(n, 3 * K, nF)
+    Hll = np.swapaxes(Lf, 1, 2) @ Lf
+    gl = (np.swapaxes(Lf, 1, 2) @ r.reshape(n, 3 * K, 1))[:, :, 0]
+    return H, g, Hll, Hlg, gl
 
 
 def _order_of(n_coeffs: int) -> int:

@@ -58,6 +58,26 @@ def random_run():
     return runner.run(scn, seeds=6, estimators=scenario.parse_estimator_list("ti-sym,ml-joint")).trials
 
 
+@pytest.mark.parametrize("local", [True, False])
+def test_normal_equations_from_the_blocks_equal_those_of_the_dense_jacobian(local):
+    rng = np.random.default_rng(5)
+    A, o, b0, coeffs, R, P = random_model(rng, 3, n=40)
+    _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
+    _, u, F, L, _ = fm.evaluate_pieces(A, o, b0, coeffs, R, P, local=local)
+    r = rng.standard_normal((40, 12))
+    H, g, Hll, Hlg, gl = fm.normal_equations(u, F, L, r.reshape(40, 4, 3))
+    flat = Jg.reshape(-1, Jg.shape[2])
+    np.testing.assert_allclose(H, flat.T @ flat, rtol=0, atol=1e-13 * np.abs(H).max())
+    np.testing.assert_allclose(g, flat.T @ r.ravel(), rtol=0, atol=1e-13 * np.abs(g).max())
+    if not local:
+        assert Hll is None and Hlg is None and gl is None
+        return
+    JlT = np.swapaxes(Jl, 1, 2)
+    np.testing.assert_allclose(Hll, JlT @ Jl, rtol=1e-13)
+    np.testing.assert_allclose(Hlg, JlT @ Jg, rtol=1e-13, atol=1e-13 * np.abs(Hlg).max())
+    np.testing.assert_allclose(gl, (JlT @ r[:, :, None])[:, :, 0], rtol=1e-13, atol=1e-13 * np.abs(gl).max())
+
+
 def test_ti_sym_identifies_everything_under_random_attitudes(random_run):
     g = random_run[random_run.estimator == "ti-sym"]
     assert (g.status == "converged").all()
@@ -152,7 +172,8 @@ def test_ml_joint_damping_rule_reaches_the_plain_rules_minimum_in_fewer_iteratio
 
 def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
     """crlb.reduced_identifiability (Gram eigenvalues) against the QR reduction's singular
-    values on ml-joint's Jacobian: dipole.yaml (full rank) and a uniform field (rank 68 of 71)."""
+    values on ml-joint's Jacobian, summed over two chunks of samples: dipole.yaml (full rank) and
+    a uniform field (rank 68 of 71)."""
     from magbench import crlb
     from magbench.metrics import RANK_RTOL
 
@@ -169,7 +190,7 @@ def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
         _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, data.attitudes.as_matrix(), data.positions, local=True)
         Jl[0] = 0.0
         sv = crlb._reduce_qr([(Jg, Jl)], Jg.shape[2])[1]
-        got = crlb.reduced_identifiability(Jg, Jl)
+        got = crlb.reduced_identifiability([(Jg[:500], Jl[:500]), (Jg[500:], Jl[500:])])
         assert got["jac_rank"] == int(np.sum(sv > RANK_RTOL * sv[0]))
         if got["jac_rank"] == len(sv):
             assert got["jac_cond"] == pytest.approx(sv[0] / sv[-1], rel=1e-6)

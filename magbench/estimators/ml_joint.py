@@ -35,11 +35,13 @@ from ..tensor import RelativeCalibration
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 
 ATTITUDES = ("estimate", "fixed")
+CHUNK = 20_000  # samples per block of the Jacobian (bounds its memory to ~60 MB)
 # Marquardt damping: start at LAM0 times the diagonal; after an accepted step divide by LAM_DOWN
-# if the linear model predicted the decrease well (gain ratio > RHO_GOOD), else by
-# LAM_DOWN_POOR; multiply by LAM_UP after a rejected one. On dipole.yaml and dipole-random.yaml
-# seeds 1-20: 8-23 iterations (median 13 and 8) and 10-23 cost evaluations (median), against
-# 17-30 iterations for the plain lam / 3 rule; the same residual to 1e-12 nT on all 40 fits.
+# if the linear model predicted the decrease well (gain ratio > RHO_GOOD) and the first lam
+# tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step. On
+# dipole.yaml / dipole-random.yaml seeds 1-20: 8-22 / 8-15 iterations (medians 14 / 8) and 19 /
+# 10 cost evaluations (median; at most 32), against 17-30 / 17-23 iterations for the plain
+# lam / 3 rule; the same residual to 1e-9 nT on all 40 fits.
 LAM0, LAM_DOWN, LAM_UP = 1e-3, 100.0, 4.0
 RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
 
@@ -106,11 +108,8 @@ class MLJoint(Estimator):
         # the noise's 0.087 nT) on seed 2 of dipole-random.
         lam, nfev, it, status, message = LAM0, 1, 0, "not_converged", "iteration limit reached"
         for it in range(1, self.max_iter + 1):
-            _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
-            if Jl is not None:
-                Jl[0] = 0.0  # the first attitude is held: the world frame's gauge
-            step = self._steps(Jg, Jl, r)
-            accepted = False
+            step = self._steps(*self._normal_equations(A, o, b0, coeffs, R, P, r, local))
+            accepted, lam_tried = False, lam
             while lam < 1e12:
                 dg, dl, predicted = step(lam)
                 if predicted <= self.ftol * cost:  # even the model's decrease is below ftol
@@ -129,7 +128,8 @@ class MLJoint(Estimator):
             rho = (cost - c_new) / predicted  # gain ratio: actual over predicted decrease
             A, o, b0, coeffs, R = cand
             cost, r = c_new, r_new
-            lam = max(lam / (LAM_DOWN if rho > RHO_GOOD else LAM_DOWN_POOR), 1e-12)
+            fast = rho > RHO_GOOD and lam == lam_tried  # well predicted, and no rejection this time
+            lam = max(lam / (LAM_DOWN if fast else LAM_DOWN_POOR), 1e-12)
             if drop < self.ftol:
                 status, message = "converged", f"relative cost decrease {drop:.2g} < ftol"
                 break
@@ -146,26 +146,39 @@ class MLJoint(Estimator):
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True), **ident})
 
     @staticmethod
-    def _steps(Jg, Jl, r):
+    def _normal_equations(A, o, b0, coeffs, R, P, r, local):
+        """(Hgg, gg, Hll, Hlg, gl) at the current point (full_model.normal_equations), summed
+        over chunks of CHUNK samples so that no per-sample Jacobian of all N is held; r (n, 12)
+        nT the residuals there. The first attitude is held (the world frame's gauge)."""
+        n = len(R)
+        H = g = None
+        local_parts = []
+        for s in range(0, n, CHUNK):
+            ix = slice(s, s + CHUNK)
+            _, u, F, L, _ = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local)
+            if L is not None and s == 0:
+                L[0] = 0.0
+            h, gg, *loc = fm.normal_equations(u, F, L, r[ix].reshape(-1, 4, 3))
+            H, g = (h, gg) if H is None else (H + h, g + gg)
+            local_parts.append(loc)
+        if not local:
+            return H, g, None, None, None
+        return (H, g, *(np.concatenate(x) if len(local_parts) > 1 else x[0] for x in zip(*local_parts)))
+
+    @staticmethod
+    def _steps(Hgg, gg, Hll, Hlg, gl):
         """A function lam -> (dg, dl, predicted): the damped Gauss-Newton step with the attitude
         blocks eliminated per sample (Marquardt scaling: lam times the diagonal D) and the cost
         decrease the linear model predicts for it, 0.5 d^T (g + lam D d) (nT^2)."""
-        flat = Jg.reshape(-1, Jg.shape[-1])
-        Hgg = flat.T @ flat  # BLAS; einsum over (n, 12, 71) would not be
-        gg = flat.T @ r.ravel()
         Dg = np.diag(Hgg).copy()
         Dg[Dg == 0] = 1.0
-        if Jl is None:
+        if Hll is None:
             def step(lam):
                 S = Hgg + lam * np.diag(Dg)
                 d = np.sqrt(Dg)
                 dg = np.linalg.solve(S / np.outer(d, d), gg / d) / d
                 return dg, None, 0.5 * float(dg @ gg + lam * (dg * dg) @ Dg)
             return step
-        JlT = np.swapaxes(Jl, 1, 2)
-        Hll = JlT @ Jl
-        Hlg = JlT @ Jg  # (n, 3, ng)
-        gl = (JlT @ r[:, :, None])[:, :, 0]
         Dl = np.einsum("naa->na", Hll).copy()
         Dl[Dl == 0] = 1.0
 
@@ -199,10 +212,14 @@ class MLJoint(Estimator):
 
     @staticmethod
     def _identifiability(A, o, b0, coeffs, R, P, order, local) -> dict:
-        """Rank and condition of the Jacobian with the attitudes eliminated (crlb's reduction)."""
+        """Rank and condition of the Jacobian with the attitudes eliminated (crlb's reduction),
+        chunk by chunk."""
         from ..crlb import reduced_identifiability
 
-        _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
-        if Jl is not None:
-            Jl[0] = 0.0
-        return reduced_identifiability(Jg, Jl)
+        def blocks():
+            for s in range(0, len(R), CHUNK):
+                _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R[s:s + CHUNK], P, local=local)
+                if Jl is not None and s == 0:
+                    Jl[0] = 0.0
+                yield Jg, Jl
+        return reduced_identifiability(blocks())
