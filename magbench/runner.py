@@ -195,8 +195,19 @@ def request_stop(*_args) -> None:
     _STOP.set()
 
 
-def _ignore_sigint():
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # workers: the parent decides when to stop
+def _worker_init(parent: int):
+    """Pool workers: ignore SIGINT (the parent decides when to stop) and exit when the parent
+    (pid `parent`, passed in: it may be dead before this runs) is gone. A killed parent
+    (SIGKILL) leaves its workers blocked on the task queue for ever (they hold both ends of its
+    pipe), so a daemon thread checks the parent every 0.5 s."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="magbench-parent-watch", daemon=True).start()
 
 
 class Journal:
@@ -336,7 +347,7 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
         # The pool starts its workers lazily, at submit: the one-thread environment has to be in
         # place until then (it was not, and two 2-thread BLAS pools made ml-joint 5x slower).
         with _OneThreadBLAS(), ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                                   initializer=_ignore_sigint) as pool:
+                                                   initializer=_worker_init, initargs=(os.getpid(),)) as pool:
             futures = [pool.submit(_batch_worker, (scn, specs, b)) for b in _batches(todo, workers)]
             try:
                 for fut in as_completed(futures):

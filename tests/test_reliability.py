@@ -30,6 +30,29 @@ def wait_for_lines(path: Path, n: int, timeout_s: float = 120) -> int:
     raise AssertionError(f"{path} did not reach {n} lines in {timeout_s} s")
 
 
+def _children(pid: int) -> list[int]:
+    """PIDs of the child processes of pid (Linux /proc; empty elsewhere)."""
+    kids = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids += [int(x) for x in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return kids
+
+
+def _wait_gone(pids: list[int], timeout_s: float) -> None:
+    t0 = time.monotonic()
+    alive = pids
+    while time.monotonic() - t0 < timeout_s:
+        alive = [p for p in alive if Path(f"/proc/{p}").exists()
+                 and Path(f"/proc/{p}/stat").read_text().split()[2] != "Z"]
+        if not alive:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"processes {alive} still running {timeout_s} s after their parent was killed")
+
+
 @pytest.mark.parametrize("sig, jobs", [(signal.SIGKILL, "0"), (signal.SIGINT, "0"), (signal.SIGINT, "1")],
                          ids=["SIGKILL-processes", "SIGINT-processes", "SIGINT-serial"])
 def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig, jobs):
@@ -43,8 +66,12 @@ def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig, 
     proc = magbench("run", scn, "--seeds", 60, *common)
     journal = out / "journal.jsonl"
     lines = wait_for_lines(journal, 4)  # 2 from the first run + at least 2 new trials
+    workers = _children(proc.pid)
     proc.send_signal(sig)
     rc = proc.wait(timeout=60)
+    if jobs != "1" and sys.platform.startswith("linux"):
+        assert workers, "expected worker processes"
+        _wait_gone(workers, timeout_s=10)  # a killed parent leaves no worker behind
     assert rc == (130 if sig == signal.SIGINT else -signal.SIGKILL)
     if sig == signal.SIGINT:
         assert "run the same command again to resume" in proc.stderr.read()
