@@ -1,7 +1,8 @@
 """Turn a pytest-benchmark JSON into results/performance.md.
 
     pytest benchmarks/ --benchmark-only --benchmark-json=/tmp/bench.json
-    python benchmarks/report.py /tmp/bench.json > results/performance.md
+    python benchmarks/peak_memory.py ti-casadi:1000000 ml-joint:100000 > /tmp/memory.json   # optional
+    python benchmarks/report.py /tmp/bench.json [/tmp/memory.json] > results/performance.md
 """
 
 import json
@@ -11,7 +12,7 @@ import sys
 BASELINE = "ti-scipy[jac=2-point]"
 
 
-def main(path: str) -> None:
+def main(path: str, memory_path: str | None = None) -> None:
     doc = json.load(open(path))
     rows = {}
     scaling = []
@@ -53,6 +54,17 @@ def main(path: str) -> None:
     if big:
         print(f"- N = 10^6 in ≤ 5 s: **{'met' if big[0][2] <= 5 else 'not met'}, {big[0][2]:.2f} s** "
               "(ti-casadi, moment form; linear in N, see µs per sample).")
+    for label in ("ti-casadi", "ml-joint"):
+        per = {n: med / n for lab, n, med, _, _ in scaling if lab == label}
+        if len(per) > 1:
+            lo, hi = min(per), max(per)
+            print(f"- {label}, time per sample from N = {lo:g} to {hi:g}: ×{per[hi] / per[lo]:.2f} "
+                  f"({per[lo] * 1e6:.1f} → {per[hi] * 1e6:.1f} µs; 1 would be exactly linear).")
+    memory = json.load(open(memory_path)) if memory_path else []
+    for m in memory:
+        if m["label"] == "ti-casadi" and m["n"] == 1_000_000:
+            print(f"- N = 10^6, memory ≤ 2 GB: **{'met' if m['peak_rss_mb'] <= 2048 else 'not met'}, "
+                  f"{m['peak_rss_mb']:.0f} MB** peak resident (process, with the simulated data).")
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|")
@@ -64,7 +76,14 @@ def main(path: str) -> None:
         print("|---|---|---|---|---|---|")
         for label, (med, lo, hi, rounds, status, it) in sensor.items():
             print(f"| {label} | {med * 1e3:.2f} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | {rounds} | {status} | {it} |")
+    if memory:
+        print("\n## Memory (benchmarks/peak_memory.py: one process per row, random attitudes)\n")
+        print("| estimator | N | status | resident before the fit (MB) | peak resident (MB) | fit's numpy peak (MB) |")
+        print("|---|---|---|---|---|---|")
+        for m in memory:
+            print(f"| {m['label']} | {m['n']} | {m['status']} | {m['rss_before_fit_mb']:.0f} | {m['peak_rss_mb']:.0f} | "
+                  f"{m['fit_traced_peak_mb']:.0f} |")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(*sys.argv[1:3])

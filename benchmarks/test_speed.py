@@ -1,9 +1,10 @@
 """Speed, side by side in one process: `pytest benchmarks/ --benchmark-only`.
 
-Every estimator on dipole.yaml (N = 1080), and ti-casadi's scaling with N under random
-attitudes. Solvers are built before timing (a cached build is what every later trial of the
-same size gets); `build_s` is reported by the runner separately. Set MAGBENCH_BENCH_1E6=1 to add
-N = 10^6 (about a minute; simulating it needs ~1 GB).
+Every estimator on dipole.yaml (N = 1080), and the scaling with N of ti-casadi, VMF and
+ml-joint under random attitudes. Solvers are built before timing (a cached build is what every
+later trial of the same size gets); `build_s` is reported by the runner separately. Set
+MAGBENCH_BENCH_1E6=1 to add N = 10^6 for TI (simulating it needs ~1 GB) and N = 10^5 for
+ml-joint (~30 s a fit).
 """
 
 import os
@@ -50,6 +51,21 @@ def test_scaling_random(benchmark, n, label):
     benchmark.extra_info["label"] = label
     benchmark.extra_info["n"] = n
     res = benchmark.pedantic(est.fit, args=(data,), rounds=3 if n >= 100_000 else 5, iterations=1)
+    benchmark.extra_info.update(status=res.status, iterations=res.iterations)
+
+
+ML_SIZES = [1_000, 10_000] + ([100_000] if os.environ.get("MAGBENCH_BENCH_1E6") else [])
+
+
+@pytest.mark.parametrize("n", ML_SIZES)
+def test_scaling_ml_joint(benchmark, n):
+    """ml-joint (3 N + 71 unknowns) under random attitudes; N = 10^5 with MAGBENCH_BENCH_1E6."""
+    data = random_data(n)
+    est = make_estimator("ml-joint")
+    benchmark.group = "scaling, ml-joint"
+    benchmark.extra_info["label"] = "ml-joint"
+    benchmark.extra_info["n"] = n
+    res = benchmark.pedantic(est.fit, args=(data,), rounds=1 if n >= 100_000 else 3, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 

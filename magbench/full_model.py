@@ -179,11 +179,12 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     return m, u, F, L, G_body_centre
 
 
-def normal_equations(u, F, L, r):
+def normal_equations(u, F, L, r, out=None):
     """J^T J and J^T r of the globals, and the attitude blocks, from evaluate_pieces' blocks and
     the residuals r (n, K, 3) nT, without forming the dense Jacobian (n, 12, n_global):
 
-    Hgg (ng, ng), gg (ng,); with L: Hll (n, 3, 3), Hlg (n, 3, ng), gl (n, 3) (else None).
+    Hgg (ng, ng), gg (ng,); with L: Hll (n, 3, 3), Hlg (n, 3, ng), gl (n, 3) (else None),
+    written into out = (Hll, Hlg, gl) when given (slices of arrays for all samples).
     Equal to Jg^T Jg etc. of evaluate's dense Jacobians (a test checks it); 4 to 10x less work.
     """
     n, K, _, nF = F.shape
@@ -215,14 +216,14 @@ def normal_equations(u, F, L, r):
     g[fld] = Ff.T @ r.reshape(-1)
     if L is None:
         return H, g, None, None, None
+    Hll, Hlg, gl = out if out is not None else (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
     Lt = L.transpose(0, 3, 1, 2)  # [i, l, k, a] = d m_k[a] / d phi_l
-    Hlg = np.empty((n, 3, ng))
     Hlg[:, :, :36] = (Lt[..., None] * u[:, None, :, None, :]).reshape(n, 3, 36)
     Hlg[:, :, 36:48] = Lt.reshape(n, 3, 12)
-    Lf = L.reshape(n, 3 * K, 3)
-    Hlg[:, :, 48:] = np.swapaxes(Lf, 1, 2) @ F.reshape(n, 3 * K, nF)
-    Hll = np.swapaxes(Lf, 1, 2) @ Lf
-    gl = (np.swapaxes(Lf, 1, 2) @ r.reshape(n, 3 * K, 1))[:, :, 0]
+    LfT = np.swapaxes(L.reshape(n, 3 * K, 3), 1, 2)
+    Hlg[:, :, 48:] = LfT @ F.reshape(n, 3 * K, nF)
+    Hll[:] = LfT @ np.swapaxes(LfT, 1, 2)
+    gl[:] = (LfT @ r.reshape(n, 3 * K, 1))[:, :, 0]
     return H, g, Hll, Hlg, gl
 
 

@@ -35,7 +35,7 @@ from ..tensor import RelativeCalibration
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 
 ATTITUDES = ("estimate", "fixed")
-CHUNK = 20_000  # samples per block of the Jacobian (bounds its memory to ~60 MB)
+CHUNK = 2048  # samples per block of the Jacobian: ~5 MB blocks stay in cache (20000 took 2x longer per sample)
 # Marquardt damping: start at LAM0 times the diagonal; after an accepted step divide by LAM_DOWN
 # if the linear model predicted the decrease well (gain ratio > RHO_GOOD) and the first lam
 # tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step. On
@@ -152,18 +152,16 @@ class MLJoint(Estimator):
         nT the residuals there. The first attitude is held (the world frame's gauge)."""
         n = len(R)
         H = g = None
-        local_parts = []
+        loc = (np.empty((n, 3, 3)), np.empty((n, 3, fm.n_global(fm._order_of(len(coeffs))))), np.empty((n, 3)))
         for s in range(0, n, CHUNK):
             ix = slice(s, s + CHUNK)
             _, u, F, L, _ = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local)
             if L is not None and s == 0:
                 L[0] = 0.0
-            h, gg, *loc = fm.normal_equations(u, F, L, r[ix].reshape(-1, 4, 3))
+            out = tuple(x[ix] for x in loc) if local else None
+            h, gg, *_ = fm.normal_equations(u, F, L, r[ix].reshape(-1, 4, 3), out=out)
             H, g = (h, gg) if H is None else (H + h, g + gg)
-            local_parts.append(loc)
-        if not local:
-            return H, g, None, None, None
-        return (H, g, *(np.concatenate(x) if len(local_parts) > 1 else x[0] for x in zip(*local_parts)))
+        return (H, g, *loc) if local else (H, g, None, None, None)
 
     @staticmethod
     def _steps(Hgg, gg, Hll, Hlg, gl):
