@@ -6,11 +6,12 @@ sample, the attitude (3 numbers, started at the recorded or nominal attitudes). 
 reading noise of equal variance on every axis the maximum likelihood is the least squares of
 the readings m_ki against the model.
 
-About 3N + 62 unknowns: the solver is a block Levenberg-Marquardt. Each iteration forms the
-damped normal equations per sample (12 readings: a 62 x 62 global block, a 3 x 3 attitude
-block and their coupling), eliminates the attitude blocks by their Schur complements (3 x 3
-inverses, O(N)), solves the 62 x 62 reduced system and back-substitutes the attitudes. Nothing
-is dense in N, nothing is differenced.
+About 3N + 71 unknowns (third-order field): the solver is a block Levenberg-Marquardt. Each
+iteration forms the normal equations from the Jacobian's nonzero blocks (full_model.
+normal_equations, in chunks of CHUNK samples: a 71 x 71 global block, per sample a 3 x 3
+attitude block and their coupling), eliminates the attitude blocks by their Schur complements
+(3 x 3 inverses, O(N)), solves the 71 x 71 damped reduced system and back-substitutes the
+attitudes. Nothing is dense in N, nothing is differenced.
 
 Gauge, fixed explicitly: |b0| = F (option field_nT, else the mean of the data's scalar
 reference, else the mean raw |B| of the reference sensor); the world frame by holding the first
@@ -58,7 +59,7 @@ class MLJoint(Estimator):
     field_order: Taylor order of the field model (1, 2 or 3); attitudes: 'estimate' (unknowns,
     started at the data's attitudes) or 'fixed' (taken as exact); field_nT: |b0| (nT) or None
     (scalar reference, else the raw magnitude); max_iter: LM iterations; ftol: stop when the
-    cost falls by less than this fraction.
+    cost falls by less than this fraction, or when even the linear model predicts less.
     """
 
     name = "ml-joint"
