@@ -30,7 +30,8 @@ from ..metrics import identifiability
 from . import newton, ti_moments
 from .base import CalibrationResult, Estimator
 from .sensor_model import LeastSquares
-from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, _I1_of_columns, data_matrix, start_point, to_physical
+from .ti_model import (N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,
+                       to_physical)
 
 
 @lru_cache(maxsize=None)
@@ -47,12 +48,6 @@ def sym_function() -> ca.Function:
     return ca.Function("ti_sym_rj", [z, d], [r, ca.densify(ca.jacobian(r, z))])
 
 
-@lru_cache(maxsize=None)
-def _dI1_function() -> ca.Function:
-    g = ca.SX.sym("g", 6)
-    return ca.Function("dI1", [g], [ca.jacobian(_I1_of_columns(g[0:3], g[3:6]), g)])
-
-
 def noise_weights(data, z0: np.ndarray, d13: float, d24: float) -> tuple[np.ndarray, float]:
     """1 / (noise sd) of I1 (per sample) and of s, in units of the per-axis reading noise sigma
     (which cancels): sd(I1) = sqrt(2) sqrt(|dI1/dgx|^2 / d13^2 + |dI1/dgy|^2 / d24^2),
@@ -61,7 +56,7 @@ def noise_weights(data, z0: np.ndarray, d13: float, d24: float) -> tuple[np.ndar
     m = data.measurements
     gx = (m[:, 0] - m[:, 2] @ cal.T13.T - cal.E13) / d13
     gy = (m[:, 1] - m[:, 3] @ cal.T24.T - cal.E24) / d24
-    dI = np.array(_dI1_function().map(len(m))(np.hstack([gx, gy]).T)).reshape(6, -1, order="F").T
+    dI = np.hstack([gx, gy]) @ I1_hessian()  # I1 = g^T C g / 2 is quadratic: dI1/dg = C g (C symmetric)
     sd_I = np.sqrt(2.0) * np.sqrt(np.sum(dI[:, :3] ** 2, axis=1) / d13**2 + np.sum(dI[:, 3:] ** 2, axis=1) / d24**2)
     sd_s = np.sqrt(2.0) * np.sqrt(1 / d13**2 + 1 / d24**2)
     return RESIDUAL_SCALE / sd_I, 1.0 / sd_s  # the I1 part of z is in RESIDUAL_SCALE units
