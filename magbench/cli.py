@@ -32,7 +32,7 @@ class _Progress:
             self.bar.close()
 
 
-JOBS_HELP = ("worker processes (default 0: one per available core; 1: serial, in this process)")
+JOBS_HELP = "worker processes (default 0: one per available core; 1: serial, in this process)"
 
 
 def _jobs(text: str) -> int:

@@ -75,9 +75,10 @@ def _local_pieces(Jg: np.ndarray, Jl: np.ndarray, sigma: float):
 def reduced_identifiability(blocks) -> dict:
     """identifiability() of the column-scaled Jacobian with the local blocks eliminated (the
     projection of _reduced_covariance), from its Gram matrix summed over the chunks of samples
-    in blocks ((Jg, Jl) pairs as for _reduced_covariance): a 71-column GEMM instead of a QR of
-    n m x 71 (3 ms against 30 ms at N = 1080). The Gram resolves singular values down to ~1e-8
-    of the largest, RANK_RTOL is 1e-6 (metrics.identifiability_gram)."""
+    in blocks ((Jg, Jl) pairs as for _reduced_covariance): a 71-column GEMM (2.4 ms at N = 1080)
+    instead of the QR of the n m x 71 projected Jacobian (27 ms); the projection itself costs
+    ~10 ms. The Gram resolves singular values down to ~1e-8 of the largest, RANK_RTOL is 1e-6
+    (metrics.identifiability_gram); a test checks rank and condition against the QR."""
     from .metrics import identifiability_gram
 
     gram, colsq = None, None

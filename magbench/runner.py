@@ -304,9 +304,9 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
 
     Executors: serial (jobs=1), local processes (jobs > 1; jobs=0: one per available core), or
     Dask (dask='local' for a LocalCluster of `jobs` single-threaded worker processes, or a
-    scheduler address). Same seeds
-    give the same numbers on every executor. progress: optional callable(done, total, elapsed_s).
-    journal: a JSONL file of finished trials; those in it are not run again (resume).
+    scheduler address). Same seeds give the same numbers on every executor. progress: optional
+    callable(done, total, elapsed_s). journal: a JSONL file of finished trials; those in it are
+    not run again (resume). Warnings raised in workers are re-raised here, once per trial.
     """
     specs = tuple(estimators if estimators is not None else scn.estimators)
     check_estimators(specs)
