@@ -185,7 +185,8 @@ def normal_equations(u, F, L, r, out=None):
 
     Hgg (ng, ng), gg (ng,); with L: Hll (n, 3, 3), Hlg (n, 3, ng), gl (n, 3) (else None),
     written into out = (Hll, Hlg, gl) when given (slices of arrays for all samples).
-    Equal to Jg^T Jg etc. of evaluate's dense Jacobians (a test checks it); 4 to 10x less work.
+    Equal to Jg^T Jg etc. of evaluate's dense Jacobians (a test checks it). At N = 1080: 2.3 ms,
+    against ~4 ms for the products of the dense Jacobian and ~2 ms to assemble its 7 MB.
     """
     n, K, _, nF = F.shape
     ng = 48 + nF

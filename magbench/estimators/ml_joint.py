@@ -151,9 +151,9 @@ class MLJoint(Estimator):
         """(Hgg, gg, Hll, Hlg, gl) at the current point (full_model.normal_equations), summed
         over chunks of CHUNK samples so that no per-sample Jacobian of all N is held; r (n, 12)
         nT the residuals there. The first attitude is held (the world frame's gauge)."""
-        n = len(R)
+        n, ng = len(R), 50 + len(coeffs)  # A, o (48), b0's tangent (2), the field coefficients
         H = g = None
-        loc = (np.empty((n, 3, 3)), np.empty((n, 3, fm.n_global(fm._order_of(len(coeffs))))), np.empty((n, 3)))
+        loc = (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3))) if local else None
         for s in range(0, n, CHUNK):
             ix = slice(s, s + CHUNK)
             _, u, F, L, _ = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local)
