@@ -1,19 +1,32 @@
-"""Turn a pytest-benchmark JSON into results/performance.md.
+"""Turn pytest-benchmark JSONs into results/performance.md.
 
     pytest benchmarks/ --benchmark-only --benchmark-json=/tmp/bench.json
     python benchmarks/peak_memory.py ti-casadi:1000000 ml-joint:100000 > /tmp/memory.json   # optional
-    python benchmarks/report.py /tmp/bench.json [/tmp/memory.json] > results/performance.md
+    python benchmarks/report.py /tmp/bench.json [more runs.json ...] [--memory /tmp/memory.json] > results/performance.md
+
+The tables are those of the last run. With several runs of the same code (this machine is
+shared: one run's medians can be 1.5x another's), the dipole table gains a column with every
+run's median, and the targets are judged on the median of those medians.
 """
 
+import argparse
 import json
 import platform
-import sys
+import statistics
 
 BASELINE = "ti-scipy[jac=2-point]"
 
 
-def main(path: str, memory_path: str | None = None) -> None:
+def dipole_medians(path: str) -> dict[str, float]:
+    """label -> median solve (s) of the dipole.yaml rows of one run."""
     doc = json.load(open(path))
+    return {b["extra_info"]["label"]: b["stats"]["median"] for b in doc["benchmarks"]
+            if "n" not in b["extra_info"] and not (b.get("group") or "").startswith("sensor-random")}
+
+
+def main(paths: list[str], memory_path: str | None = None) -> None:
+    doc = json.load(open(paths[-1]))
+    runs = [dipole_medians(p) for p in paths]
     rows = {}
     scaling = []
     sensor = {}
@@ -34,12 +47,26 @@ def main(path: str, memory_path: str | None = None) -> None:
           f"{doc.get('datetime', '')[:10]}. All rows in one process, one after the other; solvers "
           "built before timing (a second trial of the same size builds nothing).\n")
     print("## dipole.yaml, seed 1, N = 1080 (the paper's three turns)\n")
-    print(f"| estimator | median solve (ms) | min – max (ms) | rounds | status | iterations | speed-up vs {BASELINE} |")
-    print("|---|---|---|---|---|---|---|")
+    many = len(runs) > 1
+    extra = f" medians of {len(runs)} runs (ms) |" if many else ""
+    print(f"| estimator | median solve (ms) | min – max (ms) | rounds | status | iterations | speed-up vs {BASELINE} |"
+          + extra)
+    print("|---|---|---|---|---|---|---|" + ("---|" if many else ""))
     base = rows.get(BASELINE, (float("nan"),))[0]
     for label, (med, lo, hi, rounds, status, it) in rows.items():
+        seen = " / ".join(f"{r[label] * 1e3:.4g}" if r[label] < 10 else f"{r[label] * 1e3:.0f}" for r in runs if label in r)
         print(f"| {label} | {med * 1e3:.2f} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | {rounds} | {status} | {it} | "
-              f"{base / med:.1f}× |")
+              f"{base / med:.1f}× |" + (f" {seen} |" if many else ""))
+
+    def typical(label: str) -> float:
+        """The median over runs of the run medians (s)."""
+        return statistics.median(r[label] for r in runs if label in r)
+
+    if many:
+        print(f"\nRuns: {len(runs)} of the same estimator code, one after another (the tables are the last "
+              "run's); the targets below take the median of the runs' medians.")
+    rows = {label: (typical(label),) + v[1:] for label, v in rows.items()}
+    base = rows.get(BASELINE, (float("nan"),))[0]
     tc = rows.get("ti-casadi", (float("nan"),))[0]
     print("\n## Targets of the speed issue, as measured here\n")
     print(f"- ti-casadi ≥ 30× faster than {BASELINE} on dipole.yaml: **{base / tc:.0f}×** "
@@ -86,4 +113,8 @@ def main(path: str, memory_path: str | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="pytest-benchmark JSON files of the same code; the last gives the tables")
+    ap.add_argument("--memory", help="JSON written by benchmarks/peak_memory.py")
+    args = ap.parse_args()
+    main(args.runs, args.memory)

@@ -29,7 +29,7 @@ def test_fit_dipole_1080(benchmark, dipole_data, label):
     est.fit(dipole_data)  # build and cache
     benchmark.group = "dipole.yaml, N = 1080"
     benchmark.extra_info["label"] = label
-    slow = "2-point" in label or label in ("ti-scipy", "ml-joint")
+    slow = "2-point" in label or label == "ti-scipy"  # ml-joint (~0.3 s) gets the 10 rounds too
     res = benchmark.pedantic(est.fit, args=(dipole_data,), rounds=3 if slow else 10, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
@@ -50,7 +50,8 @@ def test_scaling_random(benchmark, n, label):
     benchmark.group = f"scaling, {label}"
     benchmark.extra_info["label"] = label
     benchmark.extra_info["n"] = n
-    res = benchmark.pedantic(est.fit, args=(data,), rounds=3 if n >= 100_000 else 5, iterations=1)
+    # Rounds: enough that one burst of this shared machine does not move the median.
+    res = benchmark.pedantic(est.fit, args=(data,), rounds=3 if n >= 100_000 else 10, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
@@ -65,7 +66,7 @@ def test_scaling_ml_joint(benchmark, n):
     benchmark.group = "scaling, ml-joint"
     benchmark.extra_info["label"] = "ml-joint"
     benchmark.extra_info["n"] = n
-    res = benchmark.pedantic(est.fit, args=(data,), rounds=1 if n >= 100_000 else 3, iterations=1)
+    res = benchmark.pedantic(est.fit, args=(data,), rounds={1_000: 10, 10_000: 5}.get(n, 1), iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
