@@ -179,6 +179,20 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     return m, u, F, L, G_body_centre
 
 
+def transpose_product(u, F, L, w):
+    """J^T w for readings-shaped w (n, K, 3) nT from evaluate_pieces' blocks: (g (n_global,),
+    gl (n, 3) or None without L), without the dense Jacobian."""
+    n, K, _, nF = F.shape
+    g = np.empty(48 + nF)
+    for k in range(K):
+        g[9 * k:9 * k + 9] = (w[:, k].T @ u[:, k]).ravel()  # [a, b] = sum_i w_a u_b: row-major A_k
+        g[36 + 3 * k:39 + 3 * k] = w[:, k].sum(axis=0)
+    g[48:] = F.reshape(-1, nF).T @ w.reshape(-1)
+    if L is None:
+        return g, None
+    return g, (np.swapaxes(L.reshape(n, 3 * K, 3), 1, 2) @ w.reshape(n, 3 * K, 1))[:, :, 0]
+
+
 def normal_equations(u, F, L, r, out=None):
     """J^T J and J^T r of the globals, and the attitude blocks, from evaluate_pieces' blocks and
     the residuals r (n, K, 3) nT, without forming the dense Jacobian (n, 12, n_global):
@@ -191,30 +205,26 @@ def normal_equations(u, F, L, r, out=None):
     n, K, _, nF = F.shape
     ng = 48 + nF
     H = np.zeros((ng, ng))
-    g = np.zeros(ng)
     fld = slice(48, ng)
     for k in range(K):
-        uk, Fk, rk = u[:, k], F[:, k], r[:, k]
+        uk, Fk = u[:, k], F[:, k]
         U = uk.T @ uk
         su = uk.sum(axis=0)
         UF = (uk.T @ Fk.reshape(n, 3 * nF)).reshape(3, 3, nF)  # [b, a, f] = sum_i u_b F_af
         sF = Fk.sum(axis=0)  # (3, nF)
-        ur = uk.T @ rk  # [b, a] = sum_i u_b r_a
         for a in range(3):
             ia, io = slice(9 * k + 3 * a, 9 * k + 3 * a + 3), 36 + 3 * k + a
             H[ia, ia] = U
             H[ia, io] = H[io, ia] = su
             H[ia, fld] = UF[:, a]
             H[fld, ia] = UF[:, a].T
-            g[ia] = ur[:, a]
         io = slice(36 + 3 * k, 39 + 3 * k)
         H[io, io] = n * np.eye(3)
         H[io, fld] = sF
         H[fld, io] = sF.T
-        g[io] = rk.sum(axis=0)
     Ff = F.reshape(-1, nF)
     H[fld, fld] = Ff.T @ Ff
-    g[fld] = Ff.T @ r.reshape(-1)
+    g, gl_r = transpose_product(u, F, L, r)
     if L is None:
         return H, g, None, None, None
     Hll, Hlg, gl = out if out is not None else (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
@@ -224,7 +234,7 @@ def normal_equations(u, F, L, r, out=None):
     LfT = np.swapaxes(L.reshape(n, 3 * K, 3), 1, 2)
     Hlg[:, :, 48:] = LfT @ F.reshape(n, 3 * K, nF)
     Hll[:] = LfT @ np.swapaxes(LfT, 1, 2)
-    gl[:] = (LfT @ r.reshape(n, 3 * K, 1))[:, :, 0]
+    gl[:] = gl_r
     return H, g, Hll, Hlg, gl
 
 

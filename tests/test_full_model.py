@@ -156,14 +156,15 @@ def test_ti_full_is_ti_sym_in_factors_and_finds_the_misalignment():
 
 def test_ml_joint_damping_rule_reaches_the_plain_rules_minimum_in_fewer_iterations(monkeypatch):
     """The gain-ratio damping (ml_joint.LAM_DOWN on a well-predicted step) against the plain
-    lam / 3 after every accepted step: same residual, fewer iterations (dipole.yaml seed 1)."""
+    lam / 3 after every accepted step, both without the geodesic acceleration: same residual,
+    fewer iterations (dipole.yaml seed 1)."""
     from magbench.estimators import ml_joint
 
     data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
-    fast = make_estimator("ml-joint").fit(data)
+    fast = make_estimator("ml-joint", {"acceleration": False}).fit(data)
     monkeypatch.setattr(ml_joint, "LAM_DOWN", 3.0)
     monkeypatch.setattr(ml_joint, "LAM_DOWN_POOR", 3.0)
-    plain = make_estimator("ml-joint").fit(data)
+    plain = make_estimator("ml-joint", {"acceleration": False}).fit(data)
     assert fast.success and plain.success
     assert fast.extra["residual_rms_nT"] == pytest.approx(plain.extra["residual_rms_nT"], abs=1e-9)  # nT
     assert np.linalg.norm(fast.params.E13 - plain.params.E13) < 1e-3  # nT, against a 0.024 nT error
@@ -210,3 +211,15 @@ def test_ml_joint_is_the_same_whatever_the_jacobian_block_size(monkeypatch):
     assert three.extra["residual_rms_nT"] == pytest.approx(one.extra["residual_rms_nT"], abs=1e-12)  # nT
     np.testing.assert_allclose(three.params.E13, one.params.E13, rtol=0, atol=1e-9)  # nT
     assert three.extra["jac_rank"] == one.extra["jac_rank"] == 71
+
+
+def test_ml_joint_geodesic_acceleration_reaches_the_same_minimum_in_fewer_iterations():
+    """With the geodesic acceleration (default) against without: same residual and E13, fewer
+    iterations (measured 7 against 14 on dipole.yaml seed 1)."""
+    data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
+    acc = make_estimator("ml-joint").fit(data)
+    plain = make_estimator("ml-joint", {"acceleration": False}).fit(data)
+    assert acc.success and plain.success
+    assert acc.extra["residual_rms_nT"] == pytest.approx(plain.extra["residual_rms_nT"], abs=1e-9)  # nT
+    assert np.linalg.norm(acc.params.E13 - plain.params.E13) < 1e-3  # nT, against a 0.024 nT error
+    assert acc.iterations < plain.iterations

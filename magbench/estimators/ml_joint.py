@@ -11,7 +11,9 @@ iteration forms the normal equations from the Jacobian's nonzero blocks (full_mo
 normal_equations, in chunks of CHUNK samples: a 71 x 71 global block, per sample a 3 x 3
 attitude block and their coupling), eliminates the attitude blocks by their Schur complements
 (3 x 3 inverses, O(N)), solves the 71 x 71 damped reduced system and back-substitutes the
-attitudes. Nothing is dense in N, nothing is differenced.
+attitudes; the step gets a geodesic acceleration (its second-order correction along the step,
+from two more model evaluations: 7 iterations instead of 8-22 here). Nothing is dense in N; only
+the model's second derivative along the step is differenced.
 
 Gauge, fixed explicitly: |b0| = F (option field_nT, else the mean of the data's scalar
 reference, else the mean raw |B| of the reference sensor); the world frame by holding the first
@@ -40,11 +42,17 @@ CHUNK = 2048  # samples per block of the Jacobian: ~5 MB blocks stay in cache (2
 # Marquardt damping: start at LAM0 times the diagonal; after an accepted step divide by LAM_DOWN
 # if the linear model predicted the decrease well (gain ratio > RHO_GOOD) and the first lam
 # tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step. On
-# dipole.yaml / dipole-random.yaml seeds 1-20: 8-22 / 8-15 iterations (medians 14 / 8) and 19 /
-# 10 cost evaluations (median; at most 32), against 17-30 / 17-23 iterations for the plain
-# lam / 3 rule; the same residual to 1e-9 nT on all 40 fits.
+# dipole.yaml / dipole-random.yaml seeds 1-20, without acceleration: 8-22 / 8-15 iterations
+# (medians 14 / 8) and 19 / 10 cost evaluations (median; at most 32), against 17-30 / 17-23
+# iterations for the plain lam / 3 rule; the same residual to 1e-9 nT on all 40 fits.
 LAM0, LAM_DOWN, LAM_UP = 1e-3, 100.0, 4.0
 RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
+# Geodesic acceleration (Transtrum & Sethna, arXiv:1201.5885): the second-order correction a of
+# the LM step v, (J^T J + lam D) a = -J^T m''(v, v), with m'' from central differences of the
+# model at +-ACCEL_H v; the step becomes v + a/2 if |a| <= ACCEL_ALPHA |v| / 2 (D-norms), else
+# stays v. On dipole.yaml / dipole-random.yaml seeds 1-20: 7 iterations on all 40 (8-22 / 8-15
+# without), no rejected step, the same residual to 3e-13 nT; two more model evaluations a step.
+ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
 
 
 def _relative(A: np.ndarray, o: np.ndarray) -> RelativeCalibration:
@@ -53,20 +61,57 @@ def _relative(A: np.ndarray, o: np.ndarray) -> RelativeCalibration:
     return RelativeCalibration(T13, o[0] - T13 @ o[2], T24, o[1] - T24 @ o[3])
 
 
+class _DampedSystem:
+    """The normal equations of one linearisation, (J^T J + lam D) d = J^T w, with the attitude
+    blocks eliminated per sample by their Schur complements (Marquardt scaling: D the diagonal
+    of J^T J), for any lam and right-hand side."""
+
+    def __init__(self, Hgg, Hll, Hlg):
+        self.Hgg, self.Hll, self.Hlg = Hgg, Hll, Hlg
+        self.Dg = np.diag(Hgg).copy()
+        self.Dg[self.Dg == 0] = 1.0
+        if Hll is not None:
+            self.Dl = np.einsum("naa->na", Hll).copy()
+            self.Dl[self.Dl == 0] = 1.0
+
+    def dnorm2(self, dg, dl) -> float:
+        """d^T D d."""
+        return float((dg * dg) @ self.Dg) + (float(np.sum(dl * dl * self.Dl)) if dl is not None else 0.0)
+
+    def solver(self, lam: float):
+        """(gg, gl) -> (dg, dl) for this lam; the factorisation is shared by every right-hand side."""
+        d = np.sqrt(self.Dg)
+        if self.Hll is None:
+            S = (self.Hgg + lam * np.diag(self.Dg)) / np.outer(d, d)
+            return lambda gg, gl: (np.linalg.solve(S, gg / d) / d, None)
+        inv = np.linalg.inv(self.Hll + lam * np.einsum("na,ab->nab", self.Dl, np.eye(3)))
+        Hlg = self.Hlg
+        ng = Hlg.shape[2]
+        X = inv @ Hlg  # (n, 3, ng)
+        S = (self.Hgg + lam * np.diag(self.Dg) - Hlg.reshape(-1, ng).T @ X.reshape(-1, ng)) / np.outer(d, d)
+
+        def solve(gg, gl):
+            b = gg - Hlg.reshape(-1, ng).T @ (inv @ gl[:, :, None]).reshape(-1)
+            dg = np.linalg.solve(S, b / d) / d
+            return dg, (inv @ (gl - Hlg @ dg)[:, :, None])[:, :, 0]
+        return solve
+
+
 class MLJoint(Estimator):
     """Joint maximum likelihood of all sensors, the field and the attitudes.
 
     field_order: Taylor order of the field model (1, 2 or 3); attitudes: 'estimate' (unknowns,
     started at the data's attitudes) or 'fixed' (taken as exact); field_nT: |b0| (nT) or None
     (scalar reference, else the raw magnitude); max_iter: LM iterations; ftol: stop when the
-    cost falls by less than this fraction, or when even the linear model predicts less.
+    cost falls by less than this fraction, or when even the linear model predicts less;
+    acceleration: add the geodesic acceleration to each LM step (see ACCEL_H).
     """
 
     name = "ml-joint"
     n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
 
     def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,
-                 max_iter: int = 100, ftol: float = 1e-12):
+                 max_iter: int = 100, ftol: float = 1e-12, acceleration: bool = True):
         if field_order not in (1, 2, 3):
             raise ValueError(f"field_order must be 1, 2 or 3, got {field_order!r}")
         if attitudes not in ATTITUDES:
@@ -78,6 +123,7 @@ class MLJoint(Estimator):
         self.field_nT = field_nT
         self.max_iter = int(max_iter)
         self.ftol = ftol
+        self.acceleration = bool(acceleration)
 
     def _fit(self, data, d13, d24):
         from scipy.spatial.transform import Rotation
@@ -98,25 +144,39 @@ class MLJoint(Estimator):
         o = np.zeros((4, 3))
         coeffs = np.zeros(fm.n_field(order) - 2)
 
-        def cost_of(A, o, b0, coeffs, R):
-            m, _, _, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=False, jacobians=False)
-            r = y - m
+        def model(state):
+            return fm.evaluate(*state, P, local=False, jacobians=False)[0]
+
+        def cost_of(state):
+            r = y - model(state)
             return 0.5 * float(np.sum(r * r)), r
 
-        cost, r = cost_of(A, o, b0, coeffs, R)
+        state = (A, o, b0, coeffs, R)
+        cost, r = cost_of(state)
         # Start damped: undamped Gauss-Newton from A = I (lam = 1e-9) took 6 iterations on
         # dipole.yaml but fell into a local minimum (residual 0.22 nT instead of
         # the noise's 0.087 nT) on seed 2 of dipole-random.
         lam, nfev, it, status, message = LAM0, 1, 0, "not_converged", "iteration limit reached"
         for it in range(1, self.max_iter + 1):
-            step = self._steps(*self._normal_equations(A, o, b0, coeffs, R, P, r, local))
+            system, gg, gl, jt = self._linearise(state, P, r, local)
             accepted, lam_tried = False, lam
             while lam < 1e12:
-                dg, dl, predicted = step(lam)
+                solve = system.solver(lam)
+                dg, dl = solve(gg, gl)
+                predicted = 0.5 * (float(dg @ gg) + (float(np.sum(dl * gl)) if dl is not None else 0.0)
+                                   + lam * system.dnorm2(dg, dl))
                 if predicted <= self.ftol * cost:  # even the model's decrease is below ftol
                     break
-                cand = self._update(A, o, b0, coeffs, R, dg, dl)
-                c_new, r_new = cost_of(*cand)
+                if self.acceleration:
+                    h = ACCEL_H
+                    m2 = (model(self._update(*state, h * dg, None if dl is None else h * dl)) - 2 * (y - r)
+                          + model(self._update(*state, -h * dg, None if dl is None else -h * dl))) / h**2
+                    nfev += 2
+                    ag, al = solve(*jt(-m2))  # (J^T J + lam D) a = -J^T m''(v, v)
+                    if 2 * np.sqrt(system.dnorm2(ag, al) / system.dnorm2(dg, dl)) <= ACCEL_ALPHA:
+                        dg, dl = dg + 0.5 * ag, None if dl is None else dl + 0.5 * al
+                cand = self._update(*state, dg, dl)
+                c_new, r_new = cost_of(cand)
                 nfev += 1
                 if c_new < cost:
                     accepted = True
@@ -126,8 +186,8 @@ class MLJoint(Estimator):
                 status, message = "converged", "no step lowers the cost by ftol (at the noise floor)"
                 break
             drop = (cost - c_new) / max(cost, 1e-300)
-            rho = (cost - c_new) / predicted  # gain ratio: actual over predicted decrease
-            A, o, b0, coeffs, R = cand
+            rho = (cost - c_new) / predicted  # gain ratio: actual over predicted decrease (of v)
+            state = cand
             cost, r = c_new, r_new
             fast = rho > RHO_GOOD and lam == lam_tried  # well predicted, and no rejection this time
             lam = max(lam / (LAM_DOWN if fast else LAM_DOWN_POOR), 1e-12)
@@ -135,6 +195,7 @@ class MLJoint(Estimator):
                 status, message = "converged", f"relative cost decrease {drop:.2g} < ftol"
                 break
         fit_s = time.perf_counter() - t0
+        A, o, b0, coeffs, R = state
         cal = _relative(A, o)
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(4))
         ident = self._identifiability(A, o, b0, coeffs, R, P, order, local)
@@ -147,53 +208,45 @@ class MLJoint(Estimator):
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True), **ident})
 
     @staticmethod
-    def _normal_equations(A, o, b0, coeffs, R, P, r, local):
-        """(Hgg, gg, Hll, Hlg, gl) at the current point (full_model.normal_equations), summed
-        over chunks of CHUNK samples so that no per-sample Jacobian of all N is held; r (n, 12)
-        nT the residuals there. The first attitude is held (the world frame's gauge)."""
-        n, ng = len(R), 50 + len(coeffs)  # A, o (48), b0's tangent (2), the field coefficients
-        H = g = None
-        loc = (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3))) if local else None
-        for s in range(0, n, CHUNK):
-            ix = slice(s, s + CHUNK)
-            _, u, F, L, _ = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local)
+    def _linearise(state, P, r, local):
+        """The damped system at the current point, J^T r as (gg, gl), and a function w -> J^T w,
+        from full_model's Jacobian blocks summed over chunks of CHUNK samples (no per-sample
+        Jacobian of all N is held; with more than one chunk, J^T w evaluates the blocks again).
+        r (n, 12) nT, the residuals there. The first attitude is held (the world frame's gauge)."""
+        R = state[4]
+        n, ng = len(R), 50 + len(state[3])  # A, o (48), b0's tangent (2), the field coefficients
+
+        def pieces(ix, s):
+            _, u, F, L, _ = fm.evaluate_pieces(*state[:4], R[ix], P, local=local)
             if L is not None and s == 0:
                 L[0] = 0.0
+            return u, F, L
+
+        H = g = None
+        loc = (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3))) if local else None
+        kept = None
+        for s in range(0, n, CHUNK):
+            ix = slice(s, s + CHUNK)
+            blocks = pieces(ix, s)
             out = tuple(x[ix] for x in loc) if local else None
-            h, gg, *_ = fm.normal_equations(u, F, L, r[ix].reshape(-1, 4, 3), out=out)
+            h, gg, *_ = fm.normal_equations(*blocks, r[ix].reshape(-1, 4, 3), out=out)
             H, g = (h, gg) if H is None else (H + h, g + gg)
-        return (H, g, *loc) if local else (H, g, None, None, None)
+            kept = blocks if n <= CHUNK else None
 
-    @staticmethod
-    def _steps(Hgg, gg, Hll, Hlg, gl):
-        """A function lam -> (dg, dl, predicted): the damped Gauss-Newton step with the attitude
-        blocks eliminated per sample (Marquardt scaling: lam times the diagonal D) and the cost
-        decrease the linear model predicts for it, 0.5 d^T (g + lam D d) (nT^2)."""
-        Dg = np.diag(Hgg).copy()
-        Dg[Dg == 0] = 1.0
-        if Hll is None:
-            def step(lam):
-                S = Hgg + lam * np.diag(Dg)
-                d = np.sqrt(Dg)
-                dg = np.linalg.solve(S / np.outer(d, d), gg / d) / d
-                return dg, None, 0.5 * float(dg @ gg + lam * (dg * dg) @ Dg)
-            return step
-        Dl = np.einsum("naa->na", Hll).copy()
-        Dl[Dl == 0] = 1.0
+        def jt(w):
+            if kept is not None:
+                return fm.transpose_product(*kept, w.reshape(-1, 4, 3))
+            gw, glw = np.zeros(ng), (np.empty((n, 3)) if local else None)
+            for s in range(0, n, CHUNK):
+                ix = slice(s, s + CHUNK)
+                a, b = fm.transpose_product(*pieces(ix, s), w[ix].reshape(-1, 4, 3))
+                gw += a
+                if local:
+                    glw[ix] = b
+            return gw, glw
 
-        def step(lam):
-            Hll_d = Hll + lam * np.einsum("na,ab->nab", Dl, np.eye(3))
-            inv = np.linalg.inv(Hll_d)
-            X = inv @ Hlg  # (n, 3, ng)
-            ng = Hlg.shape[2]
-            S = Hgg + lam * np.diag(Dg) - Hlg.reshape(-1, ng).T @ X.reshape(-1, ng)
-            b = gg - Hlg.reshape(-1, ng).T @ (inv @ gl[:, :, None]).reshape(-1)
-            d = np.sqrt(Dg)
-            dg = np.linalg.solve(S / np.outer(d, d), b / d) / d
-            dl = (inv @ (gl - Hlg @ dg)[:, :, None])[:, :, 0]
-            predicted = 0.5 * float(dg @ gg + np.sum(dl * gl) + lam * ((dg * dg) @ Dg + np.sum(dl * dl * Dl)))
-            return dg, dl, predicted
-        return step
+        Hll, Hlg, gl = loc if local else (None, None, None)
+        return _DampedSystem(H, Hll, Hlg), g, gl, jt
 
     @staticmethod
     def _update(A, o, b0, coeffs, R, dg, dl):
