@@ -200,17 +200,21 @@ def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
 
 def test_ml_joint_is_the_same_whatever_the_jacobian_block_size(monkeypatch):
     """The normal equations are summed over blocks of CHUNK samples: three blocks of 500, 500
-    and 80 samples give the fit of one block (dipole-random seed 1, N = 1080)."""
+    and 80 samples give the fit of one block (dipole-random seed 1, N = 1080), whether J^T w
+    reuses the blocks or evaluates them again."""
     from magbench.estimators import ml_joint
 
     data = simulate(scenario.load(SCENARIOS / "dipole-random.yaml"), 1)
     one = make_estimator("ml-joint").fit(data)
     monkeypatch.setattr(ml_joint, "CHUNK", 500)
     three = make_estimator("ml-joint").fit(data)
-    assert three.iterations == one.iterations
-    assert three.extra["residual_rms_nT"] == pytest.approx(one.extra["residual_rms_nT"], abs=1e-12)  # nT
-    np.testing.assert_allclose(three.params.E13, one.params.E13, rtol=0, atol=1e-9)  # nT
-    assert three.extra["jac_rank"] == one.extra["jac_rank"] == 71
+    monkeypatch.setattr(ml_joint, "KEEP_BYTES", 0)  # J^T w evaluates the blocks again
+    again = make_estimator("ml-joint").fit(data)
+    for res in (three, again):
+        assert res.iterations == one.iterations
+        assert res.extra["residual_rms_nT"] == pytest.approx(one.extra["residual_rms_nT"], abs=1e-12)  # nT
+        np.testing.assert_allclose(res.params.E13, one.params.E13, rtol=0, atol=1e-9)  # nT
+        assert res.extra["jac_rank"] == one.extra["jac_rank"] == 71
 
 
 def test_ml_joint_geodesic_acceleration_reaches_the_same_minimum_in_fewer_iterations():

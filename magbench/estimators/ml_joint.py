@@ -39,6 +39,7 @@ from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalib
 
 ATTITUDES = ("estimate", "fixed")
 CHUNK = 2048  # samples per block of the Jacobian: ~5 MB blocks stay in cache (20000 took 2x longer per sample)
+KEEP_BYTES = 512 * 2**20  # the blocks of all samples are kept for J^T w up to this size (~2e5 samples)
 # Marquardt damping: start at LAM0 times the diagonal; after an accepted step divide by LAM_DOWN
 # if the linear model predicted the decrease well (gain ratio > RHO_GOOD) and the first lam
 # tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step. On
@@ -210,9 +211,10 @@ class MLJoint(Estimator):
     @staticmethod
     def _linearise(state, P, r, local):
         """The damped system at the current point, J^T r as (gg, gl), and a function w -> J^T w,
-        from full_model's Jacobian blocks summed over chunks of CHUNK samples (no per-sample
-        Jacobian of all N is held; with more than one chunk, J^T w evaluates the blocks again).
-        r (n, 12) nT, the residuals there. The first attitude is held (the world frame's gauge)."""
+        from full_model's Jacobian blocks summed over chunks of CHUNK samples (no dense
+        Jacobian is formed; the blocks are kept for J^T w up to KEEP_BYTES, beyond that J^T w
+        evaluates them again). r (n, 12) nT, the residuals there. The first attitude is held
+        (the world frame's gauge)."""
         R = state[4]
         n, ng = len(R), 50 + len(state[3])  # A, o (48), b0's tangent (2), the field coefficients
 
@@ -224,22 +226,22 @@ class MLJoint(Estimator):
 
         H = g = None
         loc = (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3))) if local else None
-        kept = None
+        keep = n * 12 * (3 + ng - 48 + (3 if local else 0)) * 8 <= KEEP_BYTES  # u, F, L in bytes
+        kept = []
         for s in range(0, n, CHUNK):
             ix = slice(s, s + CHUNK)
             blocks = pieces(ix, s)
             out = tuple(x[ix] for x in loc) if local else None
             h, gg, *_ = fm.normal_equations(*blocks, r[ix].reshape(-1, 4, 3), out=out)
             H, g = (h, gg) if H is None else (H + h, g + gg)
-            kept = blocks if n <= CHUNK else None
+            if keep:
+                kept.append(blocks)
 
         def jt(w):
-            if kept is not None:
-                return fm.transpose_product(*kept, w.reshape(-1, 4, 3))
             gw, glw = np.zeros(ng), (np.empty((n, 3)) if local else None)
-            for s in range(0, n, CHUNK):
+            for j, s in enumerate(range(0, n, CHUNK)):
                 ix = slice(s, s + CHUNK)
-                a, b = fm.transpose_product(*pieces(ix, s), w[ix].reshape(-1, 4, 3))
+                a, b = fm.transpose_product(*(kept[j] if keep else pieces(ix, s)), w[ix].reshape(-1, 4, 3))
                 gw += a
                 if local:
                     glw[ix] = b
