@@ -79,6 +79,11 @@ class _DampedSystem:
         """d^T D d."""
         return float((dg * dg) @ self.Dg) + (float(np.sum(dl * dl * self.Dl)) if dl is not None else 0.0)
 
+    def predicted(self, lam: float, dg, dl, gg, gl) -> float:
+        """The cost decrease (nT^2) the linear model predicts for the step d solving the system
+        with right-hand side g: 0.5 d^T (g + lam D d)."""
+        return 0.5 * (float(dg @ gg) + (float(np.sum(dl * gl)) if dl is not None else 0.0) + lam * self.dnorm2(dg, dl))
+
     def solver(self, lam: float):
         """(gg, gl) -> (dg, dl) for this lam; the factorisation is shared by every right-hand side."""
         d = np.sqrt(self.Dg)
@@ -164,14 +169,13 @@ class MLJoint(Estimator):
             while lam < 1e12:
                 solve = system.solver(lam)
                 dg, dl = solve(gg, gl)
-                predicted = 0.5 * (float(dg @ gg) + (float(np.sum(dl * gl)) if dl is not None else 0.0)
-                                   + lam * system.dnorm2(dg, dl))
+                predicted = system.predicted(lam, dg, dl, gg, gl)
                 if predicted <= self.ftol * cost:  # even the model's decrease is below ftol
                     break
                 if self.acceleration:
                     h = ACCEL_H
-                    m2 = (model(self._update(*state, h * dg, None if dl is None else h * dl)) - 2 * (y - r)
-                          + model(self._update(*state, -h * dg, None if dl is None else -h * dl))) / h**2
+                    ahead, behind = (model(self._update(*state, dg, dl, c)) for c in (h, -h))
+                    m2 = (ahead - 2 * (y - r) + behind) / h**2
                     nfev += 2
                     ag, al = solve(*jt(-m2))  # (J^T J + lam D) a = -J^T m''(v, v)
                     if 2 * np.sqrt(system.dnorm2(ag, al) / system.dnorm2(dg, dl)) <= ACCEL_ALPHA:
@@ -199,7 +203,7 @@ class MLJoint(Estimator):
         A, o, b0, coeffs, R = state
         cal = _relative(A, o)
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(4))
-        ident = self._identifiability(A, o, b0, coeffs, R, P, order, local)
+        ident = self._identifiability(A, o, b0, coeffs, R, P, local)
         G_model = fm.evaluate(A, o, b0, coeffs, R, P, local=False, jacobians=False)[3]
         rms = float(np.sqrt(2 * cost / y.size))
         return CalibrationResult(
@@ -251,9 +255,11 @@ class MLJoint(Estimator):
         return _DampedSystem(H, Hll, Hlg), g, gl, jt
 
     @staticmethod
-    def _update(A, o, b0, coeffs, R, dg, dl):
+    def _update(A, o, b0, coeffs, R, dg, dl, scale: float = 1.0):
+        """The state moved by scale times the step (dg, dl); attitudes turn by rotation vectors."""
         from scipy.spatial.transform import Rotation
 
+        dg = scale * dg
         A = A + dg[:36].reshape(4, 3, 3)
         o = o + dg[36:48].reshape(4, 3)
         t = fm.tangent(b0)
@@ -261,11 +267,11 @@ class MLJoint(Estimator):
         b0 = b * (np.linalg.norm(b0) / np.linalg.norm(b))
         coeffs = coeffs + dg[50:]
         if dl is not None:
-            R = R @ Rotation.from_rotvec(dl).as_matrix()
+            R = R @ Rotation.from_rotvec(scale * dl).as_matrix()
         return A, o, b0, coeffs, R
 
     @staticmethod
-    def _identifiability(A, o, b0, coeffs, R, P, order, local) -> dict:
+    def _identifiability(A, o, b0, coeffs, R, P, local) -> dict:
         """Rank and condition of the Jacobian with the attitudes eliminated (crlb's reduction),
         chunk by chunk."""
         from ..crlb import reduced_identifiability
