@@ -40,17 +40,19 @@ def test_weighted_moment_objective_with_symmetry_equals_the_per_sample_one(data,
     assert np.allclose(H_gn, JtJ, rtol=0, atol=1e-8 * np.abs(JtJ).max())
 
 
-def test_exact_hessian_and_line_quartic_match_the_function_values(data):
-    z0 = start_point(data, "vmf", 0.5, 0.5)
-    B = free_basis(0.5, 0.5, "bxy-split")
-    obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), 0.5, 0.5, z0, B,
+# Two baselines in one process: the objective's coefficients are cached per (1/d13, 1/d24, B).
+@pytest.mark.parametrize("d13, d24", [(0.5, 0.5), (0.4, 0.7), (0.5, 0.5)])
+def test_exact_hessian_and_line_quartic_match_the_function_values(data, d13, d24):
+    z0 = start_point(data, "vmf", d13, d24)
+    B = free_basis(d13, d24, "bxy-split")
+    obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), d13, d24, z0, B,
                                      scale=RESIDUAL_SCALE**2)
     rng = np.random.default_rng(3)
     w, d = rng.normal(size=B.shape[1]) * 1e-4, rng.normal(size=B.shape[1]) * 1e-4
     f, g, H = obj.derivatives(w)
     # The per-sample TI cost (ti_model's residual) at w.
     f_r, _ = sample_functions()
-    r = np.asarray(f_r.map(data.n_samples)(z0 + B @ w, ca.DM(data_matrix(data.measurements)), [2, 2])).ravel()
+    r = np.asarray(f_r.map(data.n_samples)(z0 + B @ w, ca.DM(data_matrix(data.measurements)), [1 / d13, 1 / d24])).ravel()
     assert f == pytest.approx(0.5 * r @ r, rel=1e-10)
     # Central differences of the exact gradient (step 1e-7; measured agreement 1e-8 of max |H|,
     # the differences' round-off).

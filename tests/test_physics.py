@@ -149,3 +149,18 @@ def test_invariants_do_not_change_under_rotation():
     I0, I1, I2 = invariants(Gr)
     ref = invariants(G[None])
     assert np.allclose(I1, ref[1]) and np.allclose(I2, ref[2]) and np.allclose(I0, 0)
+
+
+def test_pair_baselines_accepts_a_cross_and_refuses_anything_else():
+    from magbench.array import cross_positions, pair_baselines
+
+    p = cross_positions(0.5)
+    assert pair_baselines(p) == (0.5, 0.5)
+    assert pair_baselines(p + np.array([[0, 5e-9, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]])) == (0.5, 0.5)
+    for i, j, value in ((0, 1, 1e-6), (1, 2, 1e-6), (0, 0, np.nan), (3, 0, np.nan)):
+        bad = p.copy()
+        bad[i, j] = value
+        with pytest.raises(ValueError, match="must be separated"):
+            pair_baselines(bad)
+    with pytest.raises(ValueError, match="4-sensor cross"):
+        pair_baselines(p[:3])

@@ -32,6 +32,10 @@ from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, to_physica
 N_FEATURES = 13
 _IU = np.triu_indices(N_FEATURES)  # the 91 pairs a <= b
 N_PRODUCTS = len(_IU[0])
+# Only T and E enter G, and they multiply the features m3, m4 and 1: kappa_j is quadratic in the
+# unknowns only for the 28 products of those 7 features (linear for the other 63).
+_SECOND = np.array([3, 4, 5, 9, 10, 11, 12])
+QUADRATIC = np.flatnonzero(np.isin(_IU[0], _SECOND) & np.isin(_IU[1], _SECOND))
 CHUNK = 100_000  # samples per block while accumulating S_c (bounds memory to ~75 MB)
 
 
@@ -213,6 +217,41 @@ def _pack(X: np.ndarray) -> np.ndarray:
     return (X + np.swapaxes(X, -1, -2))[..., _IU[0], _IU[1]] * np.where(_IU[0] == _IU[1], 0.5, 1.0)
 
 
+@dataclass(frozen=True)
+class _UnitCoefficients:
+    """MomentObjective's coefficients for unit feature scales (sigma = 1): kappa(w) = k0 + K1 w
+    + 0.5 [w^T H_j w]_j, and ti-sym's B_yx - B_xy = (a0 + A1 w) . phi."""
+
+    k0: np.ndarray  # (91,)
+    K1: np.ndarray  # (91, m)
+    H: np.ndarray  # (28, m, m): the Hessians of the QUADRATIC kappa_j (the others are 0)
+    a0: np.ndarray  # (13,)
+    A1: np.ndarray  # (13, m)
+
+
+@lru_cache(maxsize=32)
+def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -> _UnitCoefficients:
+    """The coefficients for 1/d13 = q13, 1/d24 = q24 (1/m) and the free basis B (25, m), whose
+    bytes key the cache (a trial of the same array and gauge reuses them: ~0.5 ms saved)."""
+    B = np.frombuffer(B_bytes).reshape(B_shape)
+    m = B_shape[1]
+    G0, Gz = _columns_derivative(np.ones(N_FEATURES), (q13, q24))
+    Gw = np.tensordot(B.T, Gz, axes=1)  # (m, 6, 13): dG / dw_l
+    C = I1_hessian()
+    CG0 = C @ G0
+    k0 = _pack(0.5 * G0.T @ CG0)
+    K1 = np.ascontiguousarray(_pack(np.swapaxes(Gw, 1, 2) @ CG0).T)  # (91, m)
+    # Z[(l, a), (l', b)] = (G_l^T C G_l')_ab; H_j[l, l'] = pack over (a, b) of it.
+    Gt = np.swapaxes(Gw, 1, 2).reshape(m * N_FEATURES, 6)
+    Z = (Gt @ C @ Gt.T).reshape(m, N_FEATURES, m, N_FEATURES).transpose(1, 3, 0, 2)
+    H = np.moveaxis(_pack(np.moveaxis(Z, (0, 1), (2, 3))), 2, 0)  # (91, m, m)
+    H = np.ascontiguousarray(H[QUADRATIC])
+    A1 = np.ascontiguousarray((Gw[:, 1] - Gw[:, 3]).T)
+    for x in (k0, K1, H, A1):
+        x.flags.writeable = False  # shared by every objective built from the cache
+    return _UnitCoefficients(k0, K1, H, G0[1] - G0[3], A1)
+
+
 class MomentObjective:
     """f(w) = 0.5 [kappa^T S_c kappa + W (kappa . v_mean - c)^2 + ws^2 a^T P a] / scale, exactly
     the per-sample 0.5 sum_i (u_i^2 (I1_i - c)^2 + ws^2 s_i^2) / scale (ws = 0: plain TI), with
@@ -220,8 +259,10 @@ class MomentObjective:
 
     The calibrated columns are g_i = G(w) phi_i with G affine in w, so kappa(w) = packed
     0.5 G^T C G is an exact quadratic, k0 + K1 w + 0.5 [w^T H_j w]_j, c(w) = c0 + dc . w and
-    ti-sym's B_yx - B_xy = a(w) . phi_i with a affine. The coefficients are built once per data
-    set (~0.2 ms); then f costs ~15 µs and (f, g, H) ~40 µs for 21 unknowns, whatever N is.
+    ti-sym's B_yx - B_xy = a(w) . phi_i with a affine (only the 28 QUADRATIC kappa_j have a
+    Hessian H_j). The coefficients for unit feature scales are cached per (d13, d24, B) and
+    scaled per data set (~30 µs); then f costs ~11 µs, f along a line ~30 µs and (f, g, H)
+    ~50 µs for 21 unknowns (2026-12-13, this machine, best of 5), whatever N is.
     scale: any positive number (the minimiser is the same); the TI estimators use
     RESIDUAL_SCALE^2 so that f equals their sample-form cost.
     """
@@ -230,33 +271,39 @@ class MomentObjective:
                  sym_weight: float = 0.0, scale: float = 1.0):
         m = B.shape[1]
         self.m = m
-        G0, Gz = _columns_derivative(mom.sigma, (1 / d13, 1 / d24))
-        Gw = np.tensordot(B.T, Gz, axes=1)  # (m, 6, 13): dG / dw_l
-        C = I1_hessian()
-        CG0 = C @ G0
-        self.k0 = _pack(0.5 * G0.T @ CG0)
-        self.K1 = np.ascontiguousarray(_pack(np.swapaxes(Gw, 1, 2) @ CG0).T)  # (91, m)
-        # Z[(l, a), (l', b)] = (G_l^T C G_l')_ab; H_j[l, l'] = pack over (a, b) of it.
-        Gt = np.swapaxes(Gw, 1, 2).reshape(m * N_FEATURES, 6)
-        Z = (Gt @ C @ Gt.T).reshape(m, N_FEATURES, m, N_FEATURES).transpose(1, 3, 0, 2)
-        H = _pack(np.moveaxis(Z, (0, 1), (2, 3)))  # (m, m, 91)
-        self._Ha = np.ascontiguousarray(np.moveaxis(H, 2, 0)).reshape(N_PRODUCTS * m, m)
-        self._Hb = self._Ha.reshape(N_PRODUCTS, m * m)
+        # The coefficients for unit feature scales depend only on (d13, d24, B): cached. The
+        # features' scales sigma multiply entry (a, b) of every 13 x 13 form by sigma_a sigma_b.
+        unit = _unit_coefficients(1 / d13, 1 / d24, np.ascontiguousarray(B, dtype=float).tobytes(), B.shape)
+        s = (mom.sigma[_IU[0]] * mom.sigma[_IU[1]])  # (91,)
+        self.k0 = unit.k0 * s
+        self.K1 = unit.K1 * s[:, None]  # (91, m)
+        q = QUADRATIC
+        self._Ha = (unit.H * s[q, None, None]).reshape(len(q) * m, m)
+        self._Hb = self._Ha.reshape(len(q), m * m)
         self.c0, self.dc = float(z0[24] * SCALES[24]), SCALES[24] * B[24]
         self.S, self.v, self.sW = mom.S_c / scale, mom.v_mean, np.sqrt(mom.W / scale)
+        self._Sq, self._vq = np.ascontiguousarray(self.S[:, q]), self.v[q]
         self.ws = float(sym_weight)
         self._at = None
         if self.ws:
-            self.a0 = G0[1] - G0[3]
-            self.A1 = np.ascontiguousarray((Gw[:, 1] - Gw[:, 3]).T)  # (13, m)
+            self.a0 = unit.a0 * mom.sigma
+            self.A1 = unit.A1 * mom.sigma[:, None]  # (13, m)
             self.P = mom.P * (self.ws**2 / scale)
             self._PA1 = self.P @ self.A1
             self._Hsym = self.A1.T @ self._PA1  # constant: s is linear in w
 
     def kappa(self, w):
-        """(kappa (91,), rows H_j w (91, m)) at w."""
-        Hw = (self._Ha @ w).reshape(N_PRODUCTS, self.m)
-        return self.k0 + self.K1 @ w + 0.5 * (Hw @ w), Hw
+        """(kappa (91,), rows H_j w (28, m) of the QUADRATIC j) at w."""
+        Hw = (self._Ha @ w).reshape(len(QUADRATIC), self.m)
+        k = self.k0 + self.K1 @ w
+        k[QUADRATIC] += 0.5 * (Hw @ w)
+        return k, Hw
+
+    def jacobian(self, Hw):
+        """d kappa / d w (91, m) from kappa()'s rows H_j w."""
+        J = self.K1.copy()
+        J[QUADRATIC] += Hw
+        return J
 
     def c(self, w) -> float:
         """The TI constant (nT^2/m^2) at w."""
@@ -276,7 +323,7 @@ class MomentObjective:
         instead of the exact Hessian (its eigenvalues are the squared singular values of the
         per-sample Jacobian: the identifiability)."""
         k, Hw = self.kappa(w)
-        J = self.K1 + Hw  # d kappa / d w
+        J = self.jacobian(Hw)
         Sk = self.S @ k
         self._at = (w.copy(), k, J, Sk)  # for along()
         r2 = self.sW * (k @ self.v - self.c(w))
@@ -285,7 +332,7 @@ class MomentObjective:
         g = Sk @ J + r2 * j2
         H = J.T @ (self.S @ J) + np.outer(j2, j2)
         if not gauss_newton:
-            H += ((Sk + (r2 * self.sW) * self.v) @ self._Hb).reshape(self.m, self.m)
+            H += ((Sk[QUADRATIC] + (r2 * self.sW) * self._vq) @ self._Hb).reshape(self.m, self.m)
         if self.ws:
             a = self.a0 + self.A1 @ w
             f += 0.5 * a @ (self.P @ a)
@@ -295,20 +342,20 @@ class MomentObjective:
 
     def along(self, w, d):
         """(c4, c3, c2, c1, c0): f(w + t d) as a quartic in t. kappa(w + t d) = k + t a + t^2 b
-        with a = J d, b = 0.5 [d^T H_j d]_j; c and s are linear in t."""
+        with a = J d, b = 0.5 [d^T H_j d]_j (zero but for the QUADRATIC j); c and s are linear in t."""
         if self._at is not None and np.array_equal(self._at[0], w):
             _, k, J, Sk = self._at
         else:
             k, Hw = self.kappa(w)
-            J, Sk = self.K1 + Hw, self.S @ k
+            J, Sk = self.jacobian(Hw), self.S @ k
         a = J @ d
-        b = 0.5 * ((self._Ha @ d).reshape(N_PRODUCTS, self.m) @ d)
-        Sa, Sb = self.S @ a, self.S @ b
-        c4, c3, c2, c1, c0 = 0.5 * b @ Sb, a @ Sb, 0.5 * a @ Sa + k @ Sb, k @ Sa, 0.5 * k @ Sk
+        bq = 0.5 * ((self._Ha @ d).reshape(len(QUADRATIC), self.m) @ d)  # b at the QUADRATIC j
+        Sa, Sb = self.S @ a, self._Sq @ bq
+        c4, c3, c2, c1, c0 = 0.5 * bq @ Sb[QUADRATIC], a @ Sb, 0.5 * a @ Sa + k @ Sb, k @ Sa, 0.5 * k @ Sk
         # 0.5 r2(t)^2 with r2 = sW (kappa . v - c) = p0 + p1 t + p2 t^2
         p0 = self.sW * (k @ self.v - self.c(w))
         p1 = self.sW * (a @ self.v - self.dc @ d)
-        p2 = self.sW * (b @ self.v)
+        p2 = self.sW * (bq @ self._vq)
         c4, c3 = c4 + 0.5 * p2 * p2, c3 + p1 * p2
         c2, c1, c0 = c2 + 0.5 * p1 * p1 + p0 * p2, c1 + p0 * p1, c0 + 0.5 * p0 * p0
         if self.ws:  # 0.5 (a0 + A1 (w + t d))^T P (...): quadratic in t
