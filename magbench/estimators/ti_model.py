@@ -24,7 +24,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..tensor import RelativeCalibration, array_tensor, c_t
+from ..tensor import RelativeCalibration, gradient_columns
 
 N_UNKNOWNS = 25
 E_SCALE = 100.0  # nT per internal unit
@@ -67,11 +67,15 @@ def gauge_rows(d13: float, d24: float, gauge: str) -> np.ndarray:
     return np.array(x_rows)
 
 
+@lru_cache(maxsize=32)
 def free_basis(d13: float, d24: float, gauge: str) -> np.ndarray:
-    """Orthonormal B (25, 25 - k) spanning the directions the fit may move in: Q B = 0."""
+    """Orthonormal B (25, 25 - k) spanning the directions the fit may move in: Q B = 0.
+    Cached (the SVD costs ~0.1 ms a trial) and read-only: every trial of an array shares it."""
     from scipy.linalg import null_space
 
-    return null_space(gauge_rows(d13, d24, gauge))
+    B = null_space(gauge_rows(d13, d24, gauge))
+    B.flags.writeable = False
+    return B
 
 
 def gauge_value(cal: RelativeCalibration, d13: float, d24: float) -> float:
@@ -172,15 +176,17 @@ def curvature_map(d13: float, d24: float) -> np.ndarray:
 def start_point(data, init: str, d13: float, d24: float) -> np.ndarray:
     """Internal start vector z0 for init 'vmf' or 'identity' (the gauge is held at z0)."""
     if init == "vmf":
-        from .vmf import VMF
+        from .vmf import pair_least_squares
 
-        cal = VMF()._fit(data, d13, d24).params
+        m = data.measurements
+        (T13, E13, _), (T24, E24, _) = pair_least_squares(m[:, 0], m[:, 2]), pair_least_squares(m[:, 1], m[:, 3])
+        cal = RelativeCalibration(T13, E13, T24, E24)
     elif init == "identity":
         cal = RelativeCalibration.identity()
     else:
         raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
-    # For the symmetric, traceless tensor I1 = -C_T^2 / 2 (eq. 18); avoids the determinant.
-    I1_mean = -0.5 * float(np.mean(c_t(array_tensor(data.measurements, data.positions, cal)) ** 2))
+    g = np.hstack(gradient_columns(data.measurements, cal, d13, d24))
+    I1_mean = 0.5 * float(np.mean(np.sum((g @ I1_hessian()) * g, axis=1)))  # I1 = g^T C g / 2 per sample
     return to_internal(cal, I1_mean)
 
 
