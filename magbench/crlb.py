@@ -193,7 +193,7 @@ def full_crlb(data: ArrayData, field: Field, center: np.ndarray, sigma_nT: float
     ng = fm.n_global(field_order)
 
     def jacobians(ix):
-        _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R[ix], P, local=attitudes == "unknown")
+        _, Jg, Jl = fm.evaluate(A, o, b0, coeffs, R[ix], P, local=attitudes == "unknown")
         return Jg, Jl
 
     chunks = [np.arange(i, min(i + CHUNK, N)) for i in range(0, N, CHUNK)]

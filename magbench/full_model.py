@@ -65,8 +65,16 @@ def n_global(order: int) -> int:
 
 
 def tangent(b0: np.ndarray) -> np.ndarray:
-    """(2, 3): b0's tangent directions, nT per rad (|b0| times two unit vectors normal to b0)."""
-    return null_space(b0[None, :]).T * np.linalg.norm(b0)
+    """(2, 3): b0's tangent directions, nT per rad (|b0| times two orthonormal vectors normal to
+    b0). Closed form: the axis least aligned with b0, made normal to it, and b0 x that (scipy's
+    null_space cost 0.3 ms a call, ~26 calls an ml-joint fit)."""
+    F = float(np.linalg.norm(b0))
+    b = b0 / F
+    e = np.zeros(3)
+    e[int(np.argmin(np.abs(b)))] = 1.0
+    t1 = e - (e @ b) * b
+    t1 /= np.linalg.norm(t1)
+    return np.array([t1, np.cross(b, t1)]) * F
 
 
 def field_tensors(coeffs: np.ndarray, order: int) -> list[np.ndarray]:
@@ -85,40 +93,72 @@ def project_tensors(tensors: list[np.ndarray]) -> np.ndarray:
                            for n, T in enumerate(tensors, start=1)])
 
 
-def _powers(r: np.ndarray, times: int) -> np.ndarray:
-    """r (..., 3) -> r x r x ... (times factors) flattened: (..., 3**times)."""
-    out = np.ones(r.shape[:-1] + (1,))
-    for _ in range(times):
-        out = (out[..., :, None] * r[..., None, :]).reshape(r.shape[:-1] + (-1,))
+@lru_cache(maxsize=None)
+def _monomials(order: int):
+    """The monomials of degree 0..order in (x, y, z) (the distinct entries of r x r x ... ):
+    per degree n, (parent, axis) index arrays such that monomial j of degree n is monomial
+    parent[j] of degree n - 1 times r[axis[j]], and the (3^n, n_mono) 0/1 matrix that sums the
+    entries of the flattened tensor power r^(x n) belonging to each monomial."""
+    out = []
+    for n in range(order + 1):
+        monos = list(itertools.combinations_with_replacement(range(3), n))
+        prev = {m: j for j, m in enumerate(itertools.combinations_with_replacement(range(3), n - 1))} if n else {}
+        parent = np.array([prev[m[:-1]] for m in monos] if n else [], dtype=int)
+        axis = np.array([m[-1] for m in monos] if n else [], dtype=int)
+        index = {m: j for j, m in enumerate(monos)}
+        fold = np.zeros((3**n, len(monos)))
+        for flat, idx in enumerate(itertools.product(range(3), repeat=n)):
+            fold[flat, index[tuple(sorted(idx))]] = 1.0
+        out.append((parent, axis, fold))
     return out
 
 
 @lru_cache(maxsize=None)
 def _design_matrices(order: int):
-    """Per Taylor order n: the basis as (3 n_b, 3^n) rows (component i, basis f) for the field
-    term, and as (n_b, 9, 3^(n-1)) for its gradient, so that contractions with r are matrix
-    products."""
-    out = []
+    """The field's Taylor terms as matrix products on the monomials of r (10 of degree 3
+    instead of the 27 entries of r x r x r), all orders at once:
+
+    D (1 + n_mono(1..order), 3 (2 + nf)): [1, monomials] @ D gives, per world component i, the
+    columns (2 tangent numbers, then the nf basis functions) of dB_i / d(b0 tangent, coeffs);
+    its first row (the constant monomial) is where the tangent columns go (zero here, set per
+    b0). G (nf, 9, n_mono(0..order - 1)): the gradient dB_i/dr_j of basis function f on the
+    monomials of degree < order.
+    """
+    monos = _monomials(order)
+    sizes = [fold.shape[1] for _, _, fold in monos]  # monomials per degree
+    start = np.concatenate([[0], np.cumsum(sizes)])
+    nf = n_field(order) - 2
+    D = np.zeros((start[-1], 3, 2 + nf))
+    G = np.zeros((nf, 9, start[-2]))
+    at = 0
     for n in range(1, order + 1):
         b = harmonic_basis(n)
         nb = len(b)
-        out.append((b.reshape(nb, 3, 3**n).transpose(1, 0, 2).reshape(3 * nb, 3**n) / math.factorial(n),
-                    b.reshape(nb, 9, 3 ** (n - 1)) / math.factorial(n - 1)))
-    return out
+        Bn = b.reshape(nb, 3, 3**n) / math.factorial(n)  # B_i = sum_f c_f Bn[f, i] . r^(x n)
+        D[start[n]:start[n + 1], :, 2 + at:2 + at + nb] = np.einsum("fit,tm->mif", Bn, monos[n][2])
+        G[at:at + nb, :, start[n - 1]:start[n]] = b.reshape(nb, 9, 3 ** (n - 1)) @ monos[n - 1][2] / math.factorial(n - 1)
+        at += nb
+    return D.reshape(start[-1], -1), G
+
+
+def centre_gradient(coeffs, R) -> np.ndarray:
+    """The body-frame gradient at the array centre R_i^T T_1 R_i (n, 3, 3) nT/m."""
+    T1 = np.tensordot(coeffs[:5], harmonic_basis(1), axes=1) if len(coeffs) else np.zeros((3, 3))
+    return np.swapaxes(R, 1, 2) @ T1 @ R
 
 
 def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
     """Model readings and Jacobians for samples with attitudes R (n, 3, 3).
 
     A (4, 3, 3), o (4, 3) nT, b0 (3,) nT, coeffs: the field's basis coefficients (after b0's
-    two tangent numbers), P (4, 3) m. Returns m (n, 12) nT, Jg (n, 12, n_global), Jl (n, 12, 3)
-    or None, and the body-frame gradient at the centre R^T T_1 R (n, 3, 3). Jg is dense;
-    evaluate_pieces gives its nonzero blocks (what ml-joint's normal equations use).
+    two tangent numbers), P (4, 3) m. Returns m (n, 12) nT, Jg (n, 12, n_global) and Jl
+    (n, 12, 3) or None. Jg is dense; evaluate_pieces gives its nonzero blocks (what ml-joint's
+    normal equations use).
     """
     n, K = len(R), len(P)
-    m, u, F, L, G_body_centre = evaluate_pieces(A, o, b0, coeffs, R, P, local=local, jacobians=jacobians)
+    m, u, F, L = evaluate_pieces(A, o, b0, coeffs, R, P, local=local, jacobians=jacobians)
     if not jacobians:
-        return m.reshape(n, 3 * K), None, None, G_body_centre
+        return m.reshape(n, 3 * K), None, None
     Jg = np.zeros((n, K, 3, 48 + F.shape[3]))
     for k in range(K):
         for a in range(3):  # d m_k[a] / d A_k[a, b] = u_k[b]
@@ -126,7 +166,7 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
         Jg[:, k, :, 36 + 3 * k:39 + 3 * k] = np.eye(3)
     Jg[..., 48:] = F
     Jl = None if L is None else L.reshape(n, 3 * K, 3)
-    return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, Jg.shape[3]), Jl, G_body_centre
+    return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, Jg.shape[3]), Jl
 
 
 def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
@@ -135,48 +175,48 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     m (n, K, 3) nT; u (n, K, 3) nT, the body-frame field R_i^T B(R_i p_k), which is
     d m_k[a] / d A_k[a, :] (the o_k columns are the identity); F (n, K, 3, 2 + nf), the field
     columns d m_k / d(b0 tangent, coeffs); L (n, K, 3, 3), d m_k / d(attitude increment), or
-    None unless local; G_body_centre (n, 3, 3) nT/m. F and L are None without jacobians.
+    None unless local. F and L are None without jacobians.
     """
     order = _order_of(len(coeffs))
     n, K = len(R), len(P)
-    r_world = (R @ P.T).transpose(0, 2, 1).reshape(n * K, 3)  # sensor offsets, world, m
-    B = np.broadcast_to(b0, (n * K, 3)).copy()
-    grad = np.zeros((n * K, 9))
     nf = len(coeffs)
-    design = np.empty((n * K, 3, nf)) if jacobians else None  # columns: d B / d coeffs (world)
-    at = 0
-    want_grad = jacobians and local  # the gradient at the sensors enters only the attitude Jacobian
-    for m_ord, (Bm, Gm) in enumerate(_design_matrices(order), start=1):
-        nb = Gm.shape[0]
-        c = coeffs[at:at + nb]
-        pw = _powers(r_world, m_ord)  # (nK, 3^m)
-        if jacobians:
-            design[:, :, at:at + nb] = (pw @ Bm.T).reshape(n * K, 3, nb)
-        else:
-            B += pw @ (Bm.reshape(3, nb, -1).transpose(0, 2, 1) @ c).T
-        if want_grad:
-            grad += _powers(r_world, m_ord - 1) @ np.tensordot(c, Gm, axes=1).T
-        at += nb
+    r_world = (R @ P.T).transpose(0, 2, 1).reshape(n * K, 3)  # sensor offsets, world, m
+    # [1, the monomials of the offsets of degree 1..order] (nK, 1 + n_mono), degree by degree,
+    # one row of M^T at a time (contiguous; 20x faster than gathering columns of M).
+    D, G = _design_matrices(order)
+    MT, rT = np.empty((D.shape[0], n * K)), np.ascontiguousarray(r_world.T)
+    MT[0] = 1.0
+    prev, at = 0, 1
+    for parent, axis, _ in _monomials(order)[1:]:
+        for j, (p, a) in enumerate(zip(parent.tolist(), axis.tolist())):
+            np.multiply(MT[prev + p], rT[a], out=MT[at + j])
+        prev, at = at, at + len(parent)
+    M = MT.T
     if jacobians:
-        B += design @ coeffs
+        D = D.copy()
+        D[0].reshape(3, 2 + nf)[:, :2] = tangent(b0).T  # the constant monomial carries b0's tangent
+        design = (M @ D).reshape(n * K, 3, 2 + nf)  # world dB / d(b0 tangent, coeffs)
+        B = b0 + design[:, :, 2:] @ coeffs
+    else:
+        B = b0 + M[:, 1:] @ (D[1:].reshape(-1, 3, 2 + nf)[:, :, 2:] @ coeffs)
     B = B.reshape(n, K, 3)
     u = B @ R  # body-frame field at each sensor, R^T B as rows (n, K, 3)
-    m = (A[None] @ u[..., None])[..., 0] + o
-    T1 = np.tensordot(coeffs[:5], harmonic_basis(1), axes=1) if order else np.zeros((3, 3))
-    G_body_centre = np.swapaxes(R, 1, 2) @ T1 @ R
+    m = np.empty((n, K, 3))
+    for k in range(K):  # A_k u_k, one GEMM per sensor (5x faster than the batched product)
+        np.matmul(u[:, k], A[k].T, out=m[:, k])
+    m += o
     if not jacobians:
-        return m, u, None, None, G_body_centre
+        return m, u, None, None
     # A_k R_i^T (n, K, 3, 3) as one matrix product, (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b],
     # made contiguous: the batched products below were 10x slower on the transposed view.
     AR = np.ascontiguousarray((A.reshape(3 * K, 3) @ R.reshape(3 * n, 3).T).reshape(K, 3, n, 3).transpose(2, 0, 1, 3))
-    F = np.empty((n, K, 3, 2 + nf))  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
-    F[..., 0:2] = (AR.reshape(-1, 3) @ tangent(b0).T).reshape(n, K, 3, 2)
-    F[..., 2:] = AR @ design.reshape(n, K, 3, nf)
+    F = AR @ design.reshape(n, K, 3, 2 + nf)  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
     L = None
-    if local:
+    if local:  # the gradient at the sensors enters only the attitude Jacobian
+        grad = M[:, :G.shape[2]] @ np.tensordot(coeffs, G, axes=1).T  # (nK, 9), world
         G_body = np.swapaxes(R, 1, 2)[:, None] @ grad.reshape(n, K, 3, 3) @ R[:, None]  # R^T grad R per sensor
         L = A[None] @ (skew(u) - G_body @ skew(P)[None])
-    return m, u, F, L, G_body_centre
+    return m, u, F, L
 
 
 def transpose_product(u, F, L, w):
@@ -229,7 +269,8 @@ def normal_equations(u, F, L, r, out=None):
         return H, g, None, None, None
     Hll, Hlg, gl = out if out is not None else (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
     Lt = L.transpose(0, 3, 1, 2)  # [i, l, k, a] = d m_k[a] / d phi_l
-    Hlg[:, :, :36] = (Lt[..., None] * u[:, None, :, None, :]).reshape(n, 3, 36)
+    # [i, l, (k, a, b)] = L_k[a, l] u_k[b], written in place (a temporary and a copy took 2x as long)
+    np.multiply(Lt[..., None], u[:, None, :, None, :], out=Hlg[:, :, :36].reshape(n, 3, K, 3, 3))
     Hlg[:, :, 36:48] = Lt.reshape(n, 3, 12)
     LfT = np.swapaxes(L.reshape(n, 3 * K, 3), 1, 2)
     Hlg[:, :, 48:] = LfT @ F.reshape(n, 3 * K, nF)

@@ -24,11 +24,36 @@ def random_model(rng, order=3, n=7):
     return A, o, b0, coeffs, R, P
 
 
+def test_centre_gradient_is_the_body_frame_derivative_of_the_model_field():
+    rng = np.random.default_rng(5)
+    _, _, b0, coeffs, R, _ = random_model(rng, order=3)
+    h = 1e-3  # m: the third-order terms leave ~|T3| h^2 / 6 ~ 1e-5 nT/m in the differences
+    P = np.array([[h, 0, 0], [-h, 0, 0], [0, h, 0], [0, -h, 0]])
+    m, _, _ = fm.evaluate(np.repeat(np.eye(3)[None], 4, axis=0), np.zeros((4, 3)), b0, coeffs, R, P, local=False,
+                          jacobians=False)
+    m = m.reshape(len(R), 4, 3)  # R^T B(R p_k), body frame
+    G = fm.centre_gradient(coeffs, R)
+    assert np.allclose(G[:, :, 0], (m[:, 0] - m[:, 1]) / (2 * h), rtol=0, atol=1e-4)
+    assert np.allclose(G[:, :, 1], (m[:, 2] - m[:, 3]) / (2 * h), rtol=0, atol=1e-4)
+    assert np.allclose(np.trace(G, axis1=1, axis2=2), 0, atol=1e-9) and np.allclose(G, np.swapaxes(G, 1, 2))
+
+
+@pytest.mark.parametrize("b0", [[27395.351, -2396.783, 47631.397], [0.0, 0.0, 5e4], [-3e4, 0.0, 0.0],
+                                [1e4, 1e4, -1e4]])
+def test_tangent_is_two_orthonormal_directions_normal_to_b0_times_its_magnitude(b0):
+    b0 = np.array(b0)
+    t = fm.tangent(b0)
+    F2 = b0 @ b0
+    assert t.shape == (2, 3)
+    assert np.abs(t @ b0).max() <= 1e-15 * F2  # normal to b0 (round-off of |b0|^2)
+    assert np.allclose(t @ t.T / F2, np.eye(2), rtol=0, atol=1e-15)
+
+
 @pytest.mark.parametrize("order", [1, 2, 3])
 def test_model_jacobians_match_finite_differences(order):
     rng = np.random.default_rng(3)
     A, o, b0, coeffs, R, P = random_model(rng, order)
-    m, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=True)
+    m, Jg, Jl = fm.evaluate(A, o, b0, coeffs, R, P, local=True)
     x = np.concatenate([A.ravel(), o.ravel(), [0, 0], coeffs])
     t = fm.tangent(b0)
 
@@ -62,8 +87,8 @@ def random_run():
 def test_normal_equations_from_the_blocks_equal_those_of_the_dense_jacobian(local):
     rng = np.random.default_rng(5)
     A, o, b0, coeffs, R, P = random_model(rng, 3, n=40)
-    _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
-    _, u, F, L, _ = fm.evaluate_pieces(A, o, b0, coeffs, R, P, local=local)
+    _, Jg, Jl = fm.evaluate(A, o, b0, coeffs, R, P, local=local)
+    _, u, F, L = fm.evaluate_pieces(A, o, b0, coeffs, R, P, local=local)
     r = rng.standard_normal((40, 12))
     H, g, Hll, Hlg, gl = fm.normal_equations(u, F, L, r.reshape(40, 4, 3))
     flat = Jg.reshape(-1, Jg.shape[2])
@@ -188,7 +213,7 @@ def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
         if scn_name == "dipole":  # a gradient of a few hundred nT/m, as in random_model
             coeffs = np.concatenate([200 * rng.standard_normal(5), 100 * rng.standard_normal(7),
                                      50 * rng.standard_normal(9)])
-        _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, data.attitudes.as_matrix(), data.positions, local=True)
+        _, Jg, Jl = fm.evaluate(A, o, b0, coeffs, data.attitudes.as_matrix(), data.positions, local=True)
         Jl[0] = 0.0
         sv = crlb._reduce_qr([(Jg, Jl)], Jg.shape[2])[1]
         got = crlb.reduced_identifiability([(Jg[:500], Jl[:500]), (Jg[500:], Jl[500:])])

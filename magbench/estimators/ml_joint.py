@@ -204,7 +204,7 @@ class MLJoint(Estimator):
         cal = _relative(A, o)
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(4))
         ident = self._identifiability(A, o, b0, coeffs, R, P, local)
-        G_model = fm.evaluate(A, o, b0, coeffs, R, P, local=False, jacobians=False)[3]
+        G_model = fm.centre_gradient(coeffs, R)
         rms = float(np.sqrt(2 * cost / y.size))
         return CalibrationResult(
             estimator=self.name, params=cal, success=status == "converged", status=status, message=message,
@@ -223,7 +223,7 @@ class MLJoint(Estimator):
         n, ng = len(R), 50 + len(state[3])  # A, o (48), b0's tangent (2), the field coefficients
 
         def pieces(ix, s):
-            _, u, F, L, _ = fm.evaluate_pieces(*state[:4], R[ix], P, local=local)
+            _, u, F, L = fm.evaluate_pieces(*state[:4], R[ix], P, local=local)
             if L is not None and s == 0:
                 L[0] = 0.0
             return u, F, L
@@ -278,7 +278,7 @@ class MLJoint(Estimator):
 
         def blocks():
             for s in range(0, len(R), CHUNK):
-                _, Jg, Jl, _ = fm.evaluate(A, o, b0, coeffs, R[s:s + CHUNK], P, local=local)
+                _, Jg, Jl = fm.evaluate(A, o, b0, coeffs, R[s:s + CHUNK], P, local=local)
                 if Jl is not None and s == 0:
                     Jl[0] = 0.0
                 yield Jg, Jl
