@@ -96,15 +96,15 @@ def project_tensors(tensors: list[np.ndarray]) -> np.ndarray:
 @lru_cache(maxsize=None)
 def _monomials(order: int):
     """The monomials of degree 0..order in (x, y, z) (the distinct entries of r x r x ... ):
-    per degree n, (parent, axis) index arrays such that monomial j of degree n is monomial
+    per degree n, (parent, axis) index tuples such that monomial j of degree n is monomial
     parent[j] of degree n - 1 times r[axis[j]], and the (3^n, n_mono) 0/1 matrix that sums the
     entries of the flattened tensor power r^(x n) belonging to each monomial."""
     out = []
     for n in range(order + 1):
         monos = list(itertools.combinations_with_replacement(range(3), n))
-        prev = {m: j for j, m in enumerate(itertools.combinations_with_replacement(range(3), n - 1))} if n else {}
-        parent = np.array([prev[m[:-1]] for m in monos] if n else [], dtype=int)
-        axis = np.array([m[-1] for m in monos] if n else [], dtype=int)
+        prev = {m: j for j, m in enumerate(itertools.combinations_with_replacement(range(3), max(n - 1, 0)))}
+        parent = tuple(prev[m[:-1]] for m in monos) if n else ()
+        axis = tuple(m[-1] for m in monos) if n else ()
         index = {m: j for j, m in enumerate(monos)}
         fold = np.zeros((3**n, len(monos)))
         for flat, idx in enumerate(itertools.product(range(3), repeat=n)):
@@ -188,7 +188,7 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     MT[0] = 1.0
     prev, at = 0, 1
     for parent, axis, _ in _monomials(order)[1:]:
-        for j, (p, a) in enumerate(zip(parent.tolist(), axis.tolist())):
+        for j, (p, a) in enumerate(zip(parent, axis)):
             np.multiply(MT[prev + p], rT[a], out=MT[at + j])
         prev, at = at, at + len(parent)
     M = MT.T

@@ -245,10 +245,10 @@ def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -
     Z = (Gt @ C @ Gt.T).reshape(m, N_FEATURES, m, N_FEATURES).transpose(1, 3, 0, 2)
     H = np.moveaxis(_pack(np.moveaxis(Z, (0, 1), (2, 3))), 2, 0)  # (91, m, m)
     H = np.ascontiguousarray(H[QUADRATIC])
-    A1 = np.ascontiguousarray((Gw[:, 1] - Gw[:, 3]).T)
-    for x in (k0, K1, H, A1):
+    a0, A1 = G0[1] - G0[3], np.ascontiguousarray((Gw[:, 1] - Gw[:, 3]).T)
+    for x in (k0, K1, H, a0, A1):
         x.flags.writeable = False  # shared by every objective built from the cache
-    return _UnitCoefficients(k0, K1, H, G0[1] - G0[3], A1)
+    return _UnitCoefficients(k0, K1, H, a0, A1)
 
 
 class MomentObjective:
