@@ -4,6 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from magbench.array import pair_baselines
 from magbench.estimators import make_estimator
 from magbench.estimators.ti_model import (curvature_map, data_matrix, features, free_basis, gauge_rows,
                                           sample_functions, sample_hessian, start_point, to_physical)
@@ -69,9 +70,14 @@ def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     for m in (mom, mom_ex, newton):
         assert m.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
         assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7) and np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
-    # Newton stops at the working-precision minimum: never above IPOPT's cost by more than
-    # round-off (the costs are good to ~1e-13 relative).
-    assert newton.extra["cost"] <= gn.extra["cost"] * (1 + 1e-12)
+    # Newton stops at the working-precision minimum: never above IPOPT's cost by more than the
+    # cost's round-off. Measured at seed 2 over 200 evaluations within 1e-15 of the minimum: the
+    # per-sample cost varies by 3.6e-12 relative (sd 7e-13), the moment form's by 6e-12 (sd
+    # 1.2e-12), so the per-sample cost of Newton's solution is compared, with 1e-11.
+    f_r, _ = sample_functions()
+    q = [1 / d for d in pair_baselines(data.positions)]
+    r = np.asarray(f_r.map(data.n_samples)(newton.x, ca.DM(data_matrix(data.measurements)), q)).ravel()
+    assert 0.5 * float(r @ r) <= gn.extra["cost"] * (1 + 1e-11)
     assert newton.extra["jac_rank"] == gn.extra["jac_rank"] == 21
     assert newton.extra["jac_cond"] == pytest.approx(gn.extra["jac_cond"], rel=1e-3)
 

@@ -13,6 +13,19 @@ for Levenberg-Marquardt on the same exact Hessian, 61 for IPOPT with J^T J and m
 Gauss-Newton LM (the TI residuals are not small next to their curvature, so Gauss-Newton needs
 the line search and the exact Hessian at the end).
 
+Curved steps (accelerate=True, ti-sym): a straight step leaves a curved valley along its
+tangent, and the line search then cuts it short; ti-sym's 25 unknowns took 50-200 such steps
+along two weak directions (Hessian eigenvalues ~50 against up to 3e12). With the objective's
+geodesic acceleration acc (Transtrum & Sethna 2012, 'Improvements to the Levenberg-Marquardt
+algorithm', arXiv:1201.5885) the step follows w + t d + t^2/2 acc, along which f is a polynomial
+of degree 8, minimised over t exactly as the quartic is. Such a step lands off the valley floor,
+where the exact Hessian is often indefinite; once one curved step has been taken, those
+iterations step along Gauss-Newton instead of the shifted Hessian (before it, the shifted
+Hessian picks the basin: Gauss-Newton steps from the start end at a higher minimum on 14 of 60
+dipole seeds). Measured on dipole.yaml seeds 1-200: median 28 iterations (90 % <= 38, max 52)
+against 67 (106, 208) along straight lines; the minimum reached differs on 12 seeds, lower on 8
+and higher on 4 (by up to 1.4e-3 of the cost).
+
 Stopping: the Newton decrement 0.5 g^T H^-1 g (the decrease a full Newton step would still
 give, H the exact, positive definite Hessian) falls to dtol |f|; or the line step no longer
 lowers f (round-off), which counts as converged only if the decrement is already below
@@ -27,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+AVMAX = 0.75  # largest |acc| / |d| for which the curved step is tried (GSL multifit_nlinear's avmax)
 SHIFT_MAX = 1e16  # relative Hessian shift beyond which the direction is hopeless: failed
 FLOOR = 1e-14  # of the starting cost: below it, f is round-off (a zero-residual problem)
 STALL_DTOL = 1e-6  # when no step lowers f any more, converged if the decrement is this small
@@ -81,16 +95,57 @@ def line_minimum(coeffs) -> float:
     return min(ts, key=lambda t: (((c4 * t + c3) * t + c2) * t + c1) * t)
 
 
+# The curved step's t is searched on a grid 2^(1/4) apart over [1/64, 64], then polished; a
+# minimum at either end means the path is not to be trusted that far: the straight line then.
+_T_GRID = np.geomspace(1 / 64, 64, 49)
+_T_POWERS = np.vander(_T_GRID, 9)  # t^8 ... t^0
+_POLISH_STEPS = 8
+def curve_minimum(coeffs) -> float | None:
+    """argmin over t in [1/64, 64] of the polynomial c8 t^8 + ... + c0 (the objective along a
+    curved path, c1 < 0), or None when the grid minimum is at an end or not below c0. The grid
+    minimum, polished: a minimum narrower than the grid's spacing (19 %) can be missed for
+    another one, still a decrease (np.roots would cost ~30 µs a step, this ~5 µs)."""
+    vals = _T_POWERS @ coeffs
+    j = int(vals.argmin())
+    if j == 0 or j == len(_T_GRID) - 1 or not vals[j] < coeffs[-1]:
+        return None
+    # Newton on p'(t) = 0 from the grid point, kept inside its neighbours (which bracket a
+    # local minimum); the polished t is kept only if p is no higher there.
+    lo, hi, t = _T_GRID[j - 1], _T_GRID[j + 1], float(_T_GRID[j])
+    best, f_best = t, float(vals[j])
+    for _ in range(_POLISH_STEPS):
+        f = d1 = d2 = 0.0  # p, p' and p''/2 at t by Horner's scheme
+        for x in coeffs:
+            d2 = d2 * t + d1
+            d1 = d1 * t + f
+            f = f * t + x
+        if f <= f_best:
+            best, f_best = t, f
+        if not d2 > 0:
+            break
+        step = d1 / (2 * d2)
+        if not lo < t - step < hi or abs(step) <= 1e-12 * t:
+            break
+        t -= step
+    return best
+
+
 def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e-12,
-             gauss_newton_steps: int = 0) -> tuple[np.ndarray, NewtonInfo]:
+             gauss_newton_steps: int = 0, accelerate: bool = False) -> tuple[np.ndarray, NewtonInfo]:
     """Minimise a quartic objective from w0.
 
     objective.derivatives(w, gauss_newton=False) -> (f, g, H) with H the exact Hessian (or
     J^T J); objective.along(w, d) -> the coefficients (c4, c3, c2, c1, c0) of f(w + t d).
     max_iter: iterations; dtol: stop when the Newton decrement is below dtol |f| (1e-12: the TI
-    costs are good to ~1e-13 relative, so this is the minimum at working precision);
+    costs carry round-off of ~1e-12 relative at the minimum, so this is the minimum at working
+    precision; test_ti_model has the measurement);
     gauss_newton_steps: first take up to this many steps along the Gauss-Newton direction (same
-    line search), whose convex model picks the basin differently from the exact Hessian's.
+    line search), whose convex model picks the basin differently from the exact Hessian's;
+    accelerate: step along the curved path w + t d + t^2/2 acc with the objective's geodesic
+    acceleration acc (objective.acceleration(w, d), or None; objective.along(w, d, acc) -> the
+    degree-8 coefficients) when |acc| <= AVMAX |d|, along the straight line otherwise or when
+    the curve gives no decrease; and, after the first curved step, where the Hessian is
+    indefinite, along Gauss-Newton (objective.derivatives(w, gauss_newton=True)).
     """
     w = np.asarray(w0, dtype=float).copy()
     m = len(w)
@@ -99,13 +154,17 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
     f, g, H = objective.derivatives(w, gauss_newton=gn)
     f0 = abs(f)
     steps, nfev, dec = 0, 1, np.inf
+    curved = False  # a curved step has been taken: the iterate is in the valley
     while True:
         if not (math.isfinite(f) and math.isfinite(float(g @ g))):  # a non-finite H fails below
             return w, NewtonInfo("failed", "the objective is not finite", steps, nfev, dec)
         # The floor keeps a zero-residual problem (f -> 0 with the decrement) from never stopping.
         floor = max(abs(f), FLOOR * f0)
         U, shift = _chol(H), 0.0
-        mu = max(abs(np.trace(H)) / m, 1e-300) if U is None else 0.0
+        if U is None and curved:  # back to the valley floor: Gauss-Newton (see the module notes)
+            U, shift = _chol(objective.derivatives(w, gauss_newton=True)[2]), np.inf
+        if U is None:
+            shift, mu = 0.0, max(abs(np.trace(H)) / m, 1e-300)
         while U is None:  # indefinite: the smallest shift (a factor 4 apart) that makes it definite
             shift = max(4 * shift, 1e-8)
             if shift > SHIFT_MAX:
@@ -123,9 +182,23 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
         if steps == max_iter:
             return w, NewtonInfo("not_converged", f"iteration limit {max_iter} reached, Newton decrement {dec:.2g}",
                                  steps, nfev, dec)
-        w_new = w + line_minimum(objective.along(w, d)) * d
-        f_new, g_new, H_new = objective.derivatives(w_new, gauss_newton=gn)
-        nfev += 1
+        w_new = None
+        if accelerate and not gn:
+            acc = objective.acceleration(w, d)
+            if acc is not None and float(acc @ acc) <= AVMAX**2 * float(d @ d):
+                t = curve_minimum(objective.along(w, d, acc))
+                if t is not None:
+                    w_new = w + t * d + (0.5 * t * t) * acc
+                    f_new, g_new, H_new = objective.derivatives(w_new)
+                    nfev += 1
+                    if f_new < f:
+                        curved = True
+                    else:
+                        w_new = None
+        if w_new is None:  # the straight line
+            w_new = w + line_minimum(objective.along(w, d)) * d
+            f_new, g_new, H_new = objective.derivatives(w_new, gauss_newton=gn)
+            nfev += 1
         if not f_new < f:
             if gn:  # the Gauss-Newton phase is over
                 gn = False

@@ -25,6 +25,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import lapack
 
 from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, to_physical
 
@@ -65,9 +66,15 @@ def _features(measurements: np.ndarray, z0: np.ndarray) -> np.ndarray:
     """phi (13, N), one column a sample: [e13, m3, e24, m4, 1] (nT, and 1)."""
     cal, _ = to_physical(z0)
     m = np.transpose(measurements, (1, 2, 0))  # (4, 3, N)
-    e13 = m[0] - cal.T13 @ m[2] - cal.E13[:, None]
-    e24 = m[1] - cal.T24 @ m[3] - cal.E24[:, None]
-    return np.vstack([e13, m[2], e24, m[3], np.ones((1, m.shape[2]))])
+    phi = np.empty((N_FEATURES, m.shape[2]))  # filled in place (np.vstack of the parts costs 2x)
+    np.subtract(m[0], cal.E13[:, None], out=phi[0:3])
+    phi[0:3] -= cal.T13 @ m[2]
+    phi[3:6] = m[2]
+    np.subtract(m[1], cal.E24[:, None], out=phi[6:9])
+    phi[6:9] -= cal.T24 @ m[3]
+    phi[9:12] = m[3]
+    phi[12] = 1.0
+    return phi
 
 
 def _products(phi: np.ndarray) -> np.ndarray:
@@ -251,6 +258,51 @@ def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -
     return _UnitCoefficients(k0, K1, H, a0, A1)
 
 
+# Along a step d, G changes by G_d (each T, E unknown moves one entry of G, see _entries), so
+# kappa's higher coefficients along a step are packed products of G increments: no H_j d (a
+# 700 x m product) is needed.
+_IU_FLAT = _IU[0] * N_FEATURES + _IU[1]
+_IU_FLAT_T = _IU[1] * N_FEATURES + _IU[0]
+_PACK = np.where(_IU[0] == _IU[1], 1.0, 2.0)
+# MomentObjective keeps kappa with the QUADRATIC entries first, so that adding their second-order
+# terms is a slice, not a scatter.
+_ORDER = np.concatenate([QUADRATIC, np.setdiff1d(np.arange(N_PRODUCTS), QUADRATIC)])
+_NQ = len(QUADRATIC)
+# Coefficient n of a product of two polynomials in t with coefficient rows i, j: sum over
+# i + j = n of their products (F_ij), for 3 and 5 coefficients.
+_ANTI = {n: np.add.outer(np.arange(n), np.arange(n)).ravel() for n in (3, 5)}
+
+
+@lru_cache(maxsize=32)
+def _entries(q13: float, q24: float) -> tuple[np.ndarray, np.ndarray]:
+    """For unit feature scales: the entry of G (6 x 13, flat index) that each T, E unknown
+    moves, and by how much per internal unit; c, the 25th unknown, is not in G. Read from
+    columns_matrix's exact derivative, the one definition of G."""
+    _, Gz = _columns_derivative(np.ones(N_FEATURES), (q13, q24))
+    nz = [np.flatnonzero(Gz[l].ravel()) for l in range(N_UNKNOWNS)]
+    if any(len(x) != 1 for x in nz[:-1]) or len(nz[-1]):
+        raise AssertionError("columns_matrix: every T, E unknown must move exactly one entry of G, and c none")
+    flat = np.array([x[0] for x in nz[:-1]])
+    u = Gz.reshape(N_UNKNOWNS, -1)[np.arange(N_UNKNOWNS - 1), flat]
+    for x in (flat, u):
+        x.flags.writeable = False  # shared by every objective built from the cache
+    return flat, u
+
+
+class _Point:
+    """MomentObjective at one w, shared by derivatives(), acceleration() and along(): the
+    residual vector r = [kappa, r2, s] of f = 0.5 r^T W r, W = diag(S_c, 1, P), its Jacobian
+    and their weighted forms (all in the objective's order, QUADRATIC kappa first)."""
+
+    __slots__ = ("key", "r", "Wr", "J", "WJ", "HGN")
+
+    def __init__(self, key, r, Wr, J, WJ, HGN):
+        self.key = key  # w.tobytes()
+        self.r, self.Wr = r, Wr  # (nr,)
+        self.J, self.WJ = J, WJ  # (nr, m)
+        self.HGN = HGN  # J^T W J: the Gauss-Newton J^T J of the per-sample residuals (m, m)
+
+
 class MomentObjective:
     """f(w) = 0.5 [kappa^T S_c kappa + W (kappa . v_mean - c)^2 + ws^2 a^T P a] / scale, exactly
     the per-sample 0.5 sum_i (u_i^2 (I1_i - c)^2 + ws^2 s_i^2) / scale (ws = 0: plain TI), with
@@ -260,8 +312,13 @@ class MomentObjective:
     0.5 G^T C G is an exact quadratic, k0 + K1 w + 0.5 [w^T H_j w]_j, c(w) = c0 + dc . w and
     ti-sym's B_yx - B_xy = a(w) . phi_i with a affine (only the 28 QUADRATIC kappa_j have a
     Hessian H_j). The coefficients for unit feature scales are cached per (d13, d24, B) and
-    scaled per data set (~30 µs); then f costs ~11 µs, f along a line ~30 µs and (f, g, H)
-    ~50 µs for 21 unknowns (2026-12-13, this machine, best of 5), whatever N is.
+    scaled per data set. f = 0.5 r^T W r with r = [kappa, sqrt(W)(kappa . v - c), a] and
+    W = diag(S_c, 1, P): each evaluation is a handful of matrix products, because at this size
+    numpy's per-call overhead, not arithmetic, is what an evaluation costs. Along a step d, G
+    changes by G_d and kappa(w + t d) = kappa + t J d + t^2 pack(0.5 G_d^T C G_d); along a
+    curved step w + t d + t^2 h, a quartic in t likewise. Measured for ti-sym's 25 unknowns
+    (2026-12-13, best of 30 x 200 calls): (f, g, H) 30 µs, the line quartic 9 µs more, the
+    geodesic acceleration and the degree-8 curve 32 µs more, whatever N is.
     scale: any positive number (the minimiser is the same); the TI estimators use
     RESIDUAL_SCALE^2 so that f equals their sample-form cost.
     """
@@ -273,95 +330,160 @@ class MomentObjective:
         # The coefficients for unit feature scales depend only on (d13, d24, B): cached. The
         # features' scales sigma multiply entry (a, b) of every 13 x 13 form by sigma_a sigma_b.
         unit = _unit_coefficients(1 / d13, 1 / d24, np.ascontiguousarray(B, dtype=float).tobytes(), B.shape)
-        s = (mom.sigma[_IU[0]] * mom.sigma[_IU[1]])  # (91,)
-        self.k0 = unit.k0 * s
-        self.K1 = unit.K1 * s[:, None]  # (91, m)
-        q = QUADRATIC
-        self._Ha = (unit.H * s[q, None, None]).reshape(len(q) * m, m)
-        self._Hb = self._Ha.reshape(len(q), m * m)
+        s = (mom.sigma[_IU[0]] * mom.sigma[_IU[1]])[_ORDER]  # (91,)
+        k0, K1 = unit.k0[_ORDER] * s, unit.K1[_ORDER] * s[:, None]  # (91,), (91, m)
+        Ha = (unit.H * s[:_NQ, None, None]).reshape(_NQ * m, m)
+        self._Hb = Ha.reshape(_NQ, m * m)
         self.c0, self.dc = float(z0[24] * SCALES[24]), SCALES[24] * B[24]
-        self.S, self.v, self.sW = mom.S_c / scale, mom.v_mean, np.sqrt(mom.W / scale)
-        self._Sq, self._vq = np.ascontiguousarray(self.S[:, q]), self.v[q]
+        S = mom.S_c.take(_ORDER, 0).take(_ORDER, 1) / scale  # (np.ix_ costs 5x more)
+        v, sW = mom.v_mean[_ORDER], np.sqrt(mom.W / scale)
         self.ws = float(sym_weight)
-        self._at = None
+        nk = N_PRODUCTS
+        self._nr = nr = nk + 1 + (N_FEATURES if self.ws else 0)  # residuals: kappa, r2, s
+        self._k0, self._sW, self._vq = k0, sW, v[:_NQ]
+        # [S; sW v]: one product gives the kappa and r2 rows of W times a kappa-like vector.
+        self._Sv = np.vstack([S, sW * v])
+        # One product with w gives every linear piece: H_j w, K1 w, dc . w and A1 w.
+        rows = [Ha, K1, self.dc[None, :]]
+        J0 = np.zeros((nr, m))  # J at w = 0 but for the H_j w terms
+        J0[:nk], J0[nk] = K1, sW * (v @ K1 - self.dc)
         if self.ws:
             self.a0 = unit.a0 * mom.sigma
-            self.A1 = unit.A1 * mom.sigma[:, None]  # (13, m)
+            A1 = unit.A1 * mom.sigma[:, None]  # (13, m)
             self.P = mom.P * (self.ws**2 / scale)
-            self._PA1 = self.P @ self.A1
-            self._Hsym = self.A1.T @ self._PA1  # constant: s is linear in w
-
-    def kappa(self, w):
-        """(kappa (91,), rows H_j w (28, m) of the QUADRATIC j) at w."""
-        Hw = (self._Ha @ w).reshape(len(QUADRATIC), self.m)
-        k = self.k0 + self.K1 @ w
-        k[QUADRATIC] += 0.5 * (Hw @ w)
-        return k, Hw
-
-    def jacobian(self, Hw):
-        """d kappa / d w (91, m) from kappa()'s rows H_j w."""
-        J = self.K1.copy()
-        J[QUADRATIC] += Hw
-        return J
+            rows.append(A1)
+            J0[nk + 1:] = A1
+        self._lin = np.ascontiguousarray(np.vstack(rows))
+        self._J0 = J0
+        WJ0 = np.empty_like(J0)
+        WJ0[:nk + 1] = self._Sv @ K1
+        WJ0[nk] -= sW * self.dc
+        if self.ws:
+            WJ0[nk + 1:] = self.P @ A1
+        self._WJ0 = WJ0
+        self._Svq = np.ascontiguousarray(self._Sv[:, :_NQ])  # what H_j w adds to W J's first rows
+        # kappa (our order) from a 13 x 13 form X: X.flat[iu] * pack; sym(X) adds X.flat[iu_t].
+        self._iu, self._pack = _IU_FLAT[_ORDER], _PACK[_ORDER]
+        self._iu34 = np.concatenate([self._iu, _IU_FLAT_T[_ORDER], N_FEATURES**2 + self._iu])  # see along()
+        # G's increment for a step: entry _rc[l] moves by _coef[l] per unit of (B d)_l.
+        flat, u = _entries(1 / d13, 1 / d24)
+        self._rc, self._coef = flat, u * mom.sigma[flat % N_FEATURES]
+        self._B = None if m == N_UNKNOWNS and np.array_equal(B, np.eye(m)) else np.asarray(B, dtype=float)
+        self._C = I1_hessian()
+        self._at: _Point | None = None
+        self._dir = None  # (d.tobytes(), G_d, b, [S; sW v] b) of the last step direction
 
     def c(self, w) -> float:
         """The TI constant (nT^2/m^2) at w."""
         return self.c0 + float(self.dc @ w)
 
     def value(self, w) -> float:
-        k, _ = self.kappa(w)
-        r2 = self.sW * (k @ self.v - self.c(w))
-        f = 0.5 * (k @ (self.S @ k) + r2 * r2)
+        p = self._point(w)
+        return 0.5 * float(p.r @ p.Wr)
+
+    def _point(self, w) -> _Point:
+        w = np.asarray(w, dtype=float)
+        key = w.tobytes()
+        if self._at is not None and self._at.key == key:
+            return self._at
+        nk, nq = N_PRODUCTS, _NQ * self.m
+        x = self._lin @ w  # [H_j w rows, K1 w, dc . w, A1 w]
+        Hw = x[:nq].reshape(_NQ, self.m)
+        r = np.empty(self._nr)
+        r[:nk] = self._k0 + x[nq:nq + nk]
+        r[:_NQ] += 0.5 * (Hw @ w)
+        Wr = np.empty(self._nr)
+        Wr[:nk + 1] = self._Sv @ r[:nk]  # S kappa and sW v . kappa
+        r[nk] = Wr[nk] = Wr[nk] - self._sW * (self.c0 + x[nq + nk])
+        J, WJ = self._J0.copy(), self._WJ0.copy()
+        T = self._Svq @ Hw  # H_j w's part of the kappa and r2 rows of W J
+        J[:_NQ] += Hw
+        J[nk] += T[nk]
+        WJ[:nk + 1] += T
         if self.ws:
-            a = self.a0 + self.A1 @ w
-            f += 0.5 * a @ (self.P @ a)
-        return float(f)
+            r[nk + 1:] = self.a0 + x[nq + nk + 1:]
+            Wr[nk + 1:] = self.P @ r[nk + 1:]
+        self._at = _Point(key, r, Wr, J, WJ, J.T @ WJ)
+        return self._at
 
     def derivatives(self, w, gauss_newton: bool = False):
         """(f, gradient (m,), Hessian (m, m)); gauss_newton: J^T J of the per-sample residuals
         instead of the exact Hessian (its eigenvalues are the squared singular values of the
         per-sample Jacobian: the identifiability)."""
-        k, Hw = self.kappa(w)
-        J = self.jacobian(Hw)
-        Sk = self.S @ k
-        self._at = (w.copy(), k, J, Sk)  # for along()
-        r2 = self.sW * (k @ self.v - self.c(w))
-        j2 = self.sW * (self.v @ J - self.dc)
-        f = 0.5 * (k @ Sk + r2 * r2)
-        g = Sk @ J + r2 * j2
-        H = J.T @ (self.S @ J) + np.outer(j2, j2)
-        if not gauss_newton:
-            H += ((Sk[QUADRATIC] + (r2 * self.sW) * self._vq) @ self._Hb).reshape(self.m, self.m)
-        if self.ws:
-            a = self.a0 + self.A1 @ w
-            f += 0.5 * a @ (self.P @ a)
-            g = g + a @ self._PA1
-            H = H + self._Hsym
-        return float(f), g, H
+        p = self._point(w)
+        H = p.HGN.copy()
+        if not gauss_newton:  # + sum_j (d f / d kappa_j) H_j, d f / d kappa = S kappa + r2 sW v
+            H += ((p.Wr[:_NQ] + (p.r[N_PRODUCTS] * self._sW) * self._vq) @ self._Hb).reshape(self.m, self.m)
+        return 0.5 * float(p.r @ p.Wr), p.Wr @ p.J, H
 
-    def along(self, w, d):
-        """(c4, c3, c2, c1, c0): f(w + t d) as a quartic in t. kappa(w + t d) = k + t a + t^2 b
-        with a = J d, b = 0.5 [d^T H_j d]_j (zero but for the QUADRATIC j); c and s are linear in t."""
-        if self._at is not None and np.array_equal(self._at[0], w):
-            _, k, J, Sk = self._at
+    def _increment(self, d) -> np.ndarray:
+        """The change of G (6, 13) for the step d."""
+        x = d if self._B is None else self._B @ d
+        G = np.zeros(6 * N_FEATURES)
+        G[self._rc] = self._coef * x[:-1]
+        return G.reshape(6, N_FEATURES)
+
+    def _direction(self, d):
+        """G_d (the change of G per unit t along d), b = pack(0.5 G_d^T C G_d), the t^2
+        coefficient of kappa(w + t d) = kappa + t J d + t^2 b, and [S; sW v] b."""
+        d = np.asarray(d, dtype=float)
+        key = d.tobytes()
+        if self._dir is not None and self._dir[0] == key:
+            return self._dir[1:]
+        Gd = self._increment(d)
+        b = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[self._iu] * self._pack
+        self._dir = (key, Gd, b, self._Sv @ b)
+        return self._dir[1:]
+
+    def acceleration(self, w, d):
+        """The geodesic acceleration (Transtrum & Sethna 2012) of the step d at w: acc with
+        J^T J acc = -J^T r''(d, d), r the per-sample residuals, so that along w + t d + t^2/2 acc
+        they change linearly to second order in t: the path bends with a curved valley instead
+        of leaving it along its tangent. Here r'' comes from kappa'' = 2 b alone (c and ti-sym's
+        s are linear in w). None when J^T J is not positive definite."""
+        p = self._point(w)
+        _, _, Sb = self._direction(d)
+        rhs = 2.0 * (Sb @ p.J[:N_PRODUCTS + 1])  # J^T W r''(d, d)
+        U, info = lapack.dpotrf(p.HGN, lower=0, clean=0)
+        if info != 0:
+            return None
+        return -lapack.dpotrs(U, rhs, lower=0)[0]
+
+    def along(self, w, d, acc=None):
+        """f along the line w + t d as a quartic in t, (c4, c3, c2, c1, c0); with acc, along the
+        path w + t d + t^2/2 acc, a polynomial of degree 8 (c8, ..., c0).
+
+        r is a polynomial in t along the path: its coefficient rows are R_0 = r, R_1 = J d,
+        R_2 = J h + r''/2 and, for h = acc / 2, the t^3 and t^4 terms (kappa's: the packed
+        sym(G_d^T C G_h) and 0.5 G_h^T C G_h; r2 follows kappa, s is linear). Then
+        f(t) = 0.5 sum_ij (R_i . W R_j) t^(i+j): one matrix product.
+        """
+        p = self._point(w)
+        Gd, b, Sb = self._direction(d)
+        n, nk = (3 if acc is None else 5), N_PRODUCTS
+        R, WR = np.zeros((n, self._nr)), np.zeros((n, self._nr))
+        R[0], WR[0] = p.r, p.Wr
+        if acc is None:
+            R[1], WR[1] = p.J @ d, p.WJ @ d
         else:
-            k, Hw = self.kappa(w)
-            J, Sk = self.jacobian(Hw), self.S @ k
-        a = J @ d
-        bq = 0.5 * ((self._Ha @ d).reshape(len(QUADRATIC), self.m) @ d)  # b at the QUADRATIC j
-        Sa, Sb = self.S @ a, self._Sq @ bq
-        c4, c3, c2, c1, c0 = 0.5 * bq @ Sb[QUADRATIC], a @ Sb, 0.5 * a @ Sa + k @ Sb, k @ Sa, 0.5 * k @ Sk
-        # 0.5 r2(t)^2 with r2 = sW (kappa . v - c) = p0 + p1 t + p2 t^2
-        p0 = self.sW * (k @ self.v - self.c(w))
-        p1 = self.sW * (a @ self.v - self.dc @ d)
-        p2 = self.sW * (bq @ self._vq)
-        c4, c3 = c4 + 0.5 * p2 * p2, c3 + p1 * p2
-        c2, c1, c0 = c2 + 0.5 * p1 * p1 + p0 * p2, c1 + p0 * p1, c0 + 0.5 * p0 * p0
-        if self.ws:  # 0.5 (a0 + A1 (w + t d))^T P (...): quadratic in t
-            s0, s1 = self.a0 + self.A1 @ w, self.A1 @ d
-            Ps1 = self.P @ s1
-            c2, c1, c0 = c2 + 0.5 * s1 @ Ps1, c1 + s0 @ Ps1, c0 + 0.5 * s0 @ (self.P @ s0)
-        return float(c4), float(c3), float(c2), float(c1), float(c0)
+            D = np.empty((self.m, 2))  # (np.column_stack costs 5 µs)
+            D[:, 0], D[:, 1] = d, 0.5 * np.asarray(acc, dtype=float)
+            R[1:3], WR[1:3] = (p.J @ D).T, (p.WJ @ D).T
+            Gh = self._increment(D[:, 1])
+            # [G_d; G_h]^T C G_h: rows 0-12 are G_d^T C G_h, whose symmetric part is the t^3
+            # term of 0.5 G(t)^T C G(t); rows 13-25 are G_h^T C G_h, twice its t^4 term.
+            Y = (np.concatenate((Gd, Gh), axis=1).T @ (self._C @ Gh)).ravel()[self._iu34].reshape(3, nk)
+            K34 = np.empty((2, nk))
+            K34[0], K34[1] = Y[0] + Y[1], Y[2]
+            K34 *= 0.5 * self._pack
+            R[3:5, :nk] = K34
+            WR[3:5, :nk + 1] = K34 @ self._Sv.T
+            R[3:5, nk] = WR[3:5, nk]
+        R[2, :nk] += b
+        R[2, nk] += Sb[nk]
+        WR[2, :nk + 1] += Sb
+        c = 0.5 * np.bincount(_ANTI[n], weights=(R @ WR.T).ravel(), minlength=2 * n - 1)
+        return tuple(c[::-1].tolist())
 
 
 def result(name: str, z: np.ndarray, obj: MomentObjective, w: np.ndarray, status: str, message: str,

@@ -14,8 +14,9 @@ numbers (T13, E13, T24, E24, c) are identifiable: no gauge is held.
 
 Solvers: 'newton' (default): the same objective in moment form (ti_moments.MomentObjective
 with the per-sample weights in the moments and the symmetry term from the 13 x 13 feature
-moment), Newton with exact line search (newton.py); 'lm': the per-sample residuals and their
-CasADi Jacobian, Levenberg-Marquardt (MINPACK). Tests check they reach the same minimum.
+moment), Newton with exact line search along curved steps (newton.py, accelerate=True: the
+weak directions lie along a curved valley); 'lm': the per-sample residuals and their CasADi
+Jacobian, Levenberg-Marquardt (MINPACK). Tests check they reach the same minimum.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def noise_weights(data, z0: np.ndarray, d13: float, d24: float) -> tuple[np.ndar
     gx = (m[:, 0] - m[:, 2] @ cal.T13.T - cal.E13) / d13
     gy = (m[:, 1] - m[:, 3] @ cal.T24.T - cal.E24) / d24
     dI = np.hstack([gx, gy]) @ I1_hessian()  # I1 = g^T C g / 2 is quadratic: dI1/dg = C g (C symmetric)
-    sd_I = np.sqrt(2.0) * np.sqrt(np.sum(dI[:, :3] ** 2, axis=1) / d13**2 + np.sum(dI[:, 3:] ** 2, axis=1) / d24**2)
+    sd_I = np.sqrt((dI * dI) @ np.repeat([2 / d13**2, 2 / d24**2], 3))
     sd_s = np.sqrt(2.0) * np.sqrt(1 / d13**2 + 1 / d24**2)
     return RESIDUAL_SCALE / sd_I, 1.0 / sd_s  # the I1 part of z is in RESIDUAL_SCALE units
 
@@ -76,10 +77,11 @@ SOLVERS = ("newton", "lm")
 class TISym(Estimator):
     """TI with the symmetry residual B_yx - B_xy = 0, noise-weighted; all 25 numbers identified.
 
-    init: 'vmf' or 'identity' start; solver: 'newton' (moment form; stops when the Newton
-    decrement is below 1e-12 of the cost; exact Hessian from the start: on dipole.yaml it never
-    ended above MINPACK's cost in 20 seeds and below it on 2, while Gauss-Newton steps first, as
-    ti-casadi takes them, ended higher on 6) or 'lm' (MINPACK on the per-sample residuals);
+    init: 'vmf' or 'identity' start; solver: 'newton' (moment form, curved steps; stops when the
+    Newton decrement is below 1e-12 of the cost; exact Hessian from the start: on dipole.yaml
+    seeds 1-20 it never ended above MINPACK's cost and below it on 2 (14 and 18; 18-38
+    iterations, median 28), while Gauss-Newton steps first, as ti-casadi takes them, ended
+    higher on 6 of 20 with straight steps) or 'lm' (MINPACK on the per-sample residuals);
     max_iter: Newton iterations, or for 'lm' max_nfev residual evaluations, before giving up
     (not_converged); xtol, ftol: MINPACK's relative tolerances ('lm' only).
     """
@@ -127,7 +129,7 @@ class TISym(Estimator):
         w_I, w_s = noise_weights(data, z0, d13, d24)
         mom = ti_moments.moments(data.measurements, z0, weights=w_I / RESIDUAL_SCALE)
         obj = ti_moments.MomentObjective(mom, d13, d24, z0, np.eye(N_UNKNOWNS), sym_weight=w_s)
-        w, info = newton.minimize(obj, np.zeros(N_UNKNOWNS), max_iter=self.max_iter)
+        w, info = newton.minimize(obj, np.zeros(N_UNKNOWNS), max_iter=self.max_iter, accelerate=True)
         fit_s = time.perf_counter() - t0
         return ti_moments.result(self.name, z0 + w, obj, w, info.status, info.message, info.iterations, info.nfev,
                                  fit_s, 0.0, {"cost": obj.value(w), "newton_decrement": info.decrement})
