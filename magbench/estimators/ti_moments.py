@@ -363,8 +363,11 @@ class MomentObjective:
         self._WJ0 = WJ0
         self._Svq = np.ascontiguousarray(self._Sv[:, :_NQ])  # what H_j w adds to W J's first rows
         # kappa (our order) from a 13 x 13 form X: X.flat[iu] * pack; sym(X) adds X.flat[iu_t].
-        self._iu, self._pack = _IU_FLAT[_ORDER], _PACK[_ORDER]
-        self._iu34 = np.concatenate([self._iu, _IU_FLAT_T[_ORDER], N_FEATURES**2 + self._iu])  # see along()
+        # A step moves only G's columns of m3, m4 and 1, so the packed products of G increments
+        # (b, and the t^3, t^4 terms along a curved step) live on the 28 QUADRATIC entries alone.
+        iu = _IU_FLAT[_ORDER[:_NQ]]
+        self._iu, self._pack = iu, _PACK[_ORDER[:_NQ]]
+        self._iu34 = np.concatenate([iu, _IU_FLAT_T[_ORDER[:_NQ]], N_FEATURES**2 + iu])  # see along()
         # G's increment for a step: entry _rc[l] moves by _coef[l] per unit of (B d)_l.
         flat, u = _entries(1 / d13, 1 / d24)
         self._rc, self._coef = flat, u * mom.sigma[flat % N_FEATURES]
@@ -424,15 +427,16 @@ class MomentObjective:
         return G.reshape(6, N_FEATURES)
 
     def _direction(self, d):
-        """G_d (the change of G per unit t along d), b = pack(0.5 G_d^T C G_d), the t^2
-        coefficient of kappa(w + t d) = kappa + t J d + t^2 b, and [S; sW v] b."""
+        """G_d (the change of G per unit t along d), b = pack(0.5 G_d^T C G_d) on the QUADRATIC
+        entries (its others are 0), the t^2 coefficient of kappa(w + t d) = kappa + t J d + t^2 b,
+        and [S; sW v] b."""
         d = np.asarray(d, dtype=float)
         key = d.tobytes()
         if self._dir is not None and self._dir[0] == key:
             return self._dir[1:]
         Gd = self._increment(d)
-        b = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[self._iu] * self._pack
-        self._dir = (key, Gd, b, self._Sv @ b)
+        b = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[self._iu] * self._pack  # its 28 QUADRATIC entries
+        self._dir = (key, Gd, b, self._Svq @ b)
         return self._dir[1:]
 
     def acceleration(self, w, d):
@@ -472,14 +476,14 @@ class MomentObjective:
             Gh = self._increment(D[:, 1])
             # [G_d; G_h]^T C G_h: rows 0-12 are G_d^T C G_h, whose symmetric part is the t^3
             # term of 0.5 G(t)^T C G(t); rows 13-25 are G_h^T C G_h, twice its t^4 term.
-            Y = (np.concatenate((Gd, Gh), axis=1).T @ (self._C @ Gh)).ravel()[self._iu34].reshape(3, nk)
-            K34 = np.empty((2, nk))
+            Y = (np.concatenate((Gd, Gh), axis=1).T @ (self._C @ Gh)).ravel()[self._iu34].reshape(3, _NQ)
+            K34 = np.empty((2, _NQ))
             K34[0], K34[1] = Y[0] + Y[1], Y[2]
             K34 *= 0.5 * self._pack
-            R[3:5, :nk] = K34
-            WR[3:5, :nk + 1] = K34 @ self._Sv.T
+            R[3:5, :_NQ] = K34
+            WR[3:5, :nk + 1] = K34 @ self._Svq.T
             R[3:5, nk] = WR[3:5, nk]
-        R[2, :nk] += b
+        R[2, :_NQ] += b
         R[2, nk] += Sb[nk]
         WR[2, :nk + 1] += Sb
         c = 0.5 * np.bincount(_ANTI[n], weights=(R @ WR.T).ravel(), minlength=2 * n - 1)
