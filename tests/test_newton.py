@@ -166,8 +166,9 @@ def test_ti_sym_acceleration_and_curve_match_the_per_sample_residuals(data):
 
 def test_ti_sym_newton_reaches_the_per_sample_minimum(dipole):
     """Seed 1: MINPACK on the per-sample residuals and Newton on the moments find one minimum
-    (measured: costs equal to 1e-12, T to 1e-9, E to 1e-4 nT). On seed 3 MINPACK stops at a
-    higher cost (272.04 against 271.93): Newton's result is never the worse one."""
+    (measured: costs equal to 1e-12, T to 1e-9, E to 1e-4 nT). On seeds 14 and 18 MINPACK stops
+    at a higher cost (223.03 against 222.31, 480.37 against 480.05): on seeds 1-20 Newton's
+    result is never the worse one."""
     data = simulate(dipole, 1)
     nw, lm = make_estimator("ti-sym").fit(data), make_estimator("ti-sym", {"solver": "lm"}).fit(data)
     assert nw.success and lm.success
