@@ -271,6 +271,8 @@ _NQ = len(QUADRATIC)
 # Coefficient n of a product of two polynomials in t with coefficient rows i, j: sum over
 # i + j = n of their products (F_ij), for 3 and 5 coefficients.
 _ANTI = {n: np.add.outer(np.arange(n), np.arange(n)).ravel() for n in (3, 5)}
+# 0.5 times the sum over each anti-diagonal, highest power first: f's coefficients from F_ij.
+_ANTI_SUM = {n: 0.5 * (_ANTI[n][:, None] == np.arange(2 * n - 2, -1, -1)).astype(float) for n in (3, 5)}
 
 
 @lru_cache(maxsize=32)
@@ -294,12 +296,13 @@ class _Point:
     residual vector r = [kappa, r2, s] of f = 0.5 r^T W r, W = diag(S_c, 1, P), its Jacobian
     and their weighted forms (all in the objective's order, QUADRATIC kappa first)."""
 
-    __slots__ = ("key", "r", "Wr", "J", "WJ", "HGN")
+    __slots__ = ("key", "r", "Wr", "JW", "J", "WJ", "HGN")
 
-    def __init__(self, key, r, Wr, J, WJ, HGN):
+    def __init__(self, key, r, Wr, JW, HGN):
         self.key = key  # w.tobytes()
         self.r, self.Wr = r, Wr  # (nr,)
-        self.J, self.WJ = J, WJ  # (nr, m)
+        self.JW = JW  # [J; W J] (2 nr, m), and its halves J, WJ
+        self.J, self.WJ = JW[:len(r)], JW[len(r):]
         self.HGN = HGN  # J^T W J: the Gauss-Newton J^T J of the per-sample residuals (m, m)
 
 
@@ -340,7 +343,7 @@ class MomentObjective:
         self.ws = float(sym_weight)
         nk = N_PRODUCTS
         self._nr = nr = nk + 1 + (N_FEATURES if self.ws else 0)  # residuals: kappa, r2, s
-        self._k0, self._sW, self._vq = k0, sW, v[:_NQ]
+        self._sW, self._vq = sW, v[:_NQ]
         # [S; sW v]: one product gives the kappa and r2 rows of W times a kappa-like vector.
         self._Sv = np.vstack([S, sW * v])
         # One product with w gives every linear piece: H_j w, K1 w, dc . w and A1 w.
@@ -354,13 +357,17 @@ class MomentObjective:
             rows.append(A1)
             J0[nk + 1:] = A1
         self._lin = np.ascontiguousarray(np.vstack(rows))
-        self._J0 = J0
-        WJ0 = np.empty_like(J0)
-        WJ0[:nk + 1] = self._Sv @ K1
-        WJ0[nk] -= sW * self.dc
+        # r = _r0 + (the lin product's rows after H_j w) + 0.5 [w^T H_j w]; its r2 slot holds
+        # c(w) until r2 = sW (v . kappa - c) replaces it.
+        self._r0 = np.concatenate([k0, [self.c0]] + ([self.a0] if self.ws else []))
+        # [J; W J] at w = 0 but for the H_j w terms, stacked so that one product serves both.
+        JW0 = np.empty((2 * nr, m))
+        JW0[:nr] = J0
+        JW0[nr:nr + nk + 1] = self._Sv @ K1
+        JW0[nr + nk] -= sW * self.dc
         if self.ws:
-            WJ0[nk + 1:] = self.P @ A1
-        self._WJ0 = WJ0
+            JW0[nr + nk + 1:] = self.P @ A1
+        self._JW0 = JW0
         self._Svq = np.ascontiguousarray(self._Sv[:, :_NQ])  # what H_j w adds to W J's first rows
         # kappa (our order) from a 13 x 13 form X: X.flat[iu] * pack; sym(X) adds X.flat[iu_t].
         # A step moves only G's columns of m3, m4 and 1, so the packed products of G increments
@@ -389,24 +396,23 @@ class MomentObjective:
         key = w.tobytes()
         if self._at is not None and self._at.key == key:
             return self._at
-        nk, nq = N_PRODUCTS, _NQ * self.m
+        nk, nq, nr = N_PRODUCTS, _NQ * self.m, self._nr
         x = self._lin @ w  # [H_j w rows, K1 w, dc . w, A1 w]
         Hw = x[:nq].reshape(_NQ, self.m)
-        r = np.empty(self._nr)
-        r[:nk] = self._k0 + x[nq:nq + nk]
+        r = x[nq:] + self._r0
         r[:_NQ] += 0.5 * (Hw @ w)
-        Wr = np.empty(self._nr)
-        Wr[:nk + 1] = self._Sv @ r[:nk]  # S kappa and sW v . kappa
-        r[nk] = Wr[nk] = Wr[nk] - self._sW * (self.c0 + x[nq + nk])
-        J, WJ = self._J0.copy(), self._WJ0.copy()
-        T = self._Svq @ Hw  # H_j w's part of the kappa and r2 rows of W J
-        J[:_NQ] += Hw
-        J[nk] += T[nk]
-        WJ[:nk + 1] += T
+        Wr = np.empty(nr)
+        np.matmul(self._Sv, r[:nk], out=Wr[:nk + 1])  # S kappa and sW v . kappa
+        r[nk] = Wr[nk] = Wr[nk] - self._sW * r[nk]  # r2
         if self.ws:
-            r[nk + 1:] = self.a0 + x[nq + nk + 1:]
-            Wr[nk + 1:] = self.P @ r[nk + 1:]
-        self._at = _Point(key, r, Wr, J, WJ, J.T @ WJ)
+            np.matmul(self.P, r[nk + 1:], out=Wr[nk + 1:])
+        JW = self._JW0.copy()
+        JW[:_NQ] += Hw
+        JW[nr:nr + nk + 1] += self._Svq @ Hw  # H_j w's part of the kappa and r2 rows of W J
+        JW[nk] = JW[nr + nk]  # the r2 row has weight 1
+        p = _Point(key, r, Wr, JW, None)
+        p.HGN = p.J.T @ p.WJ
+        self._at = p
         return self._at
 
     def derivatives(self, w, gauss_newton: bool = False):
@@ -414,9 +420,11 @@ class MomentObjective:
         instead of the exact Hessian (its eigenvalues are the squared singular values of the
         per-sample Jacobian: the identifiability)."""
         p = self._point(w)
-        H = p.HGN.copy()
-        if not gauss_newton:  # + sum_j (d f / d kappa_j) H_j, d f / d kappa = S kappa + r2 sW v
-            H += ((p.Wr[:_NQ] + (p.r[N_PRODUCTS] * self._sW) * self._vq) @ self._Hb).reshape(self.m, self.m)
+        if gauss_newton:
+            H = p.HGN.copy()
+        else:  # + sum_j (d f / d kappa_j) H_j, d f / d kappa = S kappa + r2 sW v
+            H = ((p.Wr[:_NQ] + (p.r[N_PRODUCTS] * self._sW) * self._vq) @ self._Hb).reshape(self.m, self.m)
+            H += p.HGN
         return 0.5 * float(p.r @ p.Wr), p.Wr @ p.J, H
 
     def _increment(self, d) -> np.ndarray:
@@ -464,30 +472,30 @@ class MomentObjective:
         """
         p = self._point(w)
         Gd, b, Sb = self._direction(d)
-        n, nk = (3 if acc is None else 5), N_PRODUCTS
-        R, WR = np.zeros((n, self._nr)), np.zeros((n, self._nr))
-        R[0], WR[0] = p.r, p.Wr
+        n, nk, nr = (3 if acc is None else 5), N_PRODUCTS, self._nr
+        RW = np.zeros((n, 2 * nr))  # rows R_n | W R_n
+        RW[0, :nr], RW[0, nr:] = p.r, p.Wr
         if acc is None:
-            R[1], WR[1] = p.J @ d, p.WJ @ d
+            RW[1] = p.JW @ d
         else:
-            D = np.empty((self.m, 2))  # (np.column_stack costs 5 µs)
-            D[:, 0], D[:, 1] = d, 0.5 * np.asarray(acc, dtype=float)
-            R[1:3], WR[1:3] = (p.J @ D).T, (p.WJ @ D).T
-            Gh = self._increment(D[:, 1])
+            h = 0.5 * np.asarray(acc, dtype=float)
+            RW[1:3] = (p.JW @ np.array([d, h]).T).T
+            Gh = self._increment(h)
             # [G_d; G_h]^T C G_h: rows 0-12 are G_d^T C G_h, whose symmetric part is the t^3
             # term of 0.5 G(t)^T C G(t); rows 13-25 are G_h^T C G_h, twice its t^4 term.
             Y = (np.concatenate((Gd, Gh), axis=1).T @ (self._C @ Gh)).ravel()[self._iu34].reshape(3, _NQ)
-            K34 = np.empty((2, _NQ))
-            K34[0], K34[1] = Y[0] + Y[1], Y[2]
+            K34 = RW[3:5, :_NQ]
+            np.add(Y[0], Y[1], out=K34[0])
+            K34[1] = Y[2]
             K34 *= 0.5 * self._pack
-            R[3:5, :_NQ] = K34
-            WR[3:5, :nk + 1] = K34 @ self._Svq.T
-            R[3:5, nk] = WR[3:5, nk]
-        R[2, :_NQ] += b
-        R[2, nk] += Sb[nk]
-        WR[2, :nk + 1] += Sb
-        c = 0.5 * np.bincount(_ANTI[n], weights=(R @ WR.T).ravel(), minlength=2 * n - 1)
-        return tuple(c[::-1].tolist())
+            RW[3:5, nr:nr + nk + 1] = K34 @ self._Svq.T
+            RW[3:5, nk] = RW[3:5, nr + nk]
+        # the t^2 terms of kappa (and so of r2), from b
+        RW[2, :_NQ] += b
+        RW[2, nk] += Sb[nk]
+        RW[2, nr:nr + nk + 1] += Sb
+        F = RW[:, :nr] @ RW[:, nr:].T
+        return tuple((F.ravel() @ _ANTI_SUM[n]).tolist())
 
 
 def result(name: str, z: np.ndarray, obj: MomentObjective, w: np.ndarray, status: str, message: str,
