@@ -93,8 +93,14 @@ class _DampedSystem:
         inv = np.linalg.inv(self.Hll + lam * np.einsum("na,ab->nab", self.Dl, np.eye(3)))
         Hlg = self.Hlg
         ng = Hlg.shape[2]
-        X = inv @ Hlg  # (n, 3, ng)
-        S = (self.Hgg + lam * np.diag(self.Dg) - Hlg.reshape(-1, ng).T @ X.reshape(-1, ng)) / np.outer(d, d)
+        # S = Hgg + lam Dg - sum_i Hlg_i^T inv_i Hlg_i, by blocks of CHUNK samples: inv_i Hlg_i
+        # for all samples at once was a 3N x ng array (170 MB at N = 10^5) written and read
+        # again for every lam, at 3x the per-sample cost of N = 1080; one block is bit-identical.
+        S = self.Hgg + lam * np.diag(self.Dg)
+        for s in range(0, len(Hlg), CHUNK):
+            H = Hlg[s:s + CHUNK]
+            S -= H.reshape(-1, ng).T @ (inv[s:s + CHUNK] @ H).reshape(-1, ng)
+        S /= np.outer(d, d)
 
         def solve(gg, gl):
             b = gg - Hlg.reshape(-1, ng).T @ (inv @ gl[:, :, None]).reshape(-1)
@@ -150,8 +156,12 @@ class MLJoint(Estimator):
         o = np.zeros((4, 3))
         coeffs = np.zeros(fm.n_field(order) - 2)
 
-        def model(state):
-            return fm.evaluate(*state, P, local=False, jacobians=False)[0]
+        def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
+            A_, o_, b0_, coeffs_, R_ = state
+            m = np.empty((len(R_), 12))
+            for s in range(0, len(R_), CHUNK):
+                m[s:s + CHUNK] = fm.evaluate(A_, o_, b0_, coeffs_, R_[s:s + CHUNK], P, local=False, jacobians=False)[0]
+            return m
 
         def cost_of(state):
             r = y - model(state)
@@ -163,8 +173,11 @@ class MLJoint(Estimator):
         # dipole.yaml but fell into a local minimum (residual 0.22 nT instead of
         # the noise's 0.087 nT) on seed 2 of dipole-random.
         lam, nfev, it, status, message = LAM0, 1, 0, "not_converged", "iteration limit reached"
+        loc = None  # the per-sample blocks' arrays, refilled by every linearisation
         for it in range(1, self.max_iter + 1):
-            system, gg, gl, jt = self._linearise(state, P, r, local)
+            system, gg, gl, jt = self._linearise(state, P, r, local, loc)
+            if local:
+                loc = (system.Hll, system.Hlg, gl)
             accepted, lam_tried = False, lam
             while lam < 1e12:
                 solve = system.solver(lam)
@@ -213,12 +226,13 @@ class MLJoint(Estimator):
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True), **ident})
 
     @staticmethod
-    def _linearise(state, P, r, local):
+    def _linearise(state, P, r, local, loc=None):
         """The damped system at the current point, J^T r as (gg, gl), and a function w -> J^T w,
         from full_model's Jacobian blocks summed over chunks of CHUNK samples (no dense
         Jacobian is formed; the blocks are kept for J^T w up to KEEP_BYTES, beyond that J^T w
         evaluates them again). r (n, 12) nT, the residuals there. The first attitude is held
-        (the world frame's gauge)."""
+        (the world frame's gauge). loc: the arrays (Hll, Hlg, gl) to fill, reused from the
+        previous iteration (fresh ones of 170 MB at N = 10^5 cost page faults every iteration)."""
         R = state[4]
         n, ng = len(R), 50 + len(state[3])  # A, o (48), b0's tangent (2), the field coefficients
 
@@ -229,7 +243,8 @@ class MLJoint(Estimator):
             return u, F, L
 
         H = g = None
-        loc = (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3))) if local else None
+        if local and (loc is None or loc[1].shape != (n, 3, ng)):
+            loc = (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
         keep = n * 12 * (3 + ng - 48 + (3 if local else 0)) * 8 <= KEEP_BYTES  # u, F, L in bytes
         kept = []
         for s in range(0, n, CHUNK):
