@@ -4,7 +4,7 @@ Every estimator on dipole.yaml (N = 1080), and the scaling with N of ti-casadi, 
 ml-joint under random attitudes. Solvers are built before timing (a cached build is what every
 later trial of the same size gets); `build_s` is reported by the runner separately. Set
 MAGBENCH_BENCH_1E6=1 to add N = 10^6 for TI (simulating it needs ~1 GB) and N = 10^5 for
-ml-joint (~30 s a fit).
+ml-joint (~12 s a fit).
 """
 
 import os
