@@ -100,6 +100,8 @@ def line_minimum(coeffs) -> float:
 _T_GRID = np.geomspace(1 / 64, 64, 49)
 _T_POWERS = np.vander(_T_GRID, 9)  # t^8 ... t^0
 _POLISH_STEPS = 8
+
+
 def curve_minimum(coeffs) -> float | None:
     """argmin over t in [1/64, 64] of the polynomial c8 t^8 + ... + c0 (the objective along a
     curved path, c1 < 0), or None when the grid minimum is at an end or not below c0. The grid

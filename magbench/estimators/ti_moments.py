@@ -268,11 +268,10 @@ _PACK = np.where(_IU[0] == _IU[1], 1.0, 2.0)
 # terms is a slice, not a scatter.
 _ORDER = np.concatenate([QUADRATIC, np.setdiff1d(np.arange(N_PRODUCTS), QUADRATIC)])
 _NQ = len(QUADRATIC)
-# Coefficient n of a product of two polynomials in t with coefficient rows i, j: sum over
-# i + j = n of their products (F_ij), for 3 and 5 coefficients.
-_ANTI = {n: np.add.outer(np.arange(n), np.arange(n)).ravel() for n in (3, 5)}
-# 0.5 times the sum over each anti-diagonal, highest power first: f's coefficients from F_ij.
-_ANTI_SUM = {n: 0.5 * (_ANTI[n][:, None] == np.arange(2 * n - 2, -1, -1)).astype(float) for n in (3, 5)}
+# Coefficient n of a product of two polynomials in t with coefficient rows i, j is the sum over
+# i + j = n of their products F_ij: f's coefficients (highest power first) are F.ravel() @ this.
+_ANTI_SUM = {n: 0.5 * (np.add.outer(np.arange(n), np.arange(n)).ravel()[:, None] == np.arange(2 * n - 2, -1, -1))
+             for n in (3, 5)}
 
 
 @lru_cache(maxsize=32)
@@ -320,8 +319,8 @@ class MomentObjective:
     numpy's per-call overhead, not arithmetic, is what an evaluation costs. Along a step d, G
     changes by G_d and kappa(w + t d) = kappa + t J d + t^2 pack(0.5 G_d^T C G_d); along a
     curved step w + t d + t^2 h, a quartic in t likewise. Measured for ti-sym's 25 unknowns
-    (2026-12-13, best of 30 x 200 calls): (f, g, H) 30 µs, the line quartic 9 µs more, the
-    geodesic acceleration and the degree-8 curve 32 µs more, whatever N is.
+    (2026-12-13, best of 30 x 200 calls): (f, g, H) 28 µs, the line quartic 8 µs more, the
+    geodesic acceleration and the degree-8 curve 30 µs more, whatever N is.
     scale: any positive number (the minimiser is the same); the TI estimators use
     RESIDUAL_SCALE^2 so that f equals their sample-form cost.
     """
@@ -346,28 +345,24 @@ class MomentObjective:
         self._sW, self._vq = sW, v[:_NQ]
         # [S; sW v]: one product gives the kappa and r2 rows of W times a kappa-like vector.
         self._Sv = np.vstack([S, sW * v])
+        # [J; W J] at w = 0 but for the H_j w terms, stacked so that one product serves both.
+        JW0 = np.empty((2 * nr, m))
+        JW0[:nk], JW0[nr:nr + nk + 1] = K1, self._Sv @ K1
+        JW0[nr + nk] -= sW * self.dc
+        JW0[nk] = JW0[nr + nk]  # the r2 row, sW (v . J - dc), has weight 1
         # One product with w gives every linear piece: H_j w, K1 w, dc . w and A1 w.
         rows = [Ha, K1, self.dc[None, :]]
-        J0 = np.zeros((nr, m))  # J at w = 0 but for the H_j w terms
-        J0[:nk], J0[nk] = K1, sW * (v @ K1 - self.dc)
         if self.ws:
             self.a0 = unit.a0 * mom.sigma
             A1 = unit.A1 * mom.sigma[:, None]  # (13, m)
             self.P = mom.P * (self.ws**2 / scale)
             rows.append(A1)
-            J0[nk + 1:] = A1
+            JW0[nk + 1:nr], JW0[nr + nk + 1:] = A1, self.P @ A1
         self._lin = np.ascontiguousarray(np.vstack(rows))
+        self._JW0 = JW0
         # r = _r0 + (the lin product's rows after H_j w) + 0.5 [w^T H_j w]; its r2 slot holds
         # c(w) until r2 = sW (v . kappa - c) replaces it.
         self._r0 = np.concatenate([k0, [self.c0]] + ([self.a0] if self.ws else []))
-        # [J; W J] at w = 0 but for the H_j w terms, stacked so that one product serves both.
-        JW0 = np.empty((2 * nr, m))
-        JW0[:nr] = J0
-        JW0[nr:nr + nk + 1] = self._Sv @ K1
-        JW0[nr + nk] -= sW * self.dc
-        if self.ws:
-            JW0[nr + nk + 1:] = self.P @ A1
-        self._JW0 = JW0
         self._Svq = np.ascontiguousarray(self._Sv[:, :_NQ])  # what H_j w adds to W J's first rows
         # kappa (our order) from a 13 x 13 form X: X.flat[iu] * pack; sym(X) adds X.flat[iu_t].
         # A step moves only G's columns of m3, m4 and 1, so the packed products of G increments
@@ -410,9 +405,7 @@ class MomentObjective:
         JW[:_NQ] += Hw
         JW[nr:nr + nk + 1] += self._Svq @ Hw  # H_j w's part of the kappa and r2 rows of W J
         JW[nk] = JW[nr + nk]  # the r2 row has weight 1
-        p = _Point(key, r, Wr, JW, None)
-        p.HGN = p.J.T @ p.WJ
-        self._at = p
+        self._at = _Point(key, r, Wr, JW, JW[:nr].T @ JW[nr:])
         return self._at
 
     def derivatives(self, w, gauss_newton: bool = False):
