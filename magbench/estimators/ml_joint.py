@@ -157,10 +157,9 @@ class MLJoint(Estimator):
         coeffs = np.zeros(fm.n_field(order) - 2)
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
-            A_, o_, b0_, coeffs_, R_ = state
-            m = np.empty((len(R_), 12))
-            for s in range(0, len(R_), CHUNK):
-                m[s:s + CHUNK] = fm.evaluate(A_, o_, b0_, coeffs_, R_[s:s + CHUNK], P, local=False, jacobians=False)[0]
+            m, Rs = np.empty((data.n_samples, 12)), state[4]
+            for s in range(0, data.n_samples, CHUNK):
+                m[s:s + CHUNK] = fm.evaluate(*state[:4], Rs[s:s + CHUNK], P, local=False, jacobians=False)[0]
             return m
 
         def cost_of(state):

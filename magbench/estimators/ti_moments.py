@@ -378,10 +378,6 @@ class MomentObjective:
         self._at: _Point | None = None
         self._dir = None  # (d.tobytes(), G_d, b, [S; sW v] b) of the last step direction
 
-    def c(self, w) -> float:
-        """The TI constant (nT^2/m^2) at w."""
-        return self.c0 + float(self.dc @ w)
-
     def value(self, w) -> float:
         p = self._point(w)
         return 0.5 * float(p.r @ p.Wr)
