@@ -18,13 +18,17 @@ tangent, and the line search then cuts it short; ti-sym's 25 unknowns took 50-20
 along two weak directions (Hessian eigenvalues ~50 against up to 3e12). With the objective's
 geodesic acceleration acc (Transtrum & Sethna 2012, 'Improvements to the Levenberg-Marquardt
 algorithm', arXiv:1201.5885) the step follows w + t d + t^2/2 acc, along which f is a polynomial
-of degree 8, minimised over t exactly as the quartic is. Such a step lands off the valley floor,
-where the exact Hessian is often indefinite; once one curved step has been taken, those
-iterations step along Gauss-Newton instead of the shifted Hessian (before it, the shifted
-Hessian picks the basin: Gauss-Newton steps from the start end at a higher minimum on 14 of 60
-dipole seeds). Measured on dipole.yaml seeds 1-200: median 28 iterations (90 % <= 38, max 52)
-against 67 (106, 208) along straight lines; the minimum reached differs on 12 seeds, lower on 8
-and higher on 4 (by up to 1.4e-3 of the cost).
+of degree 8, minimised over t exactly as the quartic is. The path is trusted as far as its
+second-order term stays below AVMAX of its first-order one, judged at the t of that minimum
+(judged at t = 1, the test rejected the curve for the short steps, t ~ 0.05-0.5, of the early
+and the Gauss-Newton iterations, which then crept along straight lines). Such a step lands off
+the valley floor, where the exact Hessian is often indefinite; once one curved step has been
+taken, those iterations step along Gauss-Newton instead of the shifted Hessian (before it, the
+shifted Hessian picks the basin: Gauss-Newton steps from the start end at a higher minimum on 14
+of 60 dipole seeds). Measured on dipole.yaml seeds 1-200: median 18 iterations (90 % <= 24, max
+35) against 28 (38, 52) with the test judged at t = 1 and 67 (106, 208) along straight lines;
+against the test at t = 1, the minimum reached is the same on 198 seeds and lower on 2 (by 8e-3
+and 1e-3 of the cost).
 
 Stopping: the Newton decrement 0.5 g^T H^-1 g (the decrease a full Newton step would still
 give, H the exact, positive definite Hessian) falls to dtol |f|; or the line step no longer
@@ -40,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-AVMAX = 0.75  # largest |acc| / |d| for which the curved step is tried (GSL multifit_nlinear's avmax)
+AVMAX = 0.75  # largest |t^2/2 acc| / |t d| at the curved step's t (0.75: GSL multifit_nlinear's default avmax)
 SHIFT_MAX = 1e16  # relative Hessian shift beyond which the direction is hopeless: failed
 FLOOR = 1e-14  # of the starting cost: below it, f is round-off (a zero-residual problem)
 STALL_DTOL = 1e-6  # when no step lowers f any more, converged if the decrement is this small
@@ -145,8 +149,8 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
     line search), whose convex model picks the basin differently from the exact Hessian's;
     accelerate: step along the curved path w + t d + t^2/2 acc with the objective's geodesic
     acceleration acc (objective.acceleration(w, d), or None; objective.along(w, d, acc) -> the
-    degree-8 coefficients) when |acc| <= AVMAX |d|, along the straight line otherwise or when
-    the curve gives no decrease; and, after the first curved step, where the Hessian is
+    degree-8 coefficients) when, at the t of its minimum, |t^2/2 acc| <= AVMAX |t d|, along the
+    straight line otherwise or when the curve gives no decrease; and, after the first curved step, where the Hessian is
     indefinite, along Gauss-Newton (objective.derivatives(w, gauss_newton=True)).
     """
     w = np.asarray(w0, dtype=float).copy()
@@ -187,8 +191,12 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
         w_new = None
         if accelerate and not gn:
             acc = objective.acceleration(w, d)
-            if acc is not None and float(acc @ acc) <= AVMAX**2 * float(d @ d):
+            if acc is not None:
                 t = curve_minimum(objective.along(w, d, acc))
+                # The path is trusted where, at the t taken, its second-order term is at most
+                # AVMAX of its first-order one: |t^2/2 acc| <= AVMAX |t d|.
+                if t is not None and t * t * float(acc @ acc) > (2 * AVMAX) ** 2 * float(d @ d):
+                    t = None
                 if t is not None:
                     w_new = w + t * d + (0.5 * t * t) * acc
                     f_new, g_new, H_new = objective.derivatives(w_new)

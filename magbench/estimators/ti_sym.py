@@ -79,8 +79,8 @@ class TISym(Estimator):
 
     init: 'vmf' or 'identity' start; solver: 'newton' (moment form, curved steps; stops when the
     Newton decrement is below 1e-12 of the cost; exact Hessian from the start: on dipole.yaml
-    seeds 1-20 it never ended above MINPACK's cost and below it on 2 (14 and 18; 18-38
-    iterations, median 28), while Gauss-Newton steps first, as ti-casadi takes them, ended
+    seeds 1-20 it never ended above MINPACK's cost and below it on 2 (14 and 18; 12-35
+    iterations, median 18), while Gauss-Newton steps first, as ti-casadi takes them, ended
     higher on 6 of 20 with straight steps) or 'lm' (MINPACK on the per-sample residuals);
     max_iter: Newton iterations, or for 'lm' max_nfev residual evaluations, before giving up
     (not_converged); xtol, ftol: MINPACK's relative tolerances ('lm' only).
