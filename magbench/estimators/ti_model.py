@@ -173,8 +173,10 @@ def curvature_map(d13: float, d24: float) -> np.ndarray:
     return L.transpose(1, 0, 3, 2).reshape(N_UNKNOWNS * N_UNKNOWNS, 64)
 
 
-def start_point(data, init: str, d13: float, d24: float) -> np.ndarray:
-    """Internal start vector z0 for init 'vmf' or 'identity' (the gauge is held at z0)."""
+def start_point(data, init: str, d13: float, d24: float, slopes: bool = False):
+    """Internal start vector z0 for init 'vmf' or 'identity' (the gauge is held at z0);
+    slopes: also return dI1/dg (N, 6) nT/m per sample at the start calibration (the noise
+    weights of ti-sym need it: one pass over the readings instead of two)."""
     if init == "vmf":
         from .vmf import pair_least_squares
 
@@ -186,8 +188,9 @@ def start_point(data, init: str, d13: float, d24: float) -> np.ndarray:
     else:
         raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
     g = np.hstack(gradient_columns(data.measurements, cal, d13, d24))
-    I1_mean = 0.5 * float(np.mean(np.sum((g @ I1_hessian()) * g, axis=1)))  # I1 = g^T C g / 2 per sample
-    return to_internal(cal, I1_mean)
+    dI = g @ I1_hessian()  # I1 = g^T C g / 2 is quadratic: dI1/dg = C g (C symmetric)
+    z0 = to_internal(cal, 0.5 * float(np.mean(np.sum(dI * g, axis=1))))
+    return (z0, dI) if slopes else z0
 
 
 class NumpyResidual:

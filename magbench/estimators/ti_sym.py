@@ -51,13 +51,18 @@ def sym_function() -> ca.Function:
 
 def noise_weights(data, z0: np.ndarray, d13: float, d24: float) -> tuple[np.ndarray, float]:
     """1 / (noise sd) of I1 (per sample) and of s, in units of the per-axis reading noise sigma
-    (which cancels): sd(I1) = sqrt(2) sqrt(|dI1/dgx|^2 / d13^2 + |dI1/dgy|^2 / d24^2),
-    sd(s) = sqrt(2) sqrt(1/d13^2 + 1/d24^2), at the start calibration (T ~ I)."""
+    (which cancels), at the calibration z0 (the start: T ~ I); see slope_weights."""
     cal, _ = to_physical(z0)
     m = data.measurements
     gx = (m[:, 0] - m[:, 2] @ cal.T13.T - cal.E13) / d13
     gy = (m[:, 1] - m[:, 3] @ cal.T24.T - cal.E24) / d24
-    dI = np.hstack([gx, gy]) @ I1_hessian()  # I1 = g^T C g / 2 is quadratic: dI1/dg = C g (C symmetric)
+    return slope_weights(np.hstack([gx, gy]) @ I1_hessian(), d13, d24)  # dI1/dg = C g (C symmetric)
+
+
+def slope_weights(dI: np.ndarray, d13: float, d24: float) -> tuple[np.ndarray, float]:
+    """noise_weights from dI1/dg (N, 6) nT/m: sd(I1) = sqrt(2) sqrt(|dI1/dgx|^2 / d13^2 +
+    |dI1/dgy|^2 / d24^2), sd(s) = sqrt(2) sqrt(1/d13^2 + 1/d24^2), each column's noise being
+    sqrt(2) sigma / d per axis."""
     sd_I = np.sqrt((dI * dI) @ np.repeat([2 / d13**2, 2 / d24**2], 3))
     sd_s = np.sqrt(2.0) * np.sqrt(1 / d13**2 + 1 / d24**2)
     return RESIDUAL_SCALE / sd_I, 1.0 / sd_s  # the I1 part of z is in RESIDUAL_SCALE units
@@ -125,8 +130,8 @@ class TISym(Estimator):
 
     def _fit_newton(self, data, d13, d24):
         t0 = time.perf_counter()
-        z0 = start_point(data, self.init, d13, d24)
-        w_I, w_s = noise_weights(data, z0, d13, d24)
+        z0, dI = start_point(data, self.init, d13, d24, slopes=True)
+        w_I, w_s = slope_weights(dI, d13, d24)
         mom = ti_moments.moments(data.measurements, z0, weights=w_I / RESIDUAL_SCALE)
         obj = ti_moments.MomentObjective(mom, d13, d24, z0, np.eye(N_UNKNOWNS), sym_weight=w_s)
         w, info = newton.minimize(obj, np.zeros(N_UNKNOWNS), max_iter=self.max_iter, accelerate=True)
