@@ -295,14 +295,16 @@ class _Point:
     residual vector r = [kappa, r2, s] of f = 0.5 r^T W r, W = diag(S_c, 1, P), its Jacobian
     and their weighted forms (all in the objective's order, QUADRATIC kappa first)."""
 
-    __slots__ = ("key", "r", "Wr", "JW", "J", "WJ", "HGN")
+    __slots__ = ("key", "rW", "r", "Wr", "JW", "J", "WJ", "HGN")
 
-    def __init__(self, key, r, Wr, JW, HGN):
+    def __init__(self, key, rW, JW):
+        nr = len(rW) // 2
         self.key = key  # w.tobytes()
-        self.r, self.Wr = r, Wr  # (nr,)
+        self.rW = rW  # [r; W r] (2 nr,), and its halves r, Wr
+        self.r, self.Wr = rW[:nr], rW[nr:]
         self.JW = JW  # [J; W J] (2 nr, m), and its halves J, WJ
-        self.J, self.WJ = JW[:len(r)], JW[len(r):]
-        self.HGN = HGN  # J^T W J: the Gauss-Newton J^T J of the per-sample residuals (m, m)
+        self.J, self.WJ = JW[:nr], JW[nr:]
+        self.HGN = self.J.T @ self.WJ  # J^T W J: the Gauss-Newton J^T J of the per-sample residuals (m, m)
 
 
 class MomentObjective:
@@ -376,7 +378,7 @@ class MomentObjective:
         self._B = None if m == N_UNKNOWNS and np.array_equal(B, np.eye(m)) else np.asarray(B, dtype=float)
         self._C = I1_hessian()
         self._at: _Point | None = None
-        self._dir = None  # (d.tobytes(), G_d, b, [S; sW v] b) of the last step direction
+        self._dir = None  # (d.tobytes(), G_d, the t^2 terms of [r; W r]) of the last step direction
 
     def value(self, w) -> float:
         p = self._point(w)
@@ -390,9 +392,10 @@ class MomentObjective:
         nk, nq, nr = N_PRODUCTS, _NQ * self.m, self._nr
         x = self._lin @ w  # [H_j w rows, K1 w, dc . w, A1 w]
         Hw = x[:nq].reshape(_NQ, self.m)
-        r = x[nq:] + self._r0
+        rW = np.empty(2 * nr)
+        r, Wr = rW[:nr], rW[nr:]
+        np.add(x[nq:], self._r0, out=r)
         r[:_NQ] += 0.5 * (Hw @ w)
-        Wr = np.empty(nr)
         np.matmul(self._Sv, r[:nk], out=Wr[:nk + 1])  # S kappa and sW v . kappa
         r[nk] = Wr[nk] = Wr[nk] - self._sW * r[nk]  # r2
         if self.ws:
@@ -401,7 +404,7 @@ class MomentObjective:
         JW[:_NQ] += Hw
         JW[nr:nr + nk + 1] += self._Svq @ Hw  # H_j w's part of the kappa and r2 rows of W J
         JW[nk] = JW[nr + nk]  # the r2 row has weight 1
-        self._at = _Point(key, r, Wr, JW, JW[:nr].T @ JW[nr:])
+        self._at = _Point(key, rW, JW)
         return self._at
 
     def derivatives(self, w, gauss_newton: bool = False):
@@ -424,16 +427,20 @@ class MomentObjective:
         return G.reshape(6, N_FEATURES)
 
     def _direction(self, d):
-        """G_d (the change of G per unit t along d), b = pack(0.5 G_d^T C G_d) on the QUADRATIC
-        entries (its others are 0), the t^2 coefficient of kappa(w + t d) = kappa + t J d + t^2 b,
-        and [S; sW v] b."""
+        """G_d (the change of G per unit t along d) and the t^2 terms of [r; W r] along d (2 nr,):
+        kappa(w + t d) = kappa + t J d + t^2 b with b = pack(0.5 G_d^T C G_d) on the QUADRATIC
+        entries (its others are 0), r2 following kappa, s linear."""
         d = np.asarray(d, dtype=float)
         key = d.tobytes()
         if self._dir is not None and self._dir[0] == key:
             return self._dir[1:]
         Gd = self._increment(d)
-        b = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[self._iu] * self._pack  # its 28 QUADRATIC entries
-        self._dir = (key, Gd, b, self._Svq @ b)
+        nk, nr = N_PRODUCTS, self._nr
+        bW = np.zeros(2 * nr)
+        bW[:_NQ] = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[self._iu] * self._pack  # b: its 28 QUADRATIC entries
+        np.matmul(self._Svq, bW[:_NQ], out=bW[nr:nr + nk + 1])  # [S; sW v] b
+        bW[nk] = bW[nr + nk]  # r2's t^2 term (its weight is 1)
+        self._dir = (key, Gd, bW)
         return self._dir[1:]
 
     def acceleration(self, w, d):
@@ -443,8 +450,9 @@ class MomentObjective:
         of leaving it along its tangent. Here r'' comes from kappa'' = 2 b alone (c and ti-sym's
         s are linear in w). None when J^T J is not positive definite."""
         p = self._point(w)
-        _, _, Sb = self._direction(d)
-        rhs = 2.0 * (Sb @ p.J[:N_PRODUCTS + 1])  # J^T W r''(d, d)
+        nr = self._nr
+        bW = self._direction(d)[1]
+        rhs = 2.0 * (bW[nr:nr + N_PRODUCTS + 1] @ p.J[:N_PRODUCTS + 1])  # J^T W r''(d, d)
         U, info = lapack.dpotrf(p.HGN, lower=0, clean=0)
         if info != 0:
             return None
@@ -460,15 +468,17 @@ class MomentObjective:
         f(t) = 0.5 sum_ij (R_i . W R_j) t^(i+j): one matrix product.
         """
         p = self._point(w)
-        Gd, b, Sb = self._direction(d)
+        Gd, bW = self._direction(d)
         n, nk, nr = (3 if acc is None else 5), N_PRODUCTS, self._nr
         RW = np.zeros((n, 2 * nr))  # rows R_n | W R_n
-        RW[0, :nr], RW[0, nr:] = p.r, p.Wr
+        RW[0] = p.rW
         if acc is None:
-            RW[1] = p.JW @ d
+            np.matmul(p.JW, d, out=RW[1])
+            RW[2] = bW
         else:
             h = 0.5 * np.asarray(acc, dtype=float)
-            RW[1:3] = (p.JW @ np.array([d, h]).T).T
+            np.matmul(np.array([d, h]), p.JW.T, out=RW[1:3])
+            RW[2] += bW
             Gh = self._increment(h)
             # [G_d; G_h]^T C G_h: rows 0-12 are G_d^T C G_h, whose symmetric part is the t^3
             # term of 0.5 G(t)^T C G(t); rows 13-25 are G_h^T C G_h, twice its t^4 term.
@@ -479,10 +489,6 @@ class MomentObjective:
             K34 *= 0.5 * self._pack
             RW[3:5, nr:nr + nk + 1] = K34 @ self._Svq.T
             RW[3:5, nk] = RW[3:5, nr + nk]
-        # the t^2 terms of kappa (and so of r2), from b
-        RW[2, :_NQ] += b
-        RW[2, nk] += Sb[nk]
-        RW[2, nr:nr + nk + 1] += Sb
         F = RW[:, :nr] @ RW[:, nr:].T
         return tuple((F.ravel() @ _ANTI_SUM[n]).tolist())
 
