@@ -233,6 +233,7 @@ class _UnitCoefficients:
     H: np.ndarray  # (28, m, m): the Hessians of the QUADRATIC kappa_j (the others are 0)
     a0: np.ndarray  # (13,)
     A1: np.ndarray  # (13, m)
+    identity: bool  # B is the identity (w = z - z0)
 
 
 @lru_cache(maxsize=32)
@@ -255,7 +256,7 @@ def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -
     a0, A1 = G0[1] - G0[3], np.ascontiguousarray((Gw[:, 1] - Gw[:, 3]).T)
     for x in (k0, K1, H, a0, A1):
         x.flags.writeable = False  # shared by every objective built from the cache
-    return _UnitCoefficients(k0, K1, H, a0, A1)
+    return _UnitCoefficients(k0, K1, H, a0, A1, m == N_UNKNOWNS and bool(np.array_equal(B, np.eye(m))))
 
 
 # Along a step d, G changes by G_d (each T, E unknown moves one entry of G, see _entries), so
@@ -268,6 +269,11 @@ _PACK = np.where(_IU[0] == _IU[1], 1.0, 2.0)
 # terms is a slice, not a scatter.
 _ORDER = np.concatenate([QUADRATIC, np.setdiff1d(np.arange(N_PRODUCTS), QUADRATIC)])
 _NQ = len(QUADRATIC)
+# kappa (our order) from a 13 x 13 form X: X.flat[_IU_Q] * _PACK_Q; sym(X) adds X.flat[iu_t]. A
+# step moves only G's columns of m3, m4 and 1, so the packed products of G increments (b, and
+# the t^3, t^4 terms along a curved step) live on the 28 QUADRATIC entries alone.
+_IU_Q, _PACK_Q = _IU_FLAT[_ORDER[:_NQ]], _PACK[_ORDER[:_NQ]]
+_IU34 = np.concatenate([_IU_Q, _IU_FLAT_T[_ORDER[:_NQ]], N_FEATURES**2 + _IU_Q])  # see along()
 # Coefficient n of a product of two polynomials in t with coefficient rows i, j is the sum over
 # i + j = n of their products F_ij: f's coefficients (highest power first) are F.ravel() @ this.
 _ANTI_SUM = {n: 0.5 * (np.add.outer(np.arange(n), np.arange(n)).ravel()[:, None] == np.arange(2 * n - 2, -1, -1))
@@ -366,16 +372,11 @@ class MomentObjective:
         # c(w) until r2 = sW (v . kappa - c) replaces it.
         self._r0 = np.concatenate([k0, [self.c0]] + ([self.a0] if self.ws else []))
         self._Svq = np.ascontiguousarray(self._Sv[:, :_NQ])  # what H_j w adds to W J's first rows
-        # kappa (our order) from a 13 x 13 form X: X.flat[iu] * pack; sym(X) adds X.flat[iu_t].
-        # A step moves only G's columns of m3, m4 and 1, so the packed products of G increments
-        # (b, and the t^3, t^4 terms along a curved step) live on the 28 QUADRATIC entries alone.
-        iu = _IU_FLAT[_ORDER[:_NQ]]
-        self._iu, self._pack = iu, _PACK[_ORDER[:_NQ]]
-        self._iu34 = np.concatenate([iu, _IU_FLAT_T[_ORDER[:_NQ]], N_FEATURES**2 + iu])  # see along()
+        self._iu, self._pack, self._iu34 = _IU_Q, _PACK_Q, _IU34
         # G's increment for a step: entry _rc[l] moves by _coef[l] per unit of (B d)_l.
         flat, u = _entries(1 / d13, 1 / d24)
         self._rc, self._coef = flat, u * mom.sigma[flat % N_FEATURES]
-        self._B = None if m == N_UNKNOWNS and np.array_equal(B, np.eye(m)) else np.asarray(B, dtype=float)
+        self._B = None if unit.identity else np.asarray(B, dtype=float)
         self._C = I1_hessian()
         self._at: _Point | None = None
         self._dir = None  # (d.tobytes(), G_d, the t^2 terms of [r; W r]) of the last step direction
