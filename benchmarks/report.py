@@ -82,11 +82,14 @@ def main(paths: list[str], memory_path: str | None = None) -> None:
         print(f"- N = 10^6 in ≤ 5 s: **{'met' if big[0][2] <= 5 else 'not met'}, {big[0][2]:.2f} s** "
               "(ti-casadi, moment form; linear in N, see µs per sample).")
     for label in ("ti-casadi", "ml-joint"):
-        per = {n: med / n for lab, n, med, _, _ in scaling if lab == label}
+        per = {n: (med / n, its) for lab, n, med, _, its in scaling if lab == label}
         if len(per) > 1:
             lo, hi = min(per), max(per)
-            print(f"- {label}, time per sample from N = {lo:g} to {hi:g}: ×{per[hi] / per[lo]:.2f} "
-                  f"({per[lo] * 1e6:.1f} → {per[hi] * 1e6:.1f} µs; 1 would be exactly linear).")
+            (a, ia), (b, ib) = per[lo], per[hi]
+            # The iteration count follows the data, not N: per iteration shows the cost's growth alone.
+            each = f"; per iteration ×{(b / ib) / (a / ia):.2f}, {ia} and {ib} iterations" if ia and ib else ""
+            print(f"- {label}, time per sample from N = {lo:g} to {hi:g}: ×{b / a:.2f} "
+                  f"({a * 1e6:.1f} → {b * 1e6:.1f} µs{each}; 1 would be exactly linear).")
     memory = json.load(open(memory_path)) if memory_path else []
     for m in memory:
         if m["label"] == "ti-casadi" and m["n"] == 1_000_000:

@@ -66,7 +66,8 @@ def test_scaling_ml_joint(benchmark, n):
     benchmark.group = "scaling, ml-joint"
     benchmark.extra_info["label"] = "ml-joint"
     benchmark.extra_info["n"] = n
-    res = benchmark.pedantic(est.fit, args=(data,), rounds={1_000: 10, 10_000: 5}.get(n, 1), iterations=1)
+    # Three rounds at 10^5 (~12 s each): one round's median moved 1.15x between runs.
+    res = benchmark.pedantic(est.fit, args=(data,), rounds={1_000: 10, 10_000: 5}.get(n, 3), iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
