@@ -150,8 +150,9 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
     accelerate: step along the curved path w + t d + t^2/2 acc with the objective's geodesic
     acceleration acc (objective.acceleration(w, d), or None; objective.along(w, d, acc) -> the
     degree-8 coefficients) when, at the t of its minimum, |t^2/2 acc| <= AVMAX |t d|, along the
-    straight line otherwise or when the curve gives no decrease; and, after the first curved step, where the Hessian is
-    indefinite, along Gauss-Newton (objective.derivatives(w, gauss_newton=True)).
+    straight line otherwise or when the curve gives no decrease; and, after the first curved
+    step, where the Hessian is indefinite, along Gauss-Newton (objective.derivatives(w,
+    gauss_newton=True)).
     """
     w = np.asarray(w0, dtype=float).copy()
     m = len(w)

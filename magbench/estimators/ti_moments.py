@@ -372,7 +372,6 @@ class MomentObjective:
         # c(w) until r2 = sW (v . kappa - c) replaces it.
         self._r0 = np.concatenate([k0, [self.c0]] + ([self.a0] if self.ws else []))
         self._Svq = np.ascontiguousarray(self._Sv[:, :_NQ])  # what H_j w adds to W J's first rows
-        self._iu, self._pack, self._iu34 = _IU_Q, _PACK_Q, _IU34
         # G's increment for a step: entry _rc[l] moves by _coef[l] per unit of (B d)_l.
         flat, u = _entries(1 / d13, 1 / d24)
         self._rc, self._coef = flat, u * mom.sigma[flat % N_FEATURES]
@@ -438,7 +437,7 @@ class MomentObjective:
         Gd = self._increment(d)
         nk, nr = N_PRODUCTS, self._nr
         bW = np.zeros(2 * nr)
-        bW[:_NQ] = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[self._iu] * self._pack  # b: its 28 QUADRATIC entries
+        bW[:_NQ] = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[_IU_Q] * _PACK_Q  # b: its 28 QUADRATIC entries
         np.matmul(self._Svq, bW[:_NQ], out=bW[nr:nr + nk + 1])  # [S; sW v] b
         bW[nk] = bW[nr + nk]  # r2's t^2 term (its weight is 1)
         self._dir = (key, Gd, bW)
@@ -483,11 +482,11 @@ class MomentObjective:
             Gh = self._increment(h)
             # [G_d; G_h]^T C G_h: rows 0-12 are G_d^T C G_h, whose symmetric part is the t^3
             # term of 0.5 G(t)^T C G(t); rows 13-25 are G_h^T C G_h, twice its t^4 term.
-            Y = (np.concatenate((Gd, Gh), axis=1).T @ (self._C @ Gh)).ravel()[self._iu34].reshape(3, _NQ)
+            Y = (np.concatenate((Gd, Gh), axis=1).T @ (self._C @ Gh)).ravel()[_IU34].reshape(3, _NQ)
             K34 = RW[3:5, :_NQ]
             np.add(Y[0], Y[1], out=K34[0])
             K34[1] = Y[2]
-            K34 *= 0.5 * self._pack
+            K34 *= 0.5 * _PACK_Q
             RW[3:5, nr:nr + nk + 1] = K34 @ self._Svq.T
             RW[3:5, nk] = RW[3:5, nr + nk]
         F = RW[:, :nr] @ RW[:, nr:].T
