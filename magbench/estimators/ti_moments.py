@@ -32,6 +32,7 @@ from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, to_physica
 N_FEATURES = 13
 _IU = np.triu_indices(N_FEATURES)  # the 91 pairs a <= b
 N_PRODUCTS = len(_IU[0])
+_PACK = np.where(_IU[0] == _IU[1], 1.0, 2.0)  # kappa_ab collects X_ab + X_ba off the diagonal
 # Only T and E enter G, and they multiply the features m3, m4 and 1: kappa_j is quadratic in the
 # unknowns only for the 28 products of those 7 features (linear for the other 63).
 _SECOND = np.array([3, 4, 5, 9, 10, 11, 12])
@@ -220,7 +221,7 @@ def _columns_derivative(sigma: np.ndarray, q) -> tuple[np.ndarray, np.ndarray]:
 def _pack(X: np.ndarray) -> np.ndarray:
     """kappa-packing of X (..., 13, 13): X_ab + X_ba for a < b, X_aa on the diagonal, so that
     phi^T X phi = pack(X) . v with v the products phi_a phi_b (a <= b)."""
-    return (X + np.swapaxes(X, -1, -2))[..., _IU[0], _IU[1]] * np.where(_IU[0] == _IU[1], 0.5, 1.0)
+    return (X + np.swapaxes(X, -1, -2))[..., _IU[0], _IU[1]] * (0.5 * _PACK)
 
 
 @dataclass(frozen=True)
@@ -264,7 +265,6 @@ def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -
 # 700 x m product) is needed.
 _IU_FLAT = _IU[0] * N_FEATURES + _IU[1]
 _IU_FLAT_T = _IU[1] * N_FEATURES + _IU[0]
-_PACK = np.where(_IU[0] == _IU[1], 1.0, 2.0)
 # MomentObjective keeps kappa with the QUADRATIC entries first, so that adding their second-order
 # terms is a slice, not a scatter.
 _ORDER = np.concatenate([QUADRATIC, np.setdiff1d(np.arange(N_PRODUCTS), QUADRATIC)])
