@@ -16,10 +16,10 @@ from magbench.scenario import parse_estimator_list
 
 from .conftest import random_data
 
-AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-casadi", "ti-sym", "ti-full", "ml-joint",
-           "ti-sym[solver=lm]", "ti-casadi[solver=ipopt]", "ti-casadi[solver=ipopt,hessian=exact]",
-           "ti-casadi[solver=ipopt,formulation=samples]", "ti-casadi[solver=ipopt,formulation=samples,jit=true]",
-           "ti-casadi[solver=ipopt,formulation=samples,hessian=exact,jit=true]"]
+AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-newton", "ti-sym", "ti-full", "ml-joint",
+           "ti-sym[solver=lm]", "ti-casadi", "ti-casadi[hessian=exact]",
+           "ti-casadi[formulation=samples]", "ti-casadi[formulation=samples,jit=true]",
+           "ti-casadi[formulation=samples,hessian=exact,jit=true]"]
 
 
 @pytest.mark.parametrize("label", AT_1080)
@@ -38,7 +38,7 @@ SIZES = [1_000, 10_000, 100_000] + ([1_000_000] if os.environ.get("MAGBENCH_BENC
 
 
 @pytest.mark.parametrize("n", SIZES)
-@pytest.mark.parametrize("label", ["ti-casadi", "ti-casadi[solver=ipopt]", "ti-casadi[solver=ipopt,formulation=samples,jit=true]",
+@pytest.mark.parametrize("label", ["ti-newton", "ti-casadi", "ti-casadi[formulation=samples,jit=true]",
                                    "vmf"])
 def test_scaling_random(benchmark, n, label):
     if n >= 1_000_000 and "formulation=samples" in label:

@@ -10,6 +10,6 @@ field:
     - {kind: dipole, position: [4.4, 1.5, 2.2], moment: [106, 128, 163], moment_scale: 1}
 array: {kind: cross, baseline: 0.5}
 motion: {protocol: axis-turns, axes: [-x, -y, -z], samples_per_turn: 360}
-estimators: [vmf, ti-scipy, ti-casadi]
+estimators: [vmf, ti-scipy, ti-casadi, ti-newton]
 sweep:
   field.sources.0.moment_scale: [0, 0.25, 0.5, 1, 1.5, 2]

@@ -9,6 +9,6 @@ field:
     - {kind: dipole, position: [4.4, 1.5, 2.2], moment: [106, 128, 163]}
 array: {kind: cross, baseline: 0.5}
 motion: {protocol: random, samples: 1080}
-estimators: [vmf, ti-casadi]
+estimators: [vmf, ti-casadi, ti-newton]
 sweep:
   motion.samples: [100, 300, 1000, 3000, 10000]

@@ -16,7 +16,7 @@ field:
     - {kind: dipole, position: [4.4, 1.5, 2.2], moment: [106, 128, 163]}
 array: {kind: cross, baseline: 0.5}
 motion: {protocol: axis-turns, axes: [-x, -y, -z], samples_per_turn: 360}
-estimators: [vmf, ti-casadi]
+estimators: [vmf, ti-casadi, ti-newton]
 survey:
   start: [0, -2.5, 0]          # m, ENU: the array centre walks north
   end: [0, 2.5, 0]

@@ -178,12 +178,12 @@ def test_ti_sym_newton_reaches_the_per_sample_minimum(dipole):
     assert nw.extra["jac_rank"] == lm.extra["jac_rank"] == 25
 
 
-def test_ti_casadi_newton_reaches_ipopts_minimum_where_exact_newton_did_not(dipole):
+def test_ti_newton_reaches_ipopts_minimum_where_exact_newton_did_not(dipole):
     """Seed 10: exact Newton from the VMF start ended at cost 0.04881, IPOPT at 0.04774; with
     the Gauss-Newton steps first, Newton reaches IPOPT's minimum (measured: to 1e-12)."""
     data = simulate(dipole, 10)
-    nw, ip = make_estimator("ti-casadi").fit(data), make_estimator("ti-casadi", {"solver": "ipopt"}).fit(data)
-    pure = make_estimator("ti-casadi", {"gauss_newton_steps": 0}).fit(data)
+    nw, ip = make_estimator("ti-newton").fit(data), make_estimator("ti-casadi").fit(data)
+    pure = make_estimator("ti-newton", {"gauss_newton_steps": 0}).fit(data)
     assert nw.success and ip.success
     assert nw.extra["cost"] == pytest.approx(ip.extra["cost"], rel=1e-9)
     assert pure.extra["cost"] > 1.01 * ip.extra["cost"]  # the other basin, as measured

@@ -54,13 +54,13 @@ def test_gauge_rows_are_invisible_to_I1_exactly_for_E(small):
 
 def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     data = simulate(dipole, 2)
-    ipopt = {"solver": "ipopt"}
+    ipopt = {}
     gn = make_estimator("ti-casadi", {**ipopt, "formulation": "samples"}).fit(data)
     ex = make_estimator("ti-casadi", {**ipopt, "formulation": "samples", "hessian": "exact"}).fit(data)
     jit = make_estimator("ti-casadi", {**ipopt, "formulation": "samples", "jit": True}).fit(data)
     mom = make_estimator("ti-casadi", ipopt).fit(data)
     mom_ex = make_estimator("ti-casadi", {**ipopt, "hessian": "exact"}).fit(data)
-    newton = make_estimator("ti-casadi").fit(data)
+    newton = make_estimator("ti-newton").fit(data)
     assert all(r.success for r in (gn, ex, jit, mom, mom_ex, newton))
     # One minimum. Measured on seeds 2-3: costs equal to 1e-11 relative, T13 to 3e-9, E13 to
     # 2.5e-4 nT (IPOPT's tolerance along the flat valley); JIT code is bit-identical.

@@ -18,6 +18,7 @@ REGISTRY: dict[str, str] = {
     "vmf": "magbench.estimators.vmf:VMF",
     "ti-scipy": "magbench.estimators.ti_scipy:TIScipy",
     "ti-casadi": "magbench.estimators.ti_casadi:TICasadi",
+    "ti-newton": "magbench.estimators.ti_newton:TINewton",
     "ti-sym": "magbench.estimators.ti_sym:TISym",
     "ti-full": "magbench.estimators.ti_full:TIFull",
     "ml-joint": "magbench.estimators.ml_joint:MLJoint",
@@ -27,7 +28,8 @@ REGISTRY: dict[str, str] = {
     "scalar-fit": "magbench.estimators.scalar_fit:ScalarFit",
 }
 
-__all__ = ["REGISTRY", "CalibrationResult", "Estimator", "EstimatorInputError", "make_estimator", "resolve"]
+__all__ = ["REGISTRY", "CalibrationResult", "Estimator", "EstimatorInputError", "estimator_table", "make_estimator",
+           "resolve"]
 
 
 def resolve(name: str, where: str = "estimator") -> type:
@@ -64,3 +66,15 @@ def make_estimator(name: str, options: dict | None = None, where: str = "estimat
         return cls(**options)
     except (TypeError, ValueError) as exc:
         raise MagbenchInputError(f"{where}: {name}: {exc}") from None
+
+
+def estimator_table(names=None) -> str:
+    """Markdown table of estimators: kind, model, algorithm, solving library and what each uses
+    beyond the readings (the README's table is this, for the registry; tested)."""
+    rows = ["| estimator | kind | model | algorithm | solved by | uses beyond the readings |",
+            "|---|---|---|---|---|---|"]
+    for name in names if names is not None else REGISTRY:
+        cls = resolve(name)
+        rows.append(f"| `{name}` | {cls.kind} | {cls.model_summary} | {cls.algorithm} | {cls.library} | "
+                    f"{cls.uses_text()} |")
+    return "\n".join(rows)

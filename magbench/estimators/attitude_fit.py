@@ -22,18 +22,22 @@ from .sensor_model import (O_SCALE, LeastSquares, angles_of, attitude_function, 
 
 
 class AttitudeFit(SensorEstimator):
-    """Attitude-aided fit of one sensor; field_nT: |b_w| (nT) or None; max_nfev: LM limit."""
+    """Attitude-aided fit of one sensor; field_nT: |b_w| (nT) or None; max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns)."""
 
     name = "attitude-fit"
+    model_summary = 'per sensor: B_m = A R^T b_w + o'
+    algorithm = 'Levenberg-Marquardt (MINPACK lmder)'
+    library = 'SciPy least_squares; Jacobian from CasADi'
+    uses = ('attitudes', 'uniform field (assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
     n_unknowns = 14
     determines_rotation = True
     needs_attitudes = True
 
-    def __init__(self, field_nT: float | None = None, max_nfev: int = 200):
+    def __init__(self, field_nT: float | None = None, max_nfev: int | None = None):
         if field_nT is not None and not field_nT > 0:
             raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
         self.field_nT = field_nT
-        self.max_nfev = int(max_nfev)
+        self.max_nfev = None if max_nfev is None else int(max_nfev)
 
     def _fit_sensor(self, B_m, data, k):
         F, free = reference_magnitude(data, self.field_nT)

@@ -13,6 +13,11 @@ Metadata are class attributes (benchopt style):
   recording). Sensor estimators subclass SensorEstimator.
 - determines_rotation (sensor estimators): False when the data fix M only up to a rotation
   (a magnitude constraint); the metrics then compare fields after the best rotation.
+- model_summary, algorithm, library: what is fitted, by which algorithm, and which library does
+  the solving (the README's estimator table and every tables.md print them);
+- uses: what the estimator takes beyond the readings and the array geometry (attitudes as a
+  start, |B0|, a scalar reference, a uniform-field assumption); () for readings only. A
+  comparison of estimators is fair only beside this column.
 """
 
 from __future__ import annotations
@@ -121,6 +126,17 @@ class Estimator:
     n_unknowns: ClassVar[int] = 24
     assumes_uniform_field: ClassVar[bool] = False
     kind: ClassVar[str] = "array"
+    model_summary: ClassVar[str] = "not declared"
+    algorithm: ClassVar[str] = "not declared"
+    library: ClassVar[str] = "not declared"
+    uses: ClassVar[tuple[str, ...] | None] = None  # None: not declared (a plug-in that says nothing)
+
+    @classmethod
+    def uses_text(cls) -> str:
+        """'readings only', the declared items joined, or 'not declared'."""
+        if cls.uses is None:
+            return "not declared"
+        return ", ".join(cls.uses) if cls.uses else "readings only"
 
     def get_params(self) -> dict:
         """The options, read back from the __init__ signature (as in scikit-learn)."""

@@ -120,6 +120,10 @@ class MLJoint(Estimator):
     """
 
     name = "ml-joint"
+    model_summary = 'full measurement model: every A_k, o_k, field to 3rd order, attitudes'
+    algorithm = 'block Levenberg-Marquardt, geodesic acceleration'
+    library = 'magbench (numpy/LAPACK)'
+    uses = ('attitudes (start)', '‖B0‖ (scalar reference)')
     n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
 
     def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,

@@ -14,12 +14,16 @@ from .sphere_fit import SphereFit
 
 class ScalarFit(SphereFit):
     """Scalar-reference fit of one sensor; model: 'full' | 'diagonal' | 'scale-offset' (see
-    sphere-fit); max_nfev: LM evaluation limit."""
+    sphere-fit); max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns)."""
 
     name = "scalar-fit"
+    model_summary = 'per sensor: ‖B_cal‖ = scalar reference'
+    algorithm = 'Levenberg-Marquardt (MINPACK lmder)'
+    library = 'SciPy least_squares; Jacobian from CasADi'
+    uses = ("scalar reference",)
     needs_scalar = True
 
-    def __init__(self, model: str = "full", max_nfev: int = 200):
+    def __init__(self, model: str = "full", max_nfev: int | None = None):
         super().__init__(field_nT=None, model=model, max_nfev=max_nfev)
 
     def _reference(self, data) -> tuple[np.ndarray, bool]:

@@ -24,20 +24,24 @@ from .sensor_model import (MAGNITUDE_MODELS, O_SCALE, UPPER, LeastSquares, ellip
 
 class SphereFit(SensorEstimator):
     """Ellipsoid (sphere-constraint) fit of one sensor; field_nT: the magnitude F (nT) or None;
-    model: 'full' | 'diagonal' | 'scale-offset'; max_nfev: LM evaluation limit."""
+    model: 'full' | 'diagonal' | 'scale-offset'; max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns)."""
 
     name = "sphere-fit"
+    model_summary = 'per sensor: ‖B_cal‖ constant (ellipsoid)'
+    algorithm = 'Levenberg-Marquardt (MINPACK lmder)'
+    library = 'SciPy least_squares; Jacobian from CasADi'
+    uses = ('uniform field (assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
     n_unknowns = 9
     uses_scalar_reference = False
 
-    def __init__(self, field_nT: float | None = None, model: str = "full", max_nfev: int = 200):
+    def __init__(self, field_nT: float | None = None, model: str = "full", max_nfev: int | None = None):
         if field_nT is not None and not field_nT > 0:
             raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
         if model not in MAGNITUDE_MODELS:
             raise ValueError(f"model must be one of {', '.join(MAGNITUDE_MODELS)}, got {model!r}")
         self.field_nT = field_nT
         self.model = model
-        self.max_nfev = int(max_nfev)
+        self.max_nfev = None if max_nfev is None else int(max_nfev)
 
     def _reference(self, data) -> tuple[np.ndarray, bool]:
         """Per-sample reference magnitude (nT), and whether its scale is free (see unit_gain)."""

@@ -1,13 +1,8 @@
-"""TI in CasADi: the same objective as ti-scipy (ti_model), other solvers.
+"""ti-casadi: the TI objective (eq. 19-20) solved by IPOPT (MUMPS) through CasADi's nlpsol.
 
-Two solvers of the same minimum (tests check the costs agree to 1e-10):
-
-- solver='newton' (default, newton.py): Gauss-Newton then Newton steps with an exact line
-  search on the moment form, whose f, gradient and exact Hessian are exact polynomials in the
-  unknowns (ti_moments.MomentObjective). 15-48 steps (median 16) of ~80 µs on dipole.yaml; no solver
-  to build.
-- solver='ipopt': IPOPT (MUMPS) through CasADi's nlpsol, on either formulation below. IPOPT
-  needs 20-60 iterations here at ~0.4 ms each of its own bookkeeping.
+The same objective as ti-scipy and ti-newton (ti_model); tests check the three reach the same
+cost. IPOPT is CasADi's interior-point NLP solver; on this unconstrained least squares it takes
+damped Newton steps on the Hessian handed to it, with its own line search and stopping test.
 
 Two exact formulations of the same objective 0.5 sum_i r_i^2 for IPOPT (tests check they agree):
 
@@ -23,9 +18,7 @@ The Hessian is handed to IPOPT through nlpsol's `hess_lag`:
 - hessian='gauss-newton' (default): J^T J, positive semi-definite.
 - hessian='exact': J^T J + sum_i r_i d2r_i/dz2 (from an 8 x 8 weighted data moment in the
   sample form, ti_model.curvature_map; from the constant second derivatives of kappa in the
-  moment form). On dipole.yaml seeds 1-5 both reach the same minimum (costs equal to 10
-  digits); the exact one is indefinite far from it, so IPOPT regularises and needs 46-76
-  iterations against 19-64 for Gauss-Newton.
+  moment form). It is indefinite far from the minimum, where IPOPT regularises it.
 """
 
 from __future__ import annotations
@@ -36,13 +29,12 @@ import casadi as ca
 import numpy as np
 
 from .base import Estimator
-from . import newton, ti_moments
+from . import ti_moments
 from .ti_model import (GAUGES, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis, sample_functions,
                        start_point)
 
 HESSIANS = ("gauss-newton", "exact")
 FORMULATIONS = ("moments", "samples")
-SOLVERS = ("newton", "ipopt")
 
 JIT_OPTIONS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
 _SOLVERS: dict[tuple, ca.Function] = {}
@@ -130,31 +122,37 @@ def solver(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float
 
 
 class TICasadi(Estimator):
-    """Tensor-invariant calibration (eq. 19-20), CasADi model, Newton or IPOPT (MUMPS).
+    """Tensor-invariant calibration (eq. 19-20), CasADi model, IPOPT (MUMPS) through nlpsol.
 
-    init: start point, 'vmf' or 'identity'; gauge: directions held at the start point,
-    'bxy-split' or 'exact' (see ti_model); solver: 'newton' (moment form, exact Hessian, stops
-    when the Newton decrement is below 1e-12 of the cost: the working-precision minimum) or
-    'ipopt'; max_iter: iterations before giving up (status not_converged); gauss_newton_steps
-    (newton): first steps along the Gauss-Newton direction. Exact Newton from the VMF start ended
-    in a higher local minimum than IPOPT on dipole.yaml seeds 10 and 14 (cost 0.04881 vs 0.04774,
-    0.04528 vs 0.04440); with 15 Gauss-Newton steps first it reached IPOPT's minimum on all 20
-    seeds, in 15-48 steps (median 16) instead of 29-71.
-    IPOPT only: formulation, 'moments' or 'samples'; hessian, 'gauss-newton' or 'exact'; tol,
-    IPOPT's convergence tolerance on the scaled NLP error (at 1e-10 IPOPT stalls in line searches
-    at round-off level after reaching ~1e-9 on dipole.yaml, so 1e-8 is the default); jit,
-    compile the sample-form NLP functions to C with the system compiler (seconds of build per
-    size; falls back to the interpreter when no compiler works).
+    Parameters
+    ----------
+    init : {'vmf', 'identity'}
+        Start point: the uniform-field least squares (VMF) or T = I, E = 0 nT.
+    gauge : {'bxy-split', 'exact'}
+        Directions TI cannot see, held at the start point (see ti_model.gauge_rows).
+    formulation : {'moments', 'samples'}
+        The NLP: 92 pseudo-residuals from the data moment (N-independent), or the per-sample
+        residuals mapped over the 12 x N data.
+    hessian : {'gauss-newton', 'exact'}
+        What `hess_lag` hands IPOPT: J^T J, or J^T J plus the residual curvature.
+    tol : float
+        IPOPT's `tol` on its scaled NLP error (dimensionless); IPOPT's own default is 1e-8.
+    max_iter : int
+        IPOPT iterations before giving up (status not_converged); IPOPT's default is 3000.
+    jit : bool
+        Compile the sample-form NLP functions to C with the system compiler (seconds of build
+        per N); falls back to the interpreter when no compiler works.
     """
 
     name = "ti-casadi"
     n_unknowns = N_UNKNOWNS
+    model_summary = "TI: I1 constant (eq. 19-20), moment or sample form"
+    algorithm = "IPOPT interior point (MUMPS), Hessian via hess_lag"
+    library = "CasADi nlpsol / IPOPT"
+    uses = ()
 
-    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", solver: str = "newton",
-                 hessian: str = "gauss-newton", tol: float = 1e-8, max_iter: int = 300, jit: bool = False,
-                 formulation: str = "moments", gauss_newton_steps: int = 15):
-        if solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", formulation: str = "moments",
+                 hessian: str = "gauss-newton", tol: float = 1e-8, max_iter: int = 3000, jit: bool = False):
         if formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
         if init not in ("vmf", "identity"):
@@ -163,25 +161,18 @@ class TICasadi(Estimator):
             raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
         if hessian not in HESSIANS:
             raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
-        if solver == "newton" and (formulation != "moments" or jit or hessian != "gauss-newton"):
-            raise ValueError("formulation, hessian and jit are IPOPT's options: add solver=ipopt")
         if jit and formulation == "moments":
-            raise ValueError("jit applies to formulation=samples (the moment NLP is N-independent and small; "
-                             "compiling it took 42 s for a 10% gain)")
+            raise ValueError("jit applies to formulation=samples (the moment NLP is N-independent and small)")
         self.init = init
         self.gauge = gauge
-        self.solver = solver
+        self.formulation = formulation
         self.hessian = hessian
         self.tol = tol
         self.max_iter = int(max_iter)
         self.jit = bool(jit)
-        self.formulation = formulation
-        self.gauss_newton_steps = int(gauss_newton_steps)
 
     def _fit(self, data, d13, d24):
         B = free_basis(d13, d24, self.gauge)
-        if self.solver == "newton":
-            return self._fit_newton(data, d13, d24, B)
         if self.formulation == "moments":
             S, build_s, compiled = _cached(("moments", B.shape[1], self.hessian, self.tol, self.max_iter, self.jit),
                                            _build_moments)
@@ -212,15 +203,5 @@ class TICasadi(Estimator):
         obj = ti_moments.MomentObjective(mom, d13, d24, z0, B, scale=RESIDUAL_SCALE**2)
         return ti_moments.result(self.name, z0 + B @ w, obj, w, status, ret, int(stats.get("iter_count", 0)),
                                  int(stats.get("n_call_nlp_f", 0)), fit_s, build_s,
-                                 {"cost": float(sol["f"]), "jit": compiled})
-
-    def _fit_newton(self, data, d13, d24, B):
-        t0 = time.perf_counter()
-        z0 = start_point(data, self.init, d13, d24)
-        obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), d13, d24, z0, B,
-                                         scale=RESIDUAL_SCALE**2)
-        w, info = newton.minimize(obj, np.zeros(B.shape[1]), max_iter=self.max_iter,
-                                  gauss_newton_steps=self.gauss_newton_steps)
-        fit_s = time.perf_counter() - t0
-        return ti_moments.result(self.name, z0 + B @ w, obj, w, info.status, info.message, info.iterations, info.nfev,
-                                 fit_s, 0.0, {"cost": obj.value(w), "newton_decrement": info.decrement})
+                                 {"cost": float(sol["f"]), "jit": compiled, "solver": "ipopt",
+                                  "ipopt_status": ret})

@@ -95,16 +95,20 @@ def _from_x(x: np.ndarray):
 
 class TIFull(Estimator):
     """TI + symmetry with T13 = R13 P3, T24 = R24 P4 fitted as factors (misalignment angles
-    and per-sensor corrections reported); init: 'vmf' or 'identity'; max_nfev: LM limit."""
+    and per-sensor corrections reported); init: 'vmf' or 'identity'; max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns)."""
 
     name = "ti-full"
+    model_summary = 'TI + symmetry, T = R P factored (misalignment angles)'
+    algorithm = 'Levenberg-Marquardt (MINPACK lmder)'
+    library = 'SciPy least_squares; Jacobian from CasADi'
+    uses = ()
     n_unknowns = N_UNKNOWNS
 
-    def __init__(self, init: str = "vmf", max_nfev: int = 500):
+    def __init__(self, init: str = "vmf", max_nfev: int | None = None):
         if init not in ("vmf", "identity"):
             raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
         self.init = init
-        self.max_nfev = int(max_nfev)
+        self.max_nfev = None if max_nfev is None else int(max_nfev)
 
     def _fit(self, data, d13, d24):
         from scipy.optimize import least_squares

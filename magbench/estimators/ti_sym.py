@@ -87,14 +87,18 @@ class TISym(Estimator):
     seeds 1-20 it never ended above MINPACK's cost and below it on 2 (14 and 18; 12-35
     iterations, median 18), while Gauss-Newton steps first, as ti-casadi takes them, ended
     higher on 6 of 20 with straight steps) or 'lm' (MINPACK on the per-sample residuals);
-    max_iter: Newton iterations, or for 'lm' max_nfev residual evaluations, before giving up
+    max_iter: Newton iterations; max_nfev: residual evaluations for 'lm' (None: SciPy's default, 100 x 25), before giving up
     (not_converged); xtol, ftol: MINPACK's relative tolerances ('lm' only).
     """
 
     name = "ti-sym"
+    model_summary = 'TI + symmetry B_yx = B_xy, noise-weighted'
+    algorithm = 'Newton with curved steps (solver=newton); LM (solver=lm)'
+    library = 'magbench (numpy/LAPACK); SciPy/MINPACK for solver=lm'
+    uses = ()
     n_unknowns = N_UNKNOWNS
 
-    def __init__(self, init: str = "vmf", solver: str = "newton", max_iter: int = 300, max_nfev: int = 500,
+    def __init__(self, init: str = "vmf", solver: str = "newton", max_iter: int = 300, max_nfev: int | None = None,
                  xtol: float = 1e-12, ftol: float = 1e-12):
         if init not in ("vmf", "identity"):
             raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
@@ -103,7 +107,7 @@ class TISym(Estimator):
         self.init = init
         self.solver = solver
         self.max_iter = int(max_iter)
-        self.max_nfev = int(max_nfev)
+        self.max_nfev = None if max_nfev is None else int(max_nfev)
         self.xtol = xtol
         self.ftol = ftol
 

@@ -27,6 +27,10 @@ class VMF(Estimator):
     """Vector-matching fit of each non-reference sensor to its reference (uniform field)."""
 
     name = "vmf"
+    model_summary = 'uniform field: sensor 3 (4) reads what sensor 1 (2) reads (eq. 15)'
+    algorithm = 'linear least squares'
+    library = 'numpy (LAPACK gelsd)'
+    uses = ("uniform field (assumed)",)
     n_unknowns = 12  # per pair; the two pairs are independent problems
     assumes_uniform_field = True
 

@@ -1,0 +1,69 @@
+"""ti-newton: the TI objective (eq. 19-20) in moment form, minimised by magbench's own Newton.
+
+The same objective as ti-scipy and ti-casadi, 0.5 sum_i ((I1_i - c)/RESIDUAL_SCALE)^2 over T13,
+E13 (nT), T24, E24 (nT) and c (nT^2/m^2), written exactly in the 91 x 91 data moment of
+ti_moments. Its f, gradient and exact Hessian are polynomials in the unknowns, so the solver
+(newton.minimize: Gauss-Newton, then Newton steps, each with an exact quartic line search) runs
+in numpy/LAPACK with no solver to build. CasADi is used only once per process, to derive the
+moment coefficient tables; it does not solve.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import newton, ti_moments
+from .base import Estimator
+from .ti_model import GAUGES, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
+
+
+class TINewton(Estimator):
+    """Tensor-invariant calibration, moment form, Newton with an exact line search.
+
+    Parameters
+    ----------
+    init : {'vmf', 'identity'}
+        Start point: the uniform-field least squares (VMF) or T = I, E = 0 nT.
+    gauge : {'bxy-split', 'exact'}
+        Directions TI cannot see, held at the start point (see ti_model.gauge_rows).
+    max_iter : int
+        Newton iterations before giving up (status not_converged).
+    gauss_newton_steps : int
+        First steps along the Gauss-Newton direction J^T J before the exact Hessian: its convex
+        model picks the basin of the lowest minimum more often (docs/design-notes.md).
+
+    Stops when the Newton decrement is below 1e-12 of the cost (the cost's round-off at the
+    minimum: the working-precision minimum).
+    """
+
+    name = "ti-newton"
+    n_unknowns = N_UNKNOWNS
+    model_summary = "TI: I1 constant (eq. 19-20), moment form"
+    algorithm = "Gauss-Newton then Newton, exact quartic line search"
+    library = "magbench (numpy/LAPACK)"
+    uses = ()
+
+    def __init__(self, init: str = "vmf", gauge: str = "bxy-split", max_iter: int = 300,
+                 gauss_newton_steps: int = 15):
+        if init not in ("vmf", "identity"):
+            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
+        if gauge not in GAUGES:
+            raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
+        self.init = init
+        self.gauge = gauge
+        self.max_iter = int(max_iter)
+        self.gauss_newton_steps = int(gauss_newton_steps)
+
+    def _fit(self, data, d13, d24):
+        B = free_basis(d13, d24, self.gauge)
+        t0 = time.perf_counter()
+        z0 = start_point(data, self.init, d13, d24)
+        obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), d13, d24, z0, B,
+                                         scale=RESIDUAL_SCALE**2)
+        w, info = newton.minimize(obj, np.zeros(B.shape[1]), max_iter=self.max_iter,
+                                  gauss_newton_steps=self.gauss_newton_steps)
+        fit_s = time.perf_counter() - t0
+        return ti_moments.result(self.name, z0 + B @ w, obj, w, info.status, info.message, info.iterations, info.nfev,
+                                 fit_s, 0.0, {"cost": obj.value(w), "newton_decrement": info.decrement})
