@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import stats
+
 # The reference paper's own numbers for its section-3 simulation (paper.md), one random draw.
 PAPER = {
     "ct": {"theory": (221.025, 0.719), "raw": (6850.800, 1701.194), "ti": (206.814, 0.383), "vmf": (17.875, 5.338)},
@@ -35,14 +37,19 @@ def _fmt(x: float, digits: int = 3) -> str:
     return f"{x:.{digits}f}" if ax < 100 else f"{x:.{max(digits - 2, 1)}f}"
 
 
+MEDIAN_NOTE = (f"Median over seeds [{stats.LEVEL:.0%} bootstrap interval of the median, seeds resampled "
+               f"{stats.BOOTSTRAP_RESAMPLES} times]")
+
+
 def _med(values: pd.Series, digits: int = 3) -> str:
-    """median [min – max] over seeds, or the single value."""
+    """median [95 % bootstrap interval of the median] over seeds, or the single value."""
     v = values.dropna().to_numpy(dtype=float)
     if v.size == 0:
         return "—"
     if v.size == 1 or v.min() == v.max():
         return _fmt(v[0], digits)
-    return f"{_fmt(float(np.median(v)), digits)} [{_fmt(v.min(), digits)} – {_fmt(v.max(), digits)}]"
+    med, lo, hi = stats.median_ci(v)
+    return f"{_fmt(med, digits)} [{_fmt(lo, digits)} – {_fmt(hi, digits)}]"
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -101,21 +108,102 @@ def _rms(values: pd.Series) -> float:
 
 
 def efficiency_table(trials: pd.DataFrame) -> str:
-    """efficiency = mean(CRLB^2) / mean(error^2) over seeds, per estimator and quantity (1: the
-    estimator reaches the bound; a biased estimator can exceed 1 on none of these unless it
-    knows more than the model, e.g. VMF's uniform field)."""
-    header = ["estimator", "T13", "E13", "T24", "E24", "tensor (the model's where the estimator has one)"]
+    """efficiency = mean(CRLB^2) / mean(error^2) over seeds ± its standard error (delta method,
+    stats.efficiency), per estimator and quantity (1: the estimator reaches the bound; above 1
+    only for a biased estimator or one that knows more than the model, e.g. VMF's uniform
+    field). The tensor bound is that of the model tensor, so only estimators that have one get
+    a tensor efficiency."""
+    header = ["estimator", "T13", "E13", "T24", "E24", "model tensor", "seeds"]
     rows = []
     for est, g in trials.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
         cells = []
-        tensor = "tensor_rmse_model" if ok.tensor_rmse_model.notna().any() else "tensor_rmse"
-        for err, bound in (("err_T13", "crlb_T13"), ("err_E13", "crlb_E13"), ("err_T24", "crlb_T24"),
-                           ("err_E24", "crlb_E24"), (tensor, "crlb_tensor")):
-            pair = ok[[err, bound]].dropna()
-            cells.append(f"{float(np.mean(pair[bound] ** 2) / np.mean(pair[err] ** 2)):.3g}" if len(pair) else "—")
-        rows.append([est, *cells])
+        pairs = [("err_T13", "crlb_T13"), ("err_E13", "crlb_E13"), ("err_T24", "crlb_T24"), ("err_E24", "crlb_E24")]
+        if ok.tensor_rmse_model.notna().any():
+            pairs.append(("tensor_rmse_model", "crlb_tensor"))
+        n = 0
+        for err, bound in pairs:
+            eta, se, n_pair = stats.efficiency(ok[err], ok[bound])
+            n = max(n, n_pair)
+            cells.append("—" if not n_pair else f"{eta:.3g} ± {se:.2g}" if math.isfinite(se) else f"{eta:.3g}")
+        cells += ["—"] * (5 - len(cells))
+        rows.append([est, *cells, str(n)])
     return _table(header, rows)
+
+
+# Headline metrics of the paired comparisons: (column, label), lower is better.
+ARRAY_HEADLINES = (("err_E13", "‖E13 err‖ nT"), ("err_E24", "‖E24 err‖ nT"), ("tensor_rmse", "tensor RMSE nT/m"))
+SENSOR_HEADLINES = (("world_rms_holdout", "world RMS hold-out nT"), ("mag_rms_holdout", "‖B‖ RMS hold-out nT"),
+                    ("field_rmse", "field RMSE vs truth nT"))
+
+
+def paired_rows(trials: pd.DataFrame, headlines, raw: dict | None = None) -> list[dict]:
+    """Wilcoxon signed-rank tests over seeds between estimators adjacent in the order of their
+    medians, per headline metric: is each step of the ranking more than seed noise?
+
+    raw: {metric: column} of the uncalibrated readings' score, compared like an estimator
+    ('raw (uncalibrated)'). Seeds where either side failed are left out of that pair.
+    """
+    out = []
+    for col, label in headlines:
+        if col not in trials or not trials[col].notna().any():
+            continue
+        series = {}
+        for est, g in trials.groupby("estimator", sort=False):
+            ok = g[g.status != "failed"].set_index("seed")[col]
+            if ok.notna().any():
+                series[est] = ok
+        if raw and raw.get(col) in trials:
+            series["raw (uncalibrated)"] = trials.drop_duplicates("seed").set_index("seed")[raw[col]]
+        order = sorted(series, key=lambda k: float(np.nanmedian(series[k].to_numpy(dtype=float))))
+        for a, b in zip(order, order[1:]):
+            x, y = series[a].align(series[b], join="inner")
+            p, n, dmed = stats.paired_test(x.to_numpy(dtype=float), y.to_numpy(dtype=float))
+            out.append({"metric": label, "better": a, "worse": b, "diff": dmed, "n": n, "p": p,
+                        "significant": bool(math.isfinite(p) and p < stats.ALPHA)})
+    return out
+
+
+def paired_table(rows: list[dict]) -> str:
+    header = ["metric", "lower median", "next", "median paired difference", "seeds", "p (Wilcoxon)", "verdict"]
+    body = []
+    for r in rows:
+        verdict = ("lower" if r["significant"] else
+                   "no verdict (< 6 seeds or no difference)" if not math.isfinite(r["p"]) else "not distinguishable")
+        body.append([r["metric"], r["better"], r["worse"], _fmt(r["diff"]), str(r["n"]),
+                     "—" if not math.isfinite(r["p"]) else f"{r['p']:.2g}", verdict])
+    return _table(header, body)
+
+
+def paired_section(trials: pd.DataFrame, headlines, raw: dict | None = None) -> list[str]:
+    rows = paired_rows(trials, headlines, raw)
+    if not rows:
+        return []
+    claims = [f"- {r['better']} better than {r['worse']} on {r['metric']} (p = {r['p']:.2g}, {r['n']} seeds)"
+              for r in rows if r["significant"]]
+    return ["", "## Paired comparisons", "",
+            "Estimators in the order of their medians, each against the next one, per headline metric: "
+            f"two-sided Wilcoxon signed-rank test over the seeds both ran (a seed where either failed is left out). "
+            f"'lower' only where p < {stats.ALPHA:g}; a claim 'A better than B' below is made only then.", "",
+            paired_table(rows), "", *(claims or ["- No difference between adjacent estimators is significant."])]
+
+
+def uses_section(trials: pd.DataFrame) -> list[str]:
+    """What each estimator of the run used beyond the readings (from its class metadata)."""
+    from .estimators import resolve
+
+    rows = []
+    for est in dict.fromkeys(trials.estimator):
+        try:
+            cls = resolve(str(est).split("[")[0])
+        except Exception:
+            rows.append([f"`{est}`", "—", "—", "not declared"])
+            continue
+        rows.append([f"`{est}`", cls.algorithm, cls.library, cls.uses_text()])
+    return ["", "## Estimators and the information they use", "",
+            "A ranking is fair only beside this column: an estimator that starts from attitudes or knows "
+            "‖B0‖ has information the others lack.", "",
+            _table(["estimator", "algorithm", "solved by", "uses beyond the readings"], rows)]
 
 
 def estimates_table(result) -> str:
@@ -197,9 +285,10 @@ def sensor_table(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> str:
     return _table(header, rows)
 
 
-def sensor_render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
+def sensor_render(result, seeds: int, figures: list[str] = (), provenance: dict | None = None) -> tuple[str, str]:
     scn, t = result.scenario, result.trials
     rec = scn.recording
+    recorded = rec is not None or getattr(scn.motion, "protocol", None) == "recorded"
     what = (f"recording {rec.format} `{rec.file}`" if rec and not result.sweep_keys else
             "recordings" if rec else "simulated single-sensor data")
     folds = (f"Trial k fits on the recording without its hold-out blocks ({rec.holdout_block_s:g} s blocks, "
@@ -211,7 +300,7 @@ def sensor_render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str
     dropped = sum(c for _, c in counts)
     dropped_text = ", ".join(f"{c} ({k})" if k else str(c) for k, c in counts)
     lines = [f"# {scn.name}: per-sensor calibration, {what}, {seeds} trial(s)", "",
-             "Median over trials [min – max], all in nT. ‖B‖ RMS: RMS of |B_cal| − reference (the scalar "
+             f"{MEDIAN_NOTE.replace('seeds', 'trials')}, all in nT. ‖B‖ RMS: RMS of |B_cal| − reference (the scalar "
              "magnetometer where there is one, else the magnitude the estimator fixed, else the mean |B_cal| "
              "of the fitted samples). World RMS: RMS over samples and axes of R·B_cal − b_w, the calibrated "
              "field turned into the world frame by the recorded attitudes against one constant vector "
@@ -220,9 +309,13 @@ def sensor_render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str
              (f" Samples without a valid attitude dropped: {dropped_text}." if dropped > 0 else "") +
              (" Noise floor: the readings' white noise per axis from first differences, "
               f"{_med(t.drop_duplicates('seed').noise_floor)} nT (an upper bound where the field changes between "
-              "samples); no calibration scores below it." if rec else
-              f" Noise: {_med(t.drop_duplicates('seed').noise_floor)} nT per axis (the scenario's)."),
-             "", sensor_table(t, result.sweep_keys)]
+              "samples); no calibration scores below it." if recorded else
+              f" Noise: {_med(t.drop_duplicates('seed').noise_floor)} nT per axis (the scenario's, simulated)."),
+             "", sensor_table(t, result.sweep_keys), *uses_section(t)]
+    if not result.sweep_keys:
+        lines += paired_section(t, SENSOR_HEADLINES, raw={"world_rms_holdout": "world_rms_raw_holdout",
+                                                          "mag_rms_holdout": "mag_rms_raw_holdout",
+                                                          "field_rmse": "field_rmse_raw"})
     notes = status_lines(t)
     if notes:
         lines += ["", "## Trials that did not converge", "", *notes]
@@ -232,8 +325,18 @@ def sensor_render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str
     return "\n".join(lines) + "\n", timing + "\n"
 
 
-def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
-    """(tables.md text, timing.md text)."""
+def render(result, seeds: int, figures: list[str] = (), provenance: dict | None = None) -> tuple[str, str]:
+    """(tables.md text, timing.md text); provenance: the run.json document, cited in one line."""
+    tables, timing = _render(result, seeds, figures)
+    if provenance is not None:
+        from .provenance import cite
+
+        head, _, rest = tables.partition("\n\n")
+        tables = f"{head}\n\n{cite(provenance)}\n\n{rest}"
+    return tables, timing
+
+
+def _render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
     if is_sensor_run(result.trials):
         return sensor_render(result, seeds, figures)
     scn = result.scenario
@@ -241,7 +344,8 @@ def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
     t = result.trials
     if result.sweep_keys:
         lines = [f"# {scn.name}: sweep of {', '.join(result.sweep_keys)}, {seeds} seed(s) per point", "",
-                 "Median over seeds [min – max].", "", sweep_table(t, result.sweep_keys)]
+                 f"{MEDIAN_NOTE}. No paired tests across sweep points.", "", sweep_table(t, result.sweep_keys),
+                 *uses_section(t)]
         notes = status_lines(t)
         if notes:
             lines += ["", "## Trials that did not converge", "", *notes]
@@ -249,17 +353,19 @@ def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
         timing = f"# {scn.name}: timing (this machine; not gated)\n\n{timing_table(t)}\n"
         return "\n".join(lines) + "\n", timing
     lines = [f"# {scn.name}: {seeds} seed(s), base seed {scn.seed}",
-             "", "Median over seeds [min – max]. Errors are L2 (Frobenius) norms of estimate − truth; "
+             "", f"{MEDIAN_NOTE}. Errors are L2 (Frobenius) norms of estimate − truth; "
              "tensor RMSE is against the true point gradient at the array centre." +
              (" Paper columns: the reference paper's own values (one random draw)." if paper else ""),
              "", "## C_T (paper Table 3)", "", ct_table(t, paper),
              "", "## Parameter and tensor errors (paper Table 4)", "", error_table(t, paper),
-             "", "## Estimates (paper Table 4 layout)", "", estimates_table(result)]
+             "", "## Estimates (paper Table 4 layout)", "", estimates_table(result),
+             *uses_section(t), *paired_section(t, ARRAY_HEADLINES)]
     if "crlb_E13" in t and t.crlb_E13.notna().any():
         lines += ["", "## Efficiency against the Cramér–Rao bound", "",
-                  "mean(CRLB²) / mean(error²) over the seeds. The bound is that of the full measurement model "
+                  "mean(CRLB²) / mean(error²) over the seeds ± its standard error (delta method). The bound is that of the full measurement model "
                   "(every sensor's A and o, the field at the array to third order, the attitudes unknown, |B0| "
-                  "known; `magbench/crlb.py`): 1 means no unbiased estimator could do better with these data.", "",
+                  "known; `magbench/crlb.py`): 1 means no unbiased estimator could do better with these data. "
+                  "The tensor bound is the model tensor's: only estimators with a model tensor have that column.", "",
                   efficiency_table(t)]
     if scn.survey is not None:
         lines += ["", "## Survey line (paper Fig. 11)", "",
@@ -278,18 +384,20 @@ def render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
     return "\n".join(lines) + "\n", timing + "\n"
 
 
-def write(result, out_dir: str | Path, seeds: int, plots: bool = False) -> Path:
-    """Write trials.csv, estimates.json, tables.md and timing.md (and PNGs with plots=True)
-    under out_dir/<scenario>/."""
+def write(result, out_dir: str | Path, seeds: int, plots: bool = False, provenance: dict | None = None) -> Path:
+    """Write trials.csv, estimates.json, tables.md, timing.md and run.json (the provenance
+    document, when given), and PNGs with plots=True, under out_dir/<scenario>/."""
     d = Path(out_dir) / result.scenario.name
     d.mkdir(parents=True, exist_ok=True)
-    tables, timing = render(result, seeds, figures(result, d) if plots else ())
+    tables, timing = render(result, seeds, figures(result, d) if plots else (), provenance)
     files = {
         "trials.csv": result.trials.to_csv(index=False, float_format="%.10g"),
         "estimates.json": json.dumps(result.estimates, indent=1),
         "tables.md": tables,
         "timing.md": timing,
     }
+    if provenance is not None:
+        files["run.json"] = json.dumps(provenance, indent=1) + "\n"
     for name, text in files.items():
         tmp = d / (name + ".tmp")
         tmp.write_text(text)

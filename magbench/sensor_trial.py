@@ -117,7 +117,9 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
     ref["field_rmse_raw"] = _truth_scores(data.measurements, data, False)["field_rmse"]
     ref["dropped_rows"] = data.meta.get("dropped_rows", 0)
     # Simulation: the scenario's noise; a recording: estimated from first differences.
-    ref["noise_floor"] = scn.sensor_errors.noise_rms_nT if rec is None else noise_floor(data.measurements)
+    simulated = rec is None and getattr(scn.motion, "protocol", None) != "recorded"
+    # Simulated data: the scenario's white noise; recorded data: estimated from the readings.
+    ref["noise_floor"] = scn.sensor_errors.noise_rms_nT if simulated else noise_floor(data.measurements)
     base = {"scenario": scn.name, "seed": seed, "n_samples": data.n_samples, "n_fit": fit.n_samples,
             "n_holdout": hold.n_samples, **ref}
     series = None

@@ -1,0 +1,77 @@
+"""Uncertainty over Monte Carlo seeds: bootstrap intervals, efficiency standard errors, paired tests.
+
+Every number a table prints over seeds is an estimate from a few draws; these functions give
+its uncertainty so that a reader (and the summary lines) can tell a real difference from seed
+noise. All are deterministic for given inputs (the bootstrap uses a fixed generator seed), so
+tables.md stays reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+BOOTSTRAP_RESAMPLES = 4000
+BOOTSTRAP_SEED = 20211  # fixed: the same seeds' values give the same interval on every run
+LEVEL = 0.95  # confidence level of intervals
+ALPHA = 0.05  # significance level of the paired tests
+
+
+def median_ci(values, level: float = LEVEL, resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
+    """(median, low, high): the median of `values` and its percentile-bootstrap interval at
+    `level` (seeds resampled with replacement). NaNs are dropped; one value gives (v, v, v)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return math.nan, math.nan, math.nan
+    med = float(np.median(v))
+    if v.size == 1:
+        return med, med, med
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    boot = np.median(v[rng.integers(0, v.size, size=(resamples, v.size))], axis=1)
+    lo, hi = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2])
+    return med, float(lo), float(hi)
+
+
+def efficiency(errors, bounds) -> tuple[float, float, int]:
+    """(eta, standard error, n): eta = mean(CRLB^2) / mean(error^2) over seeds.
+
+    The standard error is the delta method's for a ratio of two means of paired per-seed
+    numbers a_i = CRLB_i^2, c_i = error_i^2: var(eta) ~ (var a / c^2 + a^2 var c / c^4
+    - 2 a cov(a, c) / c^3) / n with a, c the means. Pairs with a NaN are dropped; fewer than
+    two pairs give a NaN error.
+    """
+    e, b = np.asarray(errors, dtype=float), np.asarray(bounds, dtype=float)
+    keep = np.isfinite(e) & np.isfinite(b)
+    a, c = b[keep] ** 2, e[keep] ** 2
+    n = int(a.size)
+    if n == 0 or not c.mean() > 0:
+        return math.nan, math.nan, n
+    am, cm = float(a.mean()), float(c.mean())
+    eta = am / cm
+    if n < 2:
+        return eta, math.nan, n
+    cov = np.cov(a, c, ddof=1)
+    var = (cov[0, 0] / cm**2 + am**2 * cov[1, 1] / cm**4 - 2 * am * cov[0, 1] / cm**3) / n
+    return eta, float(math.sqrt(max(var, 0.0))), n
+
+
+def paired_test(x, y) -> tuple[float, int, float]:
+    """Two-sided Wilcoxon signed-rank test of paired per-seed values x_i, y_i.
+
+    Returns (p, n, median of x - y); n counts the pairs with both values finite. Fewer than
+    six pairs (below which even the most extreme ranking cannot reach p < 0.05 two-sided: 2/32
+    at five) or all differences zero give p = NaN: no verdict.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    d = x[keep] - y[keep]
+    n = int(d.size)
+    if n == 0:
+        return math.nan, 0, math.nan
+    med = float(np.median(d))
+    if n < 6 or not np.any(d != 0):
+        return math.nan, n, med
+    return float(stats.wilcoxon(x[keep], y[keep], alternative="two-sided").pvalue), n, med
