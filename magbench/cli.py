@@ -47,7 +47,7 @@ def _jobs(text: str) -> int:
 
 
 def cmd_run(args) -> int:
-    from . import report, runner, scenario
+    from . import gate, provenance, report, runner, scenario
 
     scn = scenario.load(args.scenario)
     specs = scenario.parse_estimator_list(args.estimators) if args.estimators else scn.estimators
@@ -61,6 +61,7 @@ def cmd_run(args) -> int:
     if args.force and journal.exists():
         journal.unlink()
     previous = signal.signal(signal.SIGINT, runner.request_stop)
+    started = provenance.now()
     try:
         result = runner.run_sweep(scn, seeds=seeds, estimators=specs, jobs=args.jobs, dask=args.dask,
                                   progress=_Progress(scn.name) if show else None, journal=journal)
@@ -72,12 +73,14 @@ def cmd_run(args) -> int:
         signal.signal(signal.SIGINT, previous)
     if result.resumed:
         print(f"resumed {result.resumed} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
-    out = report.write(result, args.out, seeds, plots=args.plots)
-    tables, timing = report.render(result, seeds)
+    run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=gate.scenario_digest(scn.raw),
+                                 started=started)
+    out = report.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
+    tables, timing = report.render(result, seeds, provenance=run_doc)
     if not args.quiet:
         print(tables)
         print(timing)
-    print(f"wrote {out}/trials.csv, estimates.json, tables.md, timing.md", file=sys.stderr)
+    print(f"wrote {out}/trials.csv, estimates.json, tables.md, timing.md, run.json", file=sys.stderr)
     return 0
 
 
@@ -103,6 +106,8 @@ def cmd_baseline(args) -> int:
 
 
 def cmd_check(args) -> int:
+    import json
+
     import pandas as pd
 
     from . import gate, scenario
@@ -116,19 +121,27 @@ def cmd_check(args) -> int:
             if n not in doc["scenarios"]:
                 raise MagbenchInputError(f"{args.baseline}: scenarios.{n}: not in the baseline "
                                          f"(has {', '.join(doc['scenarios'])})")
-    rows = []
+    rows, changed = [], []
     for name in names:
         entry = doc["scenarios"][name]
+        path = base_dir / entry["file"]
         if args.results:
             csv = Path(args.results) / name / "trials.csv"
             if not csv.exists():
                 raise MagbenchInputError(f"{csv}: no finished run of '{name}' (run it or drop --results)")
             trials = pd.read_csv(csv)
+            run_json = csv.parent / "run.json"
+            digest = json.loads(run_json.read_text()).get("scenario_digest") if run_json.exists() else None
+            if digest is None:
+                print(f"magbench: warning: {csv.parent}: no run.json, the scenario it ran cannot be compared "
+                      "with the baseline's", file=sys.stderr)
+            where = run_json
         else:
-            path = base_dir / entry["file"]
             scn, trials, _ = _run_quietly(path, entry["seeds"], args.jobs)
-            if gate.scenario_digest(scn.raw) != entry.get("digest"):
-                print(f"magbench: warning: {path} changed since the baseline was made", file=sys.stderr)
+            digest, where = gate.scenario_digest(scn.raw), path
+        if digest is not None and digest != entry.get("digest"):
+            changed.append(f"{where}: scenario '{name}' differs from the one the baseline was made with "
+                           f"(digest {digest}, baseline {entry.get('digest')})")
         seeds = sorted(set(trials.seed))
         if len(seeds) != entry["seeds"]:
             print(f"magbench: warning: {name}: {len(seeds)} seed(s) here, {entry['seeds']} in the baseline",
@@ -141,6 +154,12 @@ def cmd_check(args) -> int:
     print(gate.table(rows, only_regressions=bool(bad) and not args.verbose))
     print(f"\n{len(rows) - len(bad)} of {len(rows)} accuracy metrics within tolerance"
           + (f"; {len(bad)} REGRESSED" if bad else ""), file=sys.stderr)
+    for line in changed:
+        print(f"magbench: {'warning' if args.accept_changed_scenarios else 'error'}: {line}", file=sys.stderr)
+    if changed and not args.accept_changed_scenarios:
+        print("magbench: a changed scenario makes the baseline meaningless: remake it, or pass "
+              "--accept-changed-scenarios", file=sys.stderr)
+        return 1
     return 1 if bad else 0
 
 
@@ -162,6 +181,28 @@ def cmd_budget(args) -> int:
     budget.figure(array, out / "budget.png")
     print(text)
     print(f"wrote {out}/budget.md, budget.png", file=sys.stderr)
+    return 0
+
+
+def cmd_summarize(args) -> int:
+    from . import report
+
+    root = Path(args.results)
+    if not root.is_dir():
+        raise MagbenchInputError(f"{root}: not a folder of results")
+    block = report.summary(root)
+    if args.readme is None:
+        print(block)
+        return 0
+    readme = Path(args.readme)
+    try:
+        text = readme.read_text()
+        readme.write_text(report.replace_summary(text, block))
+    except OSError as exc:
+        raise MagbenchInputError(f"{readme}: cannot read or write ({exc.strerror})") from None
+    except ValueError as exc:
+        raise MagbenchInputError(f"{readme}: {exc}") from None
+    print(f"wrote the summary block of {readme}", file=sys.stderr)
     return 0
 
 
@@ -213,6 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--results", help="read finished runs from DIR/<scenario>/trials.csv instead of running")
     c.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     c.add_argument("--verbose", action="store_true", help="show every metric, not only the regressions")
+    c.add_argument("--accept-changed-scenarios", action="store_true",
+                   help="compare even where a scenario file differs from the baseline's (otherwise exit 1)")
     c.set_defaults(func=cmd_check)
 
     g = sub.add_parser("budget", help="error budget: each term of eq. (10) alone (paper section 1)")
@@ -220,6 +263,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--draws", type=int, default=50, help="Monte Carlo draws per term (default: 50)")
     g.add_argument("--out", default="results", help="output directory (default: results)")
     g.set_defaults(func=cmd_budget)
+
+    m = sub.add_parser("summarize", help="headline numbers of a results folder (results/README.md's generated block)")
+    m.add_argument("results", help="folder with one <scenario>/trials.csv per run, e.g. results")
+    m.add_argument("--readme", help="rewrite the generated block of this Markdown file instead of printing it")
+    m.set_defaults(func=cmd_summarize)
 
     s = sub.add_parser("simulate", help="write one trial as recorded data (data.csv, truth.json)")
     s.add_argument("scenario")

@@ -1,15 +1,17 @@
 """Accuracy regression gate: compare a run's accuracy with a committed baseline.
 
 The baseline file (JSON) holds, per scenario and estimator, the median over seeds of each
-accuracy metric and the success rate, and per metric its tolerance. A metric regresses when it
-is worse than the baseline by more than max(abs, rel * |baseline|). Timing is never gated: it
-depends on the machine, and gates on it flap on shared CI runners.
+accuracy metric, the success rate, each CRLB efficiency, and the bound itself; per metric its
+tolerance. A metric regresses when it is worse than the baseline by more than
+max(abs, rel * |baseline|): larger for lower-is-better metrics, smaller for higher-is-better
+ones, and different in either direction for the bound (a changed bound is changed physics).
+Timing is never gated: it depends on the machine.
 
-Why these default tolerances: for given seeds the accuracy columns are bit-identical on one
-platform (tests enforce it), but another BLAS or CPU changes round-off, and on ill-conditioned
-problems (TI under the paper's three turns) a solver that stops at its iteration limit moves:
-we measured a 3e-5 relative change of a median E error from a change of evaluation order alone.
-5 % relative is far above that and far below the differences between methods we report.
+Tolerances: rel 5 % (at most 10 % for any metric: a 10 % regression must fail). For given
+seeds the accuracy columns are bit-identical on one platform (tests enforce it); another BLAS
+or CPU changes round-off, which moves a median by ~1e-5 relative even on ill-conditioned TI
+problems, far below 5 %. The absolute floors are round-off levels only (a value at ~0, where a
+relative test is meaningless), stated per metric in FLOORS.
 """
 
 from __future__ import annotations
@@ -25,28 +27,41 @@ import numpy as np
 import pandas as pd
 
 from .errors import MagbenchInputError
+from .stats import efficiency
 
 FORMAT = "magbench-baseline-1"
-LOWER_IS_BETTER = ("err_T13", "err_E13", "err_T24", "err_E24", "ct_rms", "tensor_rmse",
+REL = 0.05
+REL_MAX = 0.10  # no gated metric may allow more than this relative worsening
+LOWER_IS_BETTER = ("err_T13", "err_E13", "err_T24", "err_E24", "ct_rms", "tensor_rmse", "tensor_rmse_model",
                    # per-sensor runs (recordings: no truth; scored on held-out blocks)
                    "mag_rms_fit", "mag_rms_holdout", "world_rms_fit", "world_rms_holdout", "field_rmse")
+# Efficiency mean(CRLB^2)/mean(err^2) over the seeds that did not fail: (error column, bound column).
+EFFICIENCIES = {"eff_T13": ("err_T13", "crlb_T13"), "eff_E13": ("err_E13", "crlb_E13"),
+                "eff_T24": ("err_T24", "crlb_T24"), "eff_E24": ("err_E24", "crlb_E24"),
+                "eff_tensor": ("tensor_rmse_model", "crlb_tensor")}
+HIGHER_IS_BETTER = ("success_rate", *EFFICIENCIES)
+BOUNDS = ("crlb_T13", "crlb_E13", "crlb_T24", "crlb_E24", "crlb_tensor")  # RMS over seeds; gated both ways
+BOUND_ROW = "CRLB (full model)"  # the pseudo-estimator under which the bounds are stored
+# Round-off floors, in each metric's unit: T errors dimensionless, E nT, C_T and tensors nT/m,
+# per-sensor scores nT. Far below any value the committed scenarios produce (smallest: ml-joint's
+# T errors ~5e-7, E errors ~0.01 nT).
+FLOORS = {"err_T13": 1e-12, "err_T24": 1e-12, "err_E13": 1e-9, "err_E24": 1e-9, "ct_rms": 1e-9,
+          "tensor_rmse": 1e-9, "tensor_rmse_model": 1e-9, "mag_rms_fit": 1e-6, "mag_rms_holdout": 1e-6,
+          "world_rms_fit": 1e-6, "world_rms_holdout": 1e-6, "field_rmse": 1e-9}
 DEFAULT_TOLERANCES = {
-    "err_T13": {"rel": 0.05, "abs": 1e-6},
-    "err_T24": {"rel": 0.05, "abs": 1e-6},
-    "err_E13": {"rel": 0.05, "abs": 0.01},  # nT
-    "err_E24": {"rel": 0.05, "abs": 0.01},  # nT
-    "ct_rms": {"rel": 0.05, "abs": 0.01},  # nT/m
-    "tensor_rmse": {"rel": 0.05, "abs": 0.01},  # nT/m
-    # Per-sensor scores, nT. On real recordings (|B| 43 000 nT, noise floor 70-480 nT) 1 nT is
-    # far below any difference between methods; field_rmse is against the truth (0.1 nT noise).
-    "mag_rms_fit": {"rel": 0.05, "abs": 1.0},
-    "mag_rms_holdout": {"rel": 0.05, "abs": 1.0},
-    "world_rms_fit": {"rel": 0.05, "abs": 1.0},
-    "world_rms_holdout": {"rel": 0.05, "abs": 1.0},
-    "field_rmse": {"rel": 0.05, "abs": 0.01},
-    # Fraction of seeds converged; may drop by at most one seed in ten.
-    "success_rate": {"rel": 0.0, "abs": 0.1},
+    **{m: {"rel": REL, "abs": FLOORS[m]} for m in LOWER_IS_BETTER},
+    # eta ~ 1/err^2: 10 % in an efficiency is the 5 % of the errors it comes from.
+    **{m: {"rel": 0.10, "abs": 0.0} for m in EFFICIENCIES},
+    **{m: {"rel": 0.01, "abs": 0.0} for m in BOUNDS},  # deterministic given the seeds: 1 % is physics
+    "success_rate": {"rel": 0.10, "abs": 0.0},  # 3 seeds: losing one is -33 %
 }
+
+
+def direction(metric: str) -> str:
+    """'lower', 'higher' (is better) or 'both' (any change beyond the tolerance fails)."""
+    if metric in BOUNDS:
+        return "both"
+    return "higher" if metric in HIGHER_IS_BETTER else "lower"
 
 
 def scenario_digest(raw: dict) -> str:
@@ -66,14 +81,25 @@ def _groups(trials: pd.DataFrame):
 
 
 def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
-    """Per estimator (and sweep point): median over seeds of each accuracy metric, and the
-    success rate."""
+    """Per estimator (and sweep point): median over seeds of each accuracy metric, the success
+    rate and each CRLB efficiency; under BOUND_ROW (per sweep point) the bounds' RMS over seeds."""
     out = {}
     for est, g in _groups(trials):
         ok = g[g.status != "failed"]
         m = {k: float(np.median(ok[k].dropna())) for k in LOWER_IS_BETTER if k in ok and ok[k].notna().any()}
         m["success_rate"] = float((g.status == "converged").mean())
+        for name, (err, bound) in EFFICIENCIES.items():
+            if err in ok and bound in ok:
+                eta = efficiency(ok[err], ok[bound])[0]
+                if math.isfinite(eta):
+                    m[name] = float(eta)
         out[str(est)] = m
+        where = str(est).partition(" @ ")[2]
+        row = f"{BOUND_ROW} @ {where}" if where else BOUND_ROW
+        one = g.drop_duplicates("seed")
+        bounds = {k: float(np.sqrt(np.mean(one[k].dropna() ** 2))) for k in BOUNDS if k in one and one[k].notna().any()}
+        if bounds and row not in out:
+            out[row] = bounds
     return out
 
 
@@ -114,6 +140,12 @@ def load_baseline(path: Path) -> dict:
     for metric, tol in doc.get("tolerances", {}).items():
         if not isinstance(tol, dict) or not {"rel", "abs"} <= set(tol):
             raise MagbenchInputError(f"{path}: tolerances.{metric}: needs rel and abs")
+        if not 0 <= tol["rel"] <= REL_MAX:
+            raise MagbenchInputError(f"{path}: tolerances.{metric}.rel: must be within 0 and {REL_MAX:g} "
+                                     f"(a larger slack lets a {REL_MAX:.0%} regression through), got {tol['rel']}")
+        if tol["abs"] > FLOORS.get(metric, 0.0):
+            raise MagbenchInputError(f"{path}: tolerances.{metric}.abs: {tol['abs']:g} is above the round-off "
+                                     f"floor {FLOORS.get(metric, 0.0):g} of gate.FLOORS")
     return doc
 
 
@@ -137,13 +169,16 @@ def compare(doc: dict, name: str, trials: pd.DataFrame) -> list[Comparison]:
     for est, metrics in base.items():
         cur = now.get(est, {})
         for metric, b in metrics.items():
-            tol = tols.get(metric, {"rel": 0.05, "abs": 0.0})
+            tol = tols.get(metric, {"rel": REL, "abs": 0.0})
             c = cur.get(metric, math.nan)
             margin = max(tol["abs"], tol["rel"] * abs(b))
-            if metric == "success_rate":
+            side = direction(metric)
+            if side == "higher":
                 allowed, bad = b - margin, not (c >= b - margin)
-            else:
+            elif side == "lower":
                 allowed, bad = b + margin, not (c <= b + margin)
+            else:
+                allowed, bad = margin, not (abs(c - b) <= margin)
             out.append(Comparison(name, est, metric, b, c, allowed, bad))
     return out
 
@@ -154,7 +189,8 @@ def table(rows: list[Comparison], only_regressions: bool) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for r in shown:
         change = (r.current - r.baseline) / abs(r.baseline) * 100 if r.baseline else math.nan
-        verdict = "REGRESSED" if r.regressed else "ok"
+        verdict = ("CHANGED" if direction(r.metric) == "both" else "REGRESSED") if r.regressed else "ok"
+        bound = {"higher": "≥", "lower": "≤", "both": "± "}[direction(r.metric)]
         lines.append(f"| {r.scenario} | {r.estimator} | {r.metric} | {r.baseline:.6g} | {r.current:.6g} | "
-                     f"{'≥' if r.metric == 'success_rate' else '≤'} {r.allowed:.6g} | {change:+.2f} % | {verdict} |")
+                     f"{bound}{r.allowed:.6g} | {change:+.2f} % | {verdict} |")
     return "\n".join(lines)

@@ -62,6 +62,10 @@ def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     mom_ex = make_estimator("ti-casadi", {**ipopt, "hessian": "exact"}).fit(data)
     newton = make_estimator("ti-newton").fit(data)
     assert all(r.success for r in (gn, ex, jit, mom, mom_ex, newton))
+    # ti-casadi is IPOPT's solve (its words in the message), ti-newton is not.
+    assert all(r.message.startswith("IPOPT: Solve_Succeeded") and r.extra["solver"] == "ipopt"
+               for r in (gn, ex, jit, mom, mom_ex))
+    assert newton.message.startswith("Newton decrement")
     # One minimum. Measured on seeds 2-3: costs equal to 1e-11 relative, T13 to 3e-9, E13 to
     # 2.5e-4 nT (IPOPT's tolerance along the flat valley); JIT code is bit-identical.
     assert ex.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)

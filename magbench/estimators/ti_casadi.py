@@ -201,7 +201,7 @@ class TICasadi(Estimator):
         if self.formulation != "moments":  # for the identifiability, outside the timed solve
             mom = ti_moments.moments(data.measurements, z0)
         obj = ti_moments.MomentObjective(mom, d13, d24, z0, B, scale=RESIDUAL_SCALE**2)
-        return ti_moments.result(self.name, z0 + B @ w, obj, w, status, ret, int(stats.get("iter_count", 0)),
+        return ti_moments.result(self.name, z0 + B @ w, obj, w, status, f"IPOPT: {ret}", int(stats.get("iter_count", 0)),
                                  int(stats.get("n_call_nlp_f", 0)), fit_s, build_s,
                                  {"cost": float(sol["f"]), "jit": compiled, "solver": "ipopt",
                                   "ipopt_status": ret})
