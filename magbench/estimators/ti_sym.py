@@ -82,13 +82,12 @@ SOLVERS = ("newton", "lm")
 class TISym(Estimator):
     """TI with the symmetry residual B_yx - B_xy = 0, noise-weighted; all 25 numbers identified.
 
-    init: 'vmf' or 'identity' start; solver: 'newton' (moment form, curved steps; stops when the
-    Newton decrement is below 1e-12 of the cost; exact Hessian from the start: on dipole.yaml
-    seeds 1-20 it never ended above MINPACK's cost and below it on 2 (14 and 18; 12-35
-    iterations, median 18), while Gauss-Newton steps first, as ti-casadi takes them, ended
-    higher on 6 of 20 with straight steps) or 'lm' (MINPACK on the per-sample residuals);
-    max_iter: Newton iterations; max_nfev: residual evaluations for 'lm' (None: SciPy's default, 100 x 25), before giving up
-    (not_converged); xtol, ftol: MINPACK's relative tolerances ('lm' only).
+    init: 'vmf' or 'identity' start; solver: 'newton' (moment form, curved steps, exact Hessian
+    from the start; stops when the Newton decrement is below 1e-12 of the cost) or 'lm'
+    (MINPACK on the per-sample residuals); max_iter: Newton iterations; max_nfev: residual
+    evaluations for 'lm' (None: SciPy's default, 100 x 25), before giving up (not_converged);
+    xtol, ftol: MINPACK's relative tolerances ('lm' only). Why the exact Hessian from the start:
+    docs/design-notes.md (tuning seeds 1000-1199).
     """
 
     name = "ti-sym"
