@@ -81,6 +81,10 @@ def cmd_run(args) -> int:
         print(tables)
         print(timing)
     print(f"wrote {out}/trials.csv, estimates.json, tables.md, timing.md, run.json", file=sys.stderr)
+    if args.html:
+        from . import report_html
+
+        print(f"wrote {report_html.write_scenario_page(out, scenario_file=args.scenario)}", file=sys.stderr)
     return 0
 
 
@@ -206,6 +210,15 @@ def cmd_summarize(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from . import report_html
+
+    written = report_html.write_report(Path(args.results), args.out)
+    print(f"wrote {written[0]}" + (f" and {len(written) - 1} scenario page(s) beside it" if len(written) > 1 else ""),
+          file=sys.stderr)
+    return 0
+
+
 def cmd_simulate(args) -> int:
     from . import scenario, simulate
     from .data import write_recorded
@@ -238,6 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "workers) or a scheduler address such as tcp://127.0.0.1:8786")
     r.add_argument("--quiet", action="store_true", help="print no tables and no progress")
     r.add_argument("--plots", action="store_true", help="also write PNG figures beside the tables")
+    r.add_argument("--html", action="store_true", help="also write index.html beside tables.md: the run as one "
+                   "self-contained page (as `magbench report` writes it)")
     r.add_argument("--force", action="store_true", help="recompute trials already in the out folder's journal")
     r.set_defaults(func=cmd_run)
 
@@ -268,6 +283,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("results", help="folder with one <scenario>/trials.csv per run, e.g. results")
     m.add_argument("--readme", help="rewrite the generated block of this Markdown file instead of printing it")
     m.set_defaults(func=cmd_summarize)
+
+    h = sub.add_parser("report", help="self-contained HTML: an index over a results tree and a page per scenario")
+    h.add_argument("results", help="a results tree (one <scenario>/trials.csv per run) or one run folder")
+    h.add_argument("--out", help="HTML file to write (default: RESULTS/index.html; scenario pages go to "
+                   "<its folder>/<scenario>/index.html)")
+    h.set_defaults(func=cmd_report)
 
     s = sub.add_parser("simulate", help="write one trial as recorded data (data.csv, truth.json)")
     s.add_argument("scenario")
