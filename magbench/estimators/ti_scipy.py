@@ -1,33 +1,85 @@
-"""TI with SciPy's Levenberg-Marquardt (MINPACK), the paper's solver (eq. 19-20)."""
+"""TI with SciPy's Levenberg-Marquardt (MINPACK), the paper's solver (eq. 19-20).
+
+LM runs in preconditioned unknowns u: w = P u, P = R^-1 with J0 = Q R the QR factorization of
+the Jacobian at the start point, columns in the order of w (the free coordinates of ti_model).
+It is a fixed linear change of variables: the objective 0.5 sum_i r_i^2 and its minima are those
+of ti-newton and ti-casadi. Why: MINPACK scales the unknowns by the column norms of J only
+(x_scale='jac', diagonal), and the columns of the offsets E13, E24 (nT) lie nearly in the span
+of those of T13, T24: the field component along a turn's axis does not change during the turn,
+so T m3 and T m4 act partly as offsets. On dipole.yaml J0 has a condition number of ~2e4 after
+column scaling, and LM in w crept along that valley for 100-9200 iterations. In u, J0 P = Q has
+orthonormal columns: the diagonal scaling is left only with the change of J along the path.
+
+gauge='exact' also frees the split of the B_xy calibration between the pairs, which TI sees only
+through m3 - m4 (ti_model.gauge_rows): P whitens bxy-split's free directions only and keeps
+those three in internal units (whitened, they turn LM's first steps into changes of T of order 1).
+"""
 
 from __future__ import annotations
 
 import time
 
 import numpy as np
+from scipy.linalg import null_space, solve_triangular
 from scipy.optimize import least_squares
 
 from ..metrics import identifiability
 from .base import CalibrationResult, Estimator
-from .ti_model import GAUGES, N_UNKNOWNS, NumpyResidual, start_point, to_physical
+from .ti_model import GAUGES, N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
 
 JAC_CHOICES = ("analytic", "2-point", "3-point")
+
+
+def difference_jacobian(fun, n: int, scheme: str) -> np.ndarray:
+    """J (m, n) of fun at w = 0 by forward ('2-point') or central ('3-point') differences,
+    with SciPy's default steps (eps^(1/2), eps^(1/3)): the start Jacobian without derivatives."""
+    h = np.finfo(float).eps ** (0.5 if scheme == "2-point" else 1.0 / 3.0)
+    steps = h * np.eye(n)
+    if scheme == "2-point":
+        f0 = fun(np.zeros(n))
+        return np.column_stack([(fun(e) - f0) / h for e in steps])
+    return np.column_stack([(fun(e) - fun(-e)) / (2.0 * h) for e in steps])
+
+
+def preconditioner(J0: np.ndarray, whiten: np.ndarray | None = None) -> np.ndarray:
+    """The fixed change of variables w = P u (n, n) under which LM runs.
+
+    whiten (n, m), orthonormal columns: the directions of w to whiten (default: all). With the QR
+    factorization J0 W = Q R (columns in their order), P = [W R^-1, N], N an orthonormal basis of
+    the other directions: J0 P has orthonormal columns on W and N keeps its internal units. A
+    ridge of sqrt(eps) |J0| keeps R invertible where J0 W is rank deficient (a turn about one
+    axis only, a zero Jacobian)."""
+    n = J0.shape[1]
+    W = np.eye(n) if whiten is None else whiten
+    A = J0 @ W
+    scale = float(np.linalg.norm(A))
+    ridge = np.sqrt(np.finfo(float).eps) * (scale if scale > 0 and np.isfinite(scale) else 1.0)
+    R = np.linalg.qr(np.vstack([A, ridge * np.eye(W.shape[1])]), mode="r")
+    P = W @ solve_triangular(R, np.eye(W.shape[1]))
+    return P if W.shape[1] == n else np.hstack([P, null_space(W.T)])
 
 
 class TIScipy(Estimator):
     """Tensor-invariant calibration: min sum_i (I1_i - c)^2 over T13, E13, T24, E24, c.
 
     jac: 'analytic' (CasADi's exact Jacobian of the shared residual) or '2-point'/'3-point'
-    finite differences; init: start point, 'vmf' or 'identity'; gauge: which directions TI
-    cannot identify are held at the start point, 'bxy-split' or 'exact' (see ti_model); xtol, ftol, gtol: MINPACK's
-    relative tolerances; max_nfev: residual evaluations before giving up (status not_converged).
+    finite differences (also for the start Jacobian of the preconditioner); init: start
+    point, 'vmf' or 'identity'; gauge: which directions TI cannot identify are held at the start
+    point, 'bxy-split' or 'exact' (see ti_model); xtol, ftol, gtol: MINPACK's relative
+    tolerances; max_nfev: residual evaluations before giving up (status not_converged), None
+    for SciPy's default (100 n, n the number of free unknowns). LM runs in the preconditioned
+    unknowns u, w = P u (module docstring); x is reported in the internal units of ti_model.
     """
 
     name = "ti-scipy"
+    model_summary = 'TI: I1 constant (eq. 19-20), per-sample residuals'
+    algorithm = 'Levenberg-Marquardt (MINPACK lmder/lmdif)'
+    library = 'SciPy least_squares; Jacobian from CasADi (jac=analytic)'
+    uses = ()
     n_unknowns = N_UNKNOWNS
 
     def __init__(self, jac: str = "analytic", init: str = "vmf", gauge: str = "bxy-split",
-                 xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12, max_nfev: int = 1000):
+                 xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12, max_nfev: int | None = None):
         if jac not in JAC_CHOICES:
             raise ValueError(f"jac must be one of {', '.join(JAC_CHOICES)}, got {jac!r}")
         if init not in ("vmf", "identity"):
@@ -48,13 +100,19 @@ class TIScipy(Estimator):
         model = NumpyResidual(data, d13, d24, z0, self.gauge)
         build_s = time.perf_counter() - t0
         t1 = time.perf_counter()
+        n = model.B.shape[1]
+        analytic = self.jac == "analytic"
+        J0 = model.jacobian(np.zeros(n)) if analytic else difference_jacobian(model.residual, n, self.jac)
+        # gauge 'exact': whiten bxy-split's free directions only (module docstring)
+        P = preconditioner(J0, None if self.gauge == "bxy-split" else model.B.T @ free_basis(d13, d24, "bxy-split"))
         res = least_squares(
-            model.residual, np.zeros(model.B.shape[1]), jac=model.jacobian if self.jac == "analytic" else self.jac,
-            method="lm", x_scale="jac", xtol=self.xtol, ftol=self.ftol, gtol=self.gtol,
-            max_nfev=self.max_nfev,
+            lambda u: model.residual(P @ u), np.zeros(n),
+            jac=(lambda u: model.jacobian(P @ u) @ P) if analytic else self.jac,
+            method="lm", x_scale="jac", xtol=self.xtol, ftol=self.ftol, gtol=self.gtol, max_nfev=self.max_nfev,
         )
         fit_s = time.perf_counter() - t1
-        z = model.z(res.x)
+        w = P @ res.x
+        z = model.z(w)
         cal, c = to_physical(z)
         finite = bool(np.all(np.isfinite(z)))
         status = "converged" if res.status > 0 and finite else ("not_converged" if res.status == 0 else "failed")
@@ -65,5 +123,5 @@ class TIScipy(Estimator):
             message=res.message, iterations=int(res.njev) if res.njev is not None else -1,
             nfev=model.nfev, fit_s=fit_s,
             build_s=build_s, x=z,
-            extra={"cost": float(res.cost), "njev": model.njev, **identifiability(model.jacobian(res.x))},
+            extra={"cost": float(res.cost), "njev": model.njev, **identifiability(model.jacobian(w))},
         )
