@@ -74,7 +74,7 @@ def cmd_run(args) -> int:
     if result.resumed:
         print(f"resumed {result.resumed} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
     run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=gate.scenario_digest(scn.raw),
-                                 started=started)
+                                 started=started, resumed=result.resumed)
     out = report.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
     tables, timing = report.render(result, seeds, provenance=run_doc)
     if not args.quiet:

@@ -61,8 +61,9 @@ def now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def collect(*, seeds: list[int], digest: str, started: str, argv: list[str] | None = None) -> dict:
-    """The run.json document (finished now)."""
+def collect(*, seeds: list[int], digest: str, started: str, resumed: int = 0,
+            argv: list[str] | None = None) -> dict:
+    """The run.json document (finished now); resumed: trials taken from the journal, not run now."""
     from . import __version__
 
     root = Path(__file__).resolve().parent.parent
@@ -75,6 +76,7 @@ def collect(*, seeds: list[int], digest: str, started: str, argv: list[str] | No
         "machine": {"cpu": _cpu(), "cores": os.cpu_count(), "platform": platform.platform()},
         "command": list(sys.argv if argv is None else argv),
         "seeds": list(seeds),
+        "resumed_trials": int(resumed),
         "scenario_digest": digest,
         "started_utc": started,
         "finished_utc": now(),

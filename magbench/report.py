@@ -159,8 +159,9 @@ def paired_rows(trials: pd.DataFrame, headlines, raw: dict | None = None) -> lis
         for a, b in zip(order, order[1:]):
             x, y = series[a].align(series[b], join="inner")
             p, n, dmed = stats.paired_test(x.to_numpy(dtype=float), y.to_numpy(dtype=float))
-            out.append({"metric": label, "better": a, "worse": b, "diff": dmed, "n": n, "p": p,
-                        "significant": bool(math.isfinite(p) and p < stats.ALPHA)})
+            material = abs(dmed) >= stats.MATERIAL * abs(float(np.nanmedian(x.to_numpy(dtype=float))))
+            out.append({"metric": label, "better": a, "worse": b, "diff": dmed, "n": n, "p": p, "material": material,
+                        "significant": bool(math.isfinite(p) and p < stats.ALPHA and material)})
     return out
 
 
@@ -169,7 +170,8 @@ def paired_table(rows: list[dict]) -> str:
     body = []
     for r in rows:
         verdict = ("lower" if r["significant"] else
-                   "no verdict (< 6 seeds or no difference)" if not math.isfinite(r["p"]) else "not distinguishable")
+                   "no verdict (< 6 seeds or no difference)" if not math.isfinite(r["p"]) else
+                   f"same within {stats.MATERIAL:.0%}" if not r["material"] else "not distinguishable")
         body.append([r["metric"], r["better"], r["worse"], _fmt(r["diff"]), str(r["n"]),
                      "—" if not math.isfinite(r["p"]) else f"{r['p']:.2g}", verdict])
     return _table(header, body)
@@ -184,7 +186,9 @@ def paired_section(trials: pd.DataFrame, headlines, raw: dict | None = None) -> 
     return ["", "## Paired comparisons", "",
             "Estimators in the order of their medians, each against the next one, per headline metric: "
             f"two-sided Wilcoxon signed-rank test over the seeds both ran (a seed where either failed is left out). "
-            f"'lower' only where p < {stats.ALPHA:g}; a claim 'A better than B' below is made only then.", "",
+            f"'lower' only where p < {stats.ALPHA:g} and the median paired difference is at least "
+            f"{stats.MATERIAL:.0%} of the lower median (solvers of one objective differ by their stopping "
+            "tolerances only); a claim 'A better than B' below is made only then.", "",
             paired_table(rows), "", *(claims or ["- No difference between adjacent estimators is significant."])]
 
 

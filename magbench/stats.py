@@ -17,6 +17,10 @@ BOOTSTRAP_RESAMPLES = 4000
 BOOTSTRAP_SEED = 20211  # fixed: the same seeds' values give the same interval on every run
 LEVEL = 0.95  # confidence level of intervals
 ALPHA = 0.05  # significance level of the paired tests
+# A paired difference smaller than this fraction of the better median is not a difference worth a
+# claim, whatever its p: solvers of one objective stop at the same minimum to within their
+# tolerances (~1e-6 relative), and a Wilcoxon test over 20 seeds calls such noise significant.
+MATERIAL = 0.01
 
 
 def median_ci(values, level: float = LEVEL, resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
