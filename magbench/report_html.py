@@ -443,7 +443,8 @@ def write_report(results_dir: str | Path, out: str | Path | None = None) -> list
         except (KeyError, ValueError, TypeError) as exc:  # a trials.csv without the runner's columns
             raise MagbenchInputError(f"{f / 'trials.csv'}: not a trials table of `magbench run` ({exc!r})") from None
     estimators = list(dict.fromkeys(e for r in rows for e in r["cells"]))
-    text = _env().get_template("index.html.j2").render(rows=rows, estimators=estimators, root=str(root),
+    uses = {e: report._uses(e) for e in estimators}  # what each used beyond the readings: beside the ranking
+    text = _env().get_template("index.html.j2").render(rows=rows, estimators=estimators, uses=uses, root=str(root),
                                                        level=f"{report.stats.LEVEL:.0%}", alpha=report.stats.ALPHA)
     _write(index, text)
     return written

@@ -189,7 +189,9 @@ def test_report_of_the_committed_results(tree):
     page = parse(text)
     (index,) = [t for t in page.tables if t["id"] == "index"]
     assert [r[0] for r in index["rows"]] == [f.name for f in folders]  # readable without JS: name order
-    estimators = index["header"][3:-1]
+    names, uses = zip(*(h.split("uses: ", 1) for h in index["header"][3:-1]))  # "name<br>uses: ..."
+    estimators = [n.strip() for n in names]
+    assert [u.strip() for u in uses] == [report._uses(e) for e in estimators]  # what each used
     for f, row in zip(folders, index["rows"]):
         t = pd.read_csv(f / "trials.csv")
         assert set(e for e, c in zip(estimators, row[3:-1]) if c != "·") == set(map(str, t.estimator))
