@@ -18,18 +18,34 @@ from magbench.estimators.vmf import pair_least_squares
 from magbench.tensor import RelativeCalibration
 
 
+LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.least_squares
+
+
 class RobustVMF(Estimator):
     """B_m1 ~ T13 B_m3 + E13 (and 2-4) with a robust loss, started from plain VMF.
 
-    loss: scipy's 'soft_l1', 'huber' or 'cauchy'; f_scale_nT: residual size (nT) beyond which
-    the loss stops growing quadratically.
+    Parameters
+    ----------
+    loss : str
+        scipy's least_squares loss: 'soft_l1', 'huber', 'cauchy', 'arctan' or 'linear' (plain VMF).
+    f_scale_nT : float
+        Residual size (nT) beyond which the loss stops growing quadratically; > 0.
     """
 
     name = "robust-vmf"
-    n_unknowns = 12
+    kind = "array"
+    n_unknowns = 12  # per pair; the two pairs are independent problems
     assumes_uniform_field = True
+    model_summary = "uniform field: sensor 3 (4) reads what sensor 1 (2) reads (eq. 15)"
+    algorithm = "robust nonlinear least squares (trust region reflective)"
+    library = "SciPy least_squares"
+    uses = ("uniform field (assumed)",)
 
     def __init__(self, loss: str = "soft_l1", f_scale_nT: float = 1.0):
+        if loss not in LOSSES:
+            raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+        if not f_scale_nT > 0:
+            raise ValueError(f"f_scale_nT must be > 0 nT, got {f_scale_nT!r}")
         self.loss = loss
         self.f_scale_nT = f_scale_nT
 

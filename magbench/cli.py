@@ -1,4 +1,4 @@
-"""magbench command line: run, simulate.
+"""magbench command line: run, baseline, check, compare, report, new-estimator, ...
 
 Bad input (a scenario, a data file, an option) prints one line on stderr and exits with 2;
 --debug shows the traceback instead.
@@ -47,8 +47,10 @@ def _jobs(text: str) -> int:
 
 
 def cmd_run(args) -> int:
-    from . import gate, provenance, report, runner, scenario
+    from . import gate, provenance, report, runner, scenario, suite
 
+    if suite.is_suite(args.scenario):
+        return _run_suite(args)
     scn = scenario.load(args.scenario)
     specs = scenario.parse_estimator_list(args.estimators) if args.estimators else scn.estimators
     seeds = args.seeds if args.seeds is not None else scn.trials
@@ -85,6 +87,19 @@ def cmd_run(args) -> int:
         from . import report_html
 
         print(f"wrote {report_html.write_scenario_page(out, scenario_file=args.scenario)}", file=sys.stderr)
+    return 0
+
+
+def _run_suite(args) -> int:
+    """`run SUITE.yaml`: each scenario of the suite with its seeds (--seeds overrides them all)."""
+    from . import suite
+
+    for entry in suite.load_suite(args.scenario):
+        seeds = args.seeds if args.seeds is not None else entry.seeds
+        print(f"{args.scenario}: {entry.scenario.name}, {seeds} seed(s)", file=sys.stderr)
+        code = cmd_run(argparse.Namespace(**{**vars(args), "scenario": str(entry.path), "seeds": seeds}))
+        if code:
+            return code
     return 0
 
 
@@ -219,6 +234,30 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from . import compare, report_html, suite
+    from .testing import ROOT
+
+    path = compare.compare(args.spec, suite_path=args.suite or suite.DEFAULT, seeds=args.seeds, out=args.out,
+                           results=args.results or ROOT / "results", jobs=args.jobs)
+    print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
+    try:
+        print(f"wrote {report_html.write_report(path.parent)[0]}", file=sys.stderr)
+    except Exception as exc:  # the Markdown comparison stands without the HTML report
+        print(f"magbench: warning: no HTML report ({type(exc).__name__}: {exc}); {path} is complete", file=sys.stderr)
+    return 0
+
+
+def cmd_new_estimator(args) -> int:
+    from . import scaffold
+
+    written = scaffold.write(args.name, args.dir)
+    root = written[0].parent
+    print(f"wrote {root}/: " + ", ".join(str(p.relative_to(root)) for p in written), file=sys.stderr)
+    print(f"next: cd {root} && pip install -e '.[test]' && pytest, then ./ci.sh", file=sys.stderr)
+    return 0
+
+
 def cmd_simulate(args) -> int:
     from . import scenario, simulate
     from .data import write_recorded
@@ -242,8 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
                       "(default: the MAGBENCH_DATA environment variable)")
 
     r = sub.add_parser("run", parents=[data], help="run a scenario's Monte Carlo trials and print the tables")
-    r.add_argument("scenario", help="scenario YAML file")
-    r.add_argument("--seeds", type=int, help="number of trials (overrides the scenario's 'trials')")
+    r.add_argument("scenario", help="scenario YAML file, or a suite file (top-level key 'suite', e.g. "
+                   "scenarios/suite.yaml): each of its scenarios with its seeds")
+    r.add_argument("--seeds", type=int, help="number of trials (overrides the scenario's 'trials' and a suite's seeds)")
     r.add_argument("--estimators", help='e.g. "vmf,ti-scipy[jac=2-point],ti-casadi" or "pkg.mod:Class"')
     r.add_argument("--out", default="results", help="output directory (default: results)")
     r.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
@@ -295,6 +335,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--seed", type=int, help="seed (default: the scenario's base seed)")
     s.set_defaults(func=cmd_simulate)
+
+    k = sub.add_parser("compare", parents=[data], help="a new estimator against every built-in on the standard suite: "
+                       "DIR/comparison.md, the combined runs and their HTML report")
+    k.add_argument("spec", metavar="SPEC", help='a registered name or "package.module:Class[option=value,...]"')
+    k.add_argument("--suite", metavar="FILE", help="suite YAML (default: scenarios/suite.yaml of this magbench)")
+    k.add_argument("--seeds", type=int, metavar="N", help="only the first N seeds of each scenario (default: the suite's)")
+    k.add_argument("--out", metavar="DIR", help="output folder (default: compare-<estimator name>)")
+    k.add_argument("--results", metavar="DIR", help="committed runs whose built-in rows are reused where their "
+                   "run.json matches (digest, version, seeds); default: results/ of this magbench")
+    k.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
+    k.set_defaults(func=cmd_compare)
+
+    n = sub.add_parser("new-estimator", help="write a plug-in package: an estimator with declared options, its "
+                       "conformance test and a CI script")
+    n.add_argument("name", metavar="NAME", help="package name, e.g. my-estimator (module my_estimator, class MyEstimator)")
+    n.add_argument("--dir", metavar="DIR", help="folder to write (default: ./NAME); must not exist or be empty")
+    n.set_defaults(func=cmd_new_estimator)
     return p
 
 

@@ -157,12 +157,19 @@ def paired_rows(trials: pd.DataFrame, headlines, raw: dict | None = None) -> lis
             series["raw (uncalibrated)"] = trials.drop_duplicates("seed").set_index("seed")[raw[col]]
         order = sorted(series, key=lambda k: float(np.nanmedian(series[k].to_numpy(dtype=float))))
         for a, b in zip(order, order[1:]):
-            x, y = series[a].align(series[b], join="inner")
-            p, n, dmed = stats.paired_test(x.to_numpy(dtype=float), y.to_numpy(dtype=float))
-            material = abs(dmed) >= stats.MATERIAL * abs(float(np.nanmedian(x.to_numpy(dtype=float))))
-            out.append({"metric": label, "better": a, "worse": b, "diff": dmed, "n": n, "p": p, "material": material,
-                        "significant": bool(math.isfinite(p) and p < stats.ALPHA and material)})
+            out.append({"metric": label, "better": a, "worse": b, **paired_difference(series[a], series[b])})
     return out
+
+
+def paired_difference(x: pd.Series, y: pd.Series) -> dict:
+    """The paired test of the tables between per-seed values x (the lower median) and y, matched
+    on their index (seed, or sweep point and seed): {diff: median of x - y, n, p (Wilcoxon),
+    material: |diff| >= stats.MATERIAL of x's median, significant: p < stats.ALPHA and material}."""
+    x, y = x.align(y, join="inner")
+    p, n, dmed = stats.paired_test(x.to_numpy(dtype=float), y.to_numpy(dtype=float))
+    material = abs(dmed) >= stats.MATERIAL * abs(float(np.nanmedian(x.to_numpy(dtype=float)))) if n else False
+    return {"diff": dmed, "n": n, "p": p, "material": material,
+            "significant": bool(math.isfinite(p) and p < stats.ALPHA and material)}
 
 
 def paired_table(rows: list[dict]) -> str:

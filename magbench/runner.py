@@ -76,11 +76,17 @@ def check_estimators(specs) -> None:
         make_estimator(spec.name, spec.options, spec.where or label(spec))
 
 
+def is_sensor_scenario(scn: Scenario) -> bool:
+    """True when the scenario's trials are per-sensor calibrations (a recording, or a simulated
+    array other than the 4-sensor cross), run by sensor estimators; else array estimators."""
+    return scn.recording is not None or scn.n_sensors != 4
+
+
 def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_series: bool = False):
     """All estimators on one seed's data -> (rows, estimates, C_T series or None)."""
     from .tensor import array_tensor, c_t
 
-    if scn.recording is not None or scn.n_sensors != 4:
+    if is_sensor_scenario(scn):
         from .sensor_trial import run_sensor_trial
 
         return run_sensor_trial(scn, specs, seed, keep_series)

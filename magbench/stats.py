@@ -21,6 +21,9 @@ ALPHA = 0.05  # significance level of the paired tests
 # claim, whatever its p: solvers of one objective stop at the same minimum to within their
 # tolerances (~1e-6 relative), and a Wilcoxon test over 20 seeds calls such noise significant.
 MATERIAL = 0.01
+# Fewer pairs than this give no verdict: even the most extreme ranking of five cannot reach
+# p < 0.05 two-sided (2/32).
+MIN_PAIRS = 6
 
 
 def median_ci(values, level: float = LEVEL, resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
@@ -76,6 +79,6 @@ def paired_test(x, y) -> tuple[float, int, float]:
     if n == 0:
         return math.nan, 0, math.nan
     med = float(np.median(d))
-    if n < 6 or not np.any(d != 0):
+    if n < MIN_PAIRS or not np.any(d != 0):
         return math.nan, n, med
     return float(stats.wilcoxon(x[keep], y[keep], alternative="two-sided").pvalue), n, med

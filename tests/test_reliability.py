@@ -57,7 +57,8 @@ def _wait_gone(pids: list[int], timeout_s: float) -> None:
                          ids=["SIGKILL-processes", "SIGINT-processes", "SIGINT-serial"])
 def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig, jobs):
     scn = SCENARIOS / "geomagnetic.yaml"
-    common = ["--estimators", "vmf,ti-casadi", "--out", tmp_path, "--quiet", "--jobs", jobs]
+    # ti-newton: the fastest TI (a kill and resume test, not a solver test)
+    common = ["--estimators", "vmf,ti-newton", "--out", tmp_path, "--quiet", "--jobs", jobs]
     first = magbench("run", scn, "--seeds", 2, *common)
     assert first.wait(timeout=120) == 0
     out = tmp_path / "geomagnetic"
@@ -107,10 +108,10 @@ def test_identical_seeds_give_bit_identical_accuracy_columns_on_every_executor(g
 def test_single_axis_motion_warns_that_parameters_are_not_identifiable(dipole):
     scn = replace(dipole, motion=scenario.MotionSpec("axis-turns", axes=("-x",), samples_per_turn=360))
     with pytest.warns(UserWarning, match="not identifiable from this motion"):
-        t = runner.run(scn, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-casadi")).trials
+        t = runner.run(scn, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-newton")).trials
     assert (t.jac_rank < t.n_free).all() and t.message.str.contains("NOT IDENTIFIABLE").all()
     # The paper's three turns identify every free parameter (if weakly: see results/README.md).
-    t3 = runner.run(dipole, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-casadi")).trials
+    t3 = runner.run(dipole, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-newton")).trials
     assert (t3.jac_rank == t3.n_free).all()
 
 

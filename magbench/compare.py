@@ -1,0 +1,324 @@
+"""`magbench compare`: one new estimator against every built-in on the standard suite.
+
+Per suite scenario: does the estimator apply (its kind against the scenario's trials, the data
+it needs)? If so it runs on the scenario's first N seeds, and the built-ins' rows for the same
+seeds come from a committed results folder when its run.json says it was made from the same
+scenario (digest), by the same magbench version, with those seeds; otherwise the built-ins are
+recomputed, and the comparison says why. Per scenario the comparison gives the headline medians
+(report._med), paired tests new vs each built-in (report.paired_difference: the tables' rule),
+CRLB efficiency (report.efficiency_table) and what each estimator uses; then a summary over the
+suite. Each scenario's combined run is written as `magbench run` writes one, so the HTML report
+and `magbench summarize` read it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import sys
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import __version__, gate, provenance, report, runner, stats
+from .errors import DataFileError, MagbenchInputError
+from .report_html import _shown
+from .scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
+from .suite import Entry, load_suite
+
+VERDICTS = ("better", "worse", "indistinguishable", "no verdict")
+
+
+@dataclass
+class Outcome:
+    """One suite scenario: skipped (reason) or compared (trials of the new and the built-ins)."""
+
+    entry: Entry
+    seeds: list[int]
+    skipped: str | None = None
+    builtins: str = ""  # 'reused …' or 'recomputed: …'
+    reused: bool = False
+    result: runner.RunResult | None = None
+    tests: list[dict] = field(default_factory=list)  # new vs each built-in, per headline metric
+
+
+def _seeds_text(seeds) -> str:
+    s = sorted(seeds)
+    return f"{s[0]}–{s[-1]}" if len(s) > 1 and s == list(range(s[0], s[-1] + 1)) else ", ".join(map(str, s))
+
+
+def cannot_run(cls: type, scn: Scenario) -> str | None:
+    """Why the estimator class cannot run on the scenario, or None when it can. Kind: array
+    estimators take the 4-sensor cross, sensor estimators everything else (runner's dispatch);
+    data: a recording must be in the data directory, and a sensor estimator's needs_attitudes /
+    needs_scalar must be met by the scenario's data (its first trial, each sweep point)."""
+    from .recordings import REQUIRE_ENV, resolve
+    from .simulate import simulate
+
+    sensor = runner.is_sensor_scenario(scn)
+    what = "a recording" if scn.recording is not None else f"{scn.n_sensors} sensor{'s' * (scn.n_sensors != 1)}"
+    if cls.kind == "array" and sensor:
+        return (f"{cls.__name__} calibrates the 4-sensor cross (kind 'array'); this scenario calibrates "
+                f"each sensor on its own ({what})")
+    if cls.kind == "sensor" and not sensor:
+        return (f"{cls.__name__} calibrates each sensor on its own (kind 'sensor'); this scenario calibrates "
+                "the 4-sensor cross (T13, E13, T24, E24)")
+    points = [p for _, p in sweep_points(scn)]
+    try:
+        for p in points:
+            if p.recording is not None:
+                resolve(p.recording.file, f"{scn.source_file}: recording.file")
+    except DataFileError as exc:
+        if os.environ.get(REQUIRE_ENV) == "1":
+            raise MagbenchInputError(f"{REQUIRE_ENV}=1 and {exc}") from None
+        return f"data not found (set MAGBENCH_DATA): {p.recording.file}"
+    needs = [(flag, attr, text) for flag, attr, text in (("needs_attitudes", "attitudes", "recorded attitudes"),
+                                                         ("needs_scalar", "scalar", "a scalar reference"))
+             if getattr(cls, flag, False)]
+    for p in points if needs else ():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = simulate(p, p.seed)
+        for _, attr, text in needs:
+            if getattr(data, attr) is None:
+                return f"{cls.__name__} needs {text}; this scenario's data has none"
+    return None
+
+
+def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path):
+    """(trials, estimates) of the built-ins `labels` on `seeds` from results/<scenario>/, or the
+    reason they cannot be reused (a str). Reused only when run.json has the scenario's digest,
+    this magbench version and every requested seed, and trials.csv has every row."""
+    folder = results / scn.name
+    run_json = folder / "run.json"
+    if not run_json.is_file():
+        return f"no {_shown(run_json)}"
+    try:
+        doc = json.loads(run_json.read_text())
+    except (OSError, ValueError) as exc:
+        return f"{_shown(run_json)} unreadable ({exc})"
+    digest = gate.scenario_digest(scn.raw)
+    if doc.get("scenario_digest") != digest:
+        return f"{_shown(run_json)} has scenario digest {doc.get('scenario_digest')}, the suite's file {digest}"
+    version = (doc.get("magbench") or {}).get("version")
+    if version != __version__:
+        return f"{_shown(run_json)} was made by magbench {version}, this is {__version__}"
+    have = set(doc.get("seeds") or [])
+    missing = [s for s in seeds if s not in have]
+    if missing:
+        return f"{_shown(run_json)} lacks seed(s) {_seeds_text(missing)} (has {_seeds_text(have) or 'none'})"
+    try:
+        t = pd.read_csv(folder / "trials.csv")
+    except (OSError, ValueError) as exc:
+        return f"{_shown(folder / 'trials.csv')} unreadable ({exc})"
+    t = t[t.seed.isin(seeds) & t.estimator.isin(labels)]
+    expected = len(sweep_points(scn)) * len(labels) * len(seeds)
+    if len(t) != expected:
+        return f"{_shown(folder / 'trials.csv')} has {len(t)} of the {expected} rows of {', '.join(labels)} on these seeds"
+    estimates = []
+    if (folder / "estimates.json").is_file():
+        estimates = [e for e in json.loads((folder / "estimates.json").read_text())
+                     if e.get("seed") in seeds and e.get("estimator") in labels]
+    return t.reset_index(drop=True), estimates
+
+
+def _per_seed(trials: pd.DataFrame, estimator: str, col: str, keys: list[str]) -> pd.Series:
+    """The estimator's values of col over the trials it did not fail, indexed by (sweep point, seed)."""
+    g = trials[(trials.estimator == estimator) & (trials.status != "failed")]
+    return g.set_index([*keys, "seed"])[col]
+
+
+def paired_tests(trials: pd.DataFrame, new: str, builtins: list[str], headlines, keys: list[str]) -> list[dict]:
+    """The new estimator against each built-in, per headline metric (lower is better): the
+    tables' paired test and materiality rule (report.paired_difference, taken from the lower
+    median's side), pairs matched on seed (and sweep point: a sweep is tested pooled over its
+    points). verdict: better / worse (significant and material), indistinguishable, or no
+    verdict (fewer than stats.MIN_PAIRS pairs)."""
+    out = []
+    for col, label in headlines:
+        if col not in trials or not trials[col].notna().any():
+            continue
+        x_new = _per_seed(trials, new, col, keys)
+        m_new = float(np.nanmedian(x_new.to_numpy(float))) if x_new.notna().any() else math.nan
+        for b in builtins:
+            y = _per_seed(trials, b, col, keys)
+            m_b = float(np.nanmedian(y.to_numpy(float))) if y.notna().any() else math.nan
+            new_lower = not m_new > m_b  # as report.paired_rows: the lower median is tested first
+            r = report.paired_difference(*((x_new, y) if new_lower else (y, x_new)))
+            diff = r["diff"] if new_lower else -r["diff"]
+            if r["significant"]:
+                verdict = "better" if new_lower else "worse"
+            elif r["n"] < stats.MIN_PAIRS:
+                verdict = "no verdict"
+            else:
+                verdict = "indistinguishable"
+            out.append({"metric": label, "builtin": b, "diff": diff, "ratio": m_new / m_b if m_b else math.nan,
+                        "n": r["n"], "p": r["p"], "verdict": verdict})
+    return out
+
+
+def _headlines(trials: pd.DataFrame):
+    return report.SENSOR_HEADLINES if report.is_sensor_run(trials) else report.ARRAY_HEADLINES
+
+
+def medians_table(trials: pd.DataFrame, new: str, keys: list[str]) -> str:
+    """Per estimator (and sweep point): converged / trials and the headline medians with their
+    bootstrap intervals (report._med), and what the estimator uses."""
+    heads = [(c, lab) for c, lab in _headlines(trials) if c in trials and trials[c].notna().any()]
+    rows = []
+    groups = trials.groupby(keys, sort=False) if keys else [((), trials)]
+    for vals, g in groups:
+        vals = vals if isinstance(vals, tuple) else (vals,)
+        for est, e in g.groupby("estimator", sort=False):
+            ok = e[e.status != "failed"]
+            rows.append([*map(str, vals), f"**{est}** (new)" if est == new else est, report._uses(est),
+                         f"{(e.status == 'converged').sum()}/{len(e)}", *(report._med(ok[c]) for c, _ in heads)])
+    return report._table([*keys, "estimator", "uses", "converged", *(lab for _, lab in heads)], rows)
+
+
+def tests_table(tests: list[dict]) -> str:
+    body = [[t["metric"], t["builtin"], report._fmt(t["diff"]), report._fmt(t["ratio"]), str(t["n"]),
+             "—" if not math.isfinite(t["p"]) else f"{t['p']:.2g}", t["verdict"]] for t in tests]
+    return report._table(["metric", "built-in", "median paired difference (new − built-in)", "median new / built-in",
+                          "pairs", "p (Wilcoxon)", "new is"], body)
+
+
+def summary_lines(outcomes: list[Outcome]) -> list[str]:
+    """Counts of the verdicts over the suite and one row per (scenario, built-in)."""
+    tests = [(o, t) for o in outcomes for t in o.tests]
+    counts = {v: sum(t["verdict"] == v for _, t in tests) for v in VERDICTS}
+    ran = [o for o in outcomes if o.skipped is None]
+    lines = [f"Ran on {len(ran)} of {len(outcomes)} suite scenario(s). Of {len(tests)} paired comparisons "
+             f"(built-in × headline metric): better in {counts['better']}, worse in {counts['worse']}, "
+             f"indistinguishable in {counts['indistinguishable']}, no verdict in {counts['no verdict']}"
+             + (f" (fewer than {stats.MIN_PAIRS} paired seeds: run with more --seeds)" if counts["no verdict"] else "")
+             + ".", ""]
+    rows = []
+    for o in ran:
+        for metric in dict.fromkeys(t["metric"] for t in o.tests):
+            mine = [t for t in o.tests if t["metric"] == metric]
+            rows.append([o.entry.scenario.name, metric, *(", ".join(t["builtin"] for t in mine if t["verdict"] == v)
+                                                          or "—" for v in VERDICTS)])
+    if rows:
+        lines.append(report._table(["scenario", "metric", "new better than", "new worse than", "indistinguishable from",
+                                    "no verdict against"], rows))
+    return lines
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.=-]+", "-", text).strip("-") or "estimator"
+
+
+def default_out(cls: type, spec: EstimatorSpec) -> Path:
+    """compare-<estimator name>[-<options>]/ in the working folder."""
+    opts = "-".join(f"{k}={v}" for k, v in sorted(spec.options.items()))
+    return Path(f"compare-{_slug(cls.name or cls.__name__)}" + (f"-{_slug(opts)}" if opts else ""))
+
+
+def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | None, results: Path, jobs: int,
+                      log) -> Outcome:
+    scn = entry.scenario
+    count = min(n, entry.seeds) if n is not None else entry.seeds
+    seeds = [scn.seed + k for k in range(count)]
+    out = Outcome(entry, seeds)
+    out.skipped = cannot_run(cls, scn)
+    if out.skipped:
+        log(f"  {scn.name}: cannot run: {out.skipped}")
+        return out
+    new = runner.label(spec)
+    builtins = [s for s in scn.estimators if runner.label(s) != new]
+    labels = [runner.label(s) for s in builtins]
+    reuse = reusable(scn, labels, seeds, results) if builtins else "the scenario lists no built-in"
+    if isinstance(reuse, str):
+        out.builtins = f"recomputed: {reuse}"
+        res = runner.run_sweep(scn, seeds=count, estimators=(spec, *builtins), jobs=jobs)
+        trials, estimates = res.trials, res.estimates
+    else:
+        old, old_estimates = reuse
+        out.reused = True
+        out.builtins = f"reused {_shown(results / scn.name)} (digest {gate.scenario_digest(scn.raw)}, magbench {__version__})"
+        res = runner.run_sweep(scn, seeds=count, estimators=(spec,), jobs=jobs)
+        trials = pd.concat([res.trials, old.reindex(columns=res.trials.columns)], ignore_index=True)
+        estimates = res.estimates + old_estimates
+    log(f"  {scn.name}: {count} seed(s); built-ins {out.builtins}")
+    out.result = runner.RunResult(scn, trials, estimates, res.ct_series, 0, res.sweep_keys, res.truth_first_seed)
+    out.tests = paired_tests(trials, new, labels, _headlines(trials), list(res.sweep_keys))
+    return out
+
+
+def _section(o: Outcome, new: str) -> list[str]:
+    scn, t = o.entry.scenario, o.result.trials
+    keys = list(o.result.sweep_keys)
+    lines = [f"## {scn.name}", "",
+             f"Seeds {_seeds_text(o.seeds)} ({len(o.seeds)}{' per sweep point' if keys else ''}); built-ins "
+             f"{o.builtins}{' (the timings of its built-ins in timing.md are that run’s)' if o.reused else ''}. "
+             f"All tables of the combined run: [{scn.name}/tables.md]({scn.name}/tables.md).", "",
+             medians_table(t, new, keys), ""]
+    if o.tests:
+        pooled = " Pairs are (sweep point, seed): the test is pooled over the sweep." if keys else ""
+        lines += ["Paired tests, new against each built-in (lower is better):" + pooled, "", tests_table(o.tests), ""]
+    if not keys and not report.is_sensor_run(t) and "crlb_E13" in t and t.crlb_E13.notna().any():
+        lines += ["Efficiency against the Cramér–Rao bound, mean(CRLB²) / mean(error²) ± its standard error:", "",
+                  report.efficiency_table(t), ""]
+    return lines
+
+
+def render(outcomes: list[Outcome], new: str, cls: type, suite_path: Path, n: int | None) -> str:
+    """comparison.md."""
+    head = [f"# magbench compare: `{new}`", "",
+            f"{cls.__name__} ({cls.kind}): {cls.model_summary}; {cls.algorithm}; solved by {cls.library}; "
+            f"uses beyond the readings: {cls.uses_text()}.", "",
+            f"Suite `{_shown(suite_path)}`, " + (f"the first {n} seed(s) of each scenario (at most its suite seeds)" if n else "each scenario's suite seeds")
+            + f"; magbench {__version__}. {report.MEDIAN_NOTE}. Paired tests: two-sided Wilcoxon signed-rank over "
+            f"the seeds both ran (a failed seed is left out); 'better' or 'worse' only where p < {stats.ALPHA:g} and "
+            f"the median paired difference is at least {stats.MATERIAL:.0%} of the lower median, as in every "
+            f"tables.md; no verdict with fewer than {stats.MIN_PAIRS} pairs. The HTML report of the combined runs: "
+            "[index.html](index.html).", "",
+            "## Summary", "", *summary_lines(outcomes), ""]
+    skipped = [o for o in outcomes if o.skipped]
+    if skipped:
+        head += ["## Scenarios it cannot run", "", *(f"- {o.entry.scenario.name}: {o.skipped}" for o in skipped), ""]
+    ran = [o for o in outcomes if o.skipped is None]
+    if ran:
+        head += ["## Built-in results", "", *(f"- {o.entry.scenario.name}: {o.builtins}" for o in ran), ""]
+    for o in ran:
+        head += _section(o, new)
+    return "\n".join(head).rstrip() + "\n"
+
+
+def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None, out: str | Path | None = None,
+            results: str | Path, jobs: int = 0, log=lambda line: print(line, file=sys.stderr)) -> Path:
+    """Run the comparison and write OUT/comparison.md and OUT/<scenario>/ (the combined runs);
+    returns the comparison's path."""
+    from .estimators import resolve
+
+    specs = parse_estimator_list(spec_text, "SPEC")
+    if len(specs) != 1:
+        raise MagbenchInputError(f"SPEC: one estimator to compare, got {len(specs)} in '{spec_text}'")
+    spec = specs[0]
+    runner.check_estimators(specs)  # a bad name or option stops here, in one line
+    cls = resolve(spec.name, spec.where)
+    if seeds is not None and seeds < 1:
+        raise MagbenchInputError(f"--seeds: must be >= 1, got {seeds}")
+    entries = load_suite(suite_path)
+    out_dir = Path(out) if out is not None else default_out(cls, spec)
+    results = Path(results)
+    started = provenance.now()
+    log(f"comparing {runner.label(spec)} on {len(entries)} scenario(s) of {suite_path}")
+    outcomes = [_scenario_outcome(e, cls, spec, seeds, results, jobs, log) for e in entries]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for o in outcomes:
+        if o.result is None:
+            continue
+        scn = o.entry.scenario
+        doc = provenance.collect(seeds=o.seeds, digest=gate.scenario_digest(scn.raw), started=started)
+        doc["compare"] = {"estimator": runner.label(spec), "built_ins": o.builtins}
+        report.write(o.result, out_dir, len(o.seeds), provenance=doc)
+    path = out_dir / "comparison.md"
+    path.write_text(render(outcomes, runner.label(spec), cls, Path(suite_path), seeds))
+    return path

@@ -1,0 +1,16 @@
+# The standard suite: the scenarios that make up "the benchmark", each with the seeds its
+# committed results report (results/<name>/). `magbench run scenarios/suite.yaml` runs them
+# all; `magbench compare SPEC` puts a new estimator beside the built-ins on each. Files are
+# relative to this one; the real recordings need MAGBENCH_DATA (README, "Real recordings").
+suite:
+  - {file: dipole.yaml, seeds: 20}                   # the paper's section 3
+  - {file: dipole-random.yaml, seeds: 20}            # the same, random attitudes
+  - {file: geomagnetic.yaml, seeds: 20}              # uniform background (paper Fig. 6)
+  - {file: background-sweep.yaml, seeds: 5}          # paper Fig. 7
+  - {file: samples-sweep.yaml, seeds: 5}             # error against sample count
+  - {file: survey-pipe.yaml, seeds: 10}              # detection survey (paper Fig. 11)
+  - {file: sensor-random.yaml, seeds: 20}            # one simulated sensor
+  - {file: broad-rotation.yaml, seeds: 4}            # real: BROAD rotations
+  - {file: broad-magnet.yaml, seeds: 4}              # real: BROAD, magnet on the board
+  - {file: broad-stationary-magnet.yaml, seeds: 4}   # real: BROAD, magnet in the room
+  - {file: magnav-fluxgate.yaml, seeds: 4}           # real: MagNav airborne fluxgate

@@ -1,0 +1,52 @@
+"""`magbench new-estimator`: the generated plug-in installs in a fresh venv and passes its own tests
+there (magbench and its dependencies come from this environment: no downloads)."""
+
+import subprocess
+import sys
+
+from magbench import scaffold
+from magbench.cli import main
+
+
+def test_scaffold_installs_and_passes_its_own_tests_in_a_fresh_venv(tmp_path):
+    pkg = tmp_path / "my-estimator"
+    assert main(["new-estimator", "my-estimator", "--dir", str(pkg)]) == 0
+    for rel in ("pyproject.toml", "my_estimator/estimator.py", "tests/test_estimator.py", "ci.sh"):
+        assert (pkg / rel).is_file(), rel
+    ci = (pkg / "ci.sh").read_text()
+    assert "pytest" in ci and "magbench compare my_estimator.estimator:MyEstimator --seeds 3" in ci
+    subprocess.run(["bash", "-n", str(pkg / "ci.sh")], check=True)
+    assert "Parameters\n    ----------" in (pkg / "my_estimator" / "estimator.py").read_text()
+
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
+    python = venv / "bin" / "python"
+
+    def run(*args, cwd=None):
+        r = subprocess.run([str(python), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, f"{' '.join(args)}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+        return r.stdout
+
+    # pip, setuptools and wheel (the test extra) and magbench from this environment; nothing fetched.
+    run("-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-e", str(pkg))
+    prefix, module = run("-c", "import my_estimator, sys; print(sys.prefix); print(my_estimator.__file__)").split()
+    assert prefix == str(venv) and module == str(pkg / "my_estimator" / "__init__.py")
+    out = run("-m", "pytest", "-q", "-p", "no:cacheprovider", "tests", cwd=pkg)
+    assert "2 passed" in out, out
+
+
+def test_scaffold_refuses_a_non_empty_folder_and_a_bad_name(tmp_path, capsys):
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "file").write_text("x")
+    assert main(["new-estimator", "fine-name", "--dir", str(tmp_path / "taken")]) == 2
+    assert main(["new-estimator", "Bad Name!", "--dir", str(tmp_path / "new")]) == 2
+    assert main(["new-estimator", "numpy", "--dir", str(tmp_path / "new")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and all(line.startswith("magbench: error: ") for line in lines), lines
+    assert "exists and is not an empty folder" in lines[0] and "NAME: 'Bad Name!'" in lines[1] and "shadow" in lines[2]
+    assert not (tmp_path / "new").exists()
+
+
+def test_scaffold_names():
+    assert scaffold.names("my-est") == ("my_est", "MyEst")
+    assert scaffold.names("robust_vmf2") == ("robust_vmf2", "RobustVmf2")
