@@ -146,7 +146,7 @@ def dipole_medians(path: str) -> dict[str, float]:
     """label -> median solve (s) of the dipole.yaml rows of one run."""
     doc = json.load(open(path))
     return {b["extra_info"]["label"]: b["stats"]["median"] for b in doc["benchmarks"]
-            if "n" not in b["extra_info"] and not (b.get("group") or "").startswith("sensor-random")}
+            if "n" not in b["extra_info"] and not (b.get("group") or "").startswith(("sensor-random", "data.csv"))}
 
 
 def main(paths: list[str], memory_path: str | None = None, tts_path: str | None = None) -> None:
@@ -161,9 +161,12 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
     rows = {}
     scaling = []
     sensor = {}
+    io = {}
     for b in doc["benchmarks"]:
         info, st = b["extra_info"], b["stats"]
-        if (b.get("group") or "").startswith("sensor-random"):
+        if (b.get("group") or "").startswith("data.csv"):
+            io[info["label"]] = st["median"]
+        elif (b.get("group") or "").startswith("sensor-random"):
             sensor[info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info.get("status"),
                                      info.get("iterations"))
         elif "n" in info:
@@ -269,6 +272,13 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         print("|---|---|---|---|---|---|")
         for label, (med, lo, hi, rounds, status, it) in sensor.items():
             print(f"| {label} | {med * 1e3:.2f} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | {rounds} | {status} | {it} |")
+    if io:
+        print("\n## Reading a 10^6-row data.csv (benchmarks/test_io.py)\n")
+        base = io.get("pandas.read_csv", float("nan"))
+        print("| reader | median (s) | ratio to pandas.read_csv |")
+        print("|---|---|---|")
+        for label, med in io.items():
+            print(f"| {label} | {med:.2f} | {med / base:.2f} |")
     if tts:
         tts_section(tts)
     if memory:

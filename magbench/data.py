@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from .errors import DataFileError
@@ -176,6 +177,11 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
     """
     csv_path = Path(csv_path)
     K = positions.shape[0]
+    fast = _read_clean(csv_path, K)
+    if fast is not None:
+        table, has_q, has_s = fast
+        return _assemble(csv_path, table, has_q, has_s, K, positions, truth_path, name, [], np.arange(len(table)),
+                         len(table))
     try:
         with open(csv_path, newline="") as fh:
             rows = list(csv.reader(fh))
@@ -215,7 +221,49 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
         warnings.warn(f"{csv_path}: dropped {len(bad_lines)} row(s) with NaN/Inf (lines "
                       f"{', '.join(map(str, bad_lines[:5]))}{', ...' if len(bad_lines) > 5 else ''})",
                       stacklevel=2)
-    table = np.array(values)
+    keep = _kept_rows(len(rows) - 1, bad_lines, rows)
+    n_data = sum(1 for r in rows[1:] if r and any(c.strip() for c in r))  # blank lines are no samples
+    return _assemble(csv_path, np.array(values), has_q, has_s, K, positions, truth_path, name, bad_lines, keep,
+                     n_data)
+
+
+# pandas >= 3 parses floats correctly rounded by default (and deprecates the option); before 3
+# the default C parser could be off by an ulp, so 'round_trip' (Python's strtod) is asked for.
+_ROUND_TRIP = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
+
+
+def _read_clean(csv_path: Path, K: int):
+    """(table, has_q, has_s) by pandas' C reader when the file is clean, else None.
+
+    Clean: the header has the columns, every cell is a finite number, no blank line. Anything
+    else (a missing cell, a word, NaN, a blank line, an unreadable file) returns None, and the
+    row-by-row reader below finds the line and says what is wrong. The doubles are float()'s,
+    bit for bit (_ROUND_TRIP; tests/test_data_reader.py).
+    """
+    try:
+        head = pd.read_csv(csv_path, nrows=0).columns
+        header = [str(h).strip() for h in head]
+        need = column_names(K, False)
+        quat_cols = ["qw", "qx", "qy", "qz"]
+        has_q = all(c in header for c in quat_cols)
+        if any(c not in header for c in need) or (any(c in header for c in quat_cols) and not has_q):
+            return None
+        has_s = "scalar" in header
+        cols = need + (quat_cols if has_q else []) + (["scalar"] if has_s else [])
+        frame = pd.read_csv(csv_path, engine="c", dtype=float, skip_blank_lines=False, header=0, names=header,
+                            **_ROUND_TRIP)
+    except (OSError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
+        return None
+    table = frame[cols].to_numpy(dtype=float)
+    if len(table) == 0 or not np.all(np.isfinite(frame.to_numpy(dtype=float))):
+        return None
+    return table, has_q, has_s
+
+
+def _assemble(csv_path: Path, table: np.ndarray, has_q: bool, has_s: bool, K: int, positions: np.ndarray,
+              truth_path, name: str, bad_lines: list[int], keep: np.ndarray, n_rows: int) -> ArrayData:
+    """ArrayData from the parsed table (columns t, m1_x ... mK_z[, qw..qz][, scalar]); checks
+    that the timestamps increase and the quaternions have unit norm."""
     t = table[:, 0]
     steps = np.diff(t)
     if np.any(steps <= 0):
@@ -230,8 +278,7 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
             raise DataFileError(f"{csv_path}: attitude quaternions must have unit norm "
                                 f"(worst {norms[np.argmax(np.abs(norms - 1))]:.6g})")
         att = Rotation.from_quat(q, scalar_first=True)
-    keep = _kept_rows(len(rows) - 1, bad_lines, rows)
-    truth = _read_truth(Path(truth_path), positions, len(rows) - 1, keep) if truth_path else None
+    truth = _read_truth(Path(truth_path), positions, n_rows, keep) if truth_path else None
     return ArrayData(meas, np.asarray(positions, dtype=float), t, att, truth, name=name,
                      meta={"dropped_rows": len(bad_lines), "source": str(csv_path)},
                      scalar=table[:, -1].copy() if has_s else None)
