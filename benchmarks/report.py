@@ -146,7 +146,7 @@ def dipole_medians(path: str) -> dict[str, float]:
     """label -> median solve (s) of the dipole.yaml rows of one run."""
     doc = json.load(open(path))
     return {b["extra_info"]["label"]: b["stats"]["median"] for b in doc["benchmarks"]
-            if "n" not in b["extra_info"] and not (b.get("group") or "").startswith(("sensor-random", "data.csv"))}
+            if "n" not in b["extra_info"] and not (b.get("group") or "").startswith(("sensor-random", "data.csv", "HTML report"))}
 
 
 def main(paths: list[str], memory_path: str | None = None, tts_path: str | None = None) -> None:
@@ -164,6 +164,8 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
     io = {}
     for b in doc["benchmarks"]:
         info, st = b["extra_info"], b["stats"]
+        if (b.get("group") or "").startswith("HTML report"):
+            continue  # benchmarks/test_report_html.py: its numbers are in the JSON (browser_load_ms)
         if (b.get("group") or "").startswith("data.csv"):
             io[info["label"]] = st["median"]
         elif (b.get("group") or "").startswith("sensor-random"):

@@ -10,7 +10,6 @@ import os
 import re
 import shutil
 import subprocess
-import time
 from html.parser import HTMLParser
 from pathlib import Path
 from types import SimpleNamespace
@@ -140,9 +139,13 @@ def tree(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def big_sweep(tmp_path_factory) -> Path:
+    return make_big_sweep(tmp_path_factory.mktemp("big"))
+
+
+def make_big_sweep(parent: Path) -> Path:
     """A run folder of a 300-point sweep (tables from report.render, as `run` writes them) with
-    an oversized, incompressible figure."""
-    d = tmp_path_factory.mktemp("big") / "big-sweep"
+    an oversized, incompressible figure (also benchmarks/test_report_html.py's input)."""
+    d = parent / "big-sweep"
     d.mkdir()
     rng = np.random.default_rng(0)
     rows = [{"seed": s, "estimator": e, "status": "converged", "message": "", "ct_theory_mean": 0.1 * k,
@@ -240,10 +243,10 @@ def test_report_of_one_run_folder_and_bad_input(tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith("magbench: error: ") and str(bad) in err[0]
 
 
-def test_large_sweep_stays_small_and_fast(big_sweep):
-    t0 = time.perf_counter()
+def test_large_sweep_stays_small(big_sweep):
+    """Size and structure only; the time to write and to load it is measured in
+    benchmarks/test_report_html.py (no wall-clock asserts in tests: the machine is shared)."""
     path = report_html.write_scenario_page(big_sweep)
-    assert time.perf_counter() - t0 < 2.0
     text = path.read_text()
     assert len(text.encode()) < 5e6 and (big_sweep / "sweep.png").stat().st_size > 5e6
     page = parse(text)
@@ -317,7 +320,6 @@ def _check_in_browser(page: Path, tmp: Path) -> _Page:
     assert [i.get("data-figure") for i in dom.images] == [i.get("data-figure") for i in source.images]
     n = len(source.images)
     assert dom.attrs["data-test-images"] == f"{n}/{n}"
-    assert float(dom.attrs["data-test-load-ms"]) < 2000
     from matplotlib.image import imread
 
     rgb = imread(shot)[..., :3]

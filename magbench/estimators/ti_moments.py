@@ -327,7 +327,7 @@ class MomentObjective:
     numpy's per-call overhead, not arithmetic, is what an evaluation costs. Along a step d, G
     changes by G_d and kappa(w + t d) = kappa + t J d + t^2 pack(0.5 G_d^T C G_d); along a
     curved step w + t d + t^2 h, a quartic in t likewise. Measured for ti-sym's 25 unknowns
-    (2026-12-13, best of 30 x 200 calls): (f, g, H) 28 µs, the line quartic 8 µs more, the
+    (best of 30 x 200 calls): (f, g, H) 28 µs, the line quartic 8 µs more, the
     geodesic acceleration and the degree-8 curve 30 µs more, whatever N is.
     scale: any positive number (the minimiser is the same); the TI estimators use
     RESIDUAL_SCALE^2 so that f equals their sample-form cost.
