@@ -71,9 +71,9 @@ def scenario_digest(raw: dict) -> str:
 def _groups(trials: pd.DataFrame):
     """(label, rows) per estimator, and per sweep point where the run was a sweep: the columns
     that are not runner columns are swept values."""
-    from .runner import COLUMNS
+    from .runner import swept_columns
 
-    swept = [c for c in trials.columns if c not in COLUMNS]
+    swept = swept_columns(trials)
     for keys, g in trials.groupby(swept + ["estimator"], sort=False):
         keys = keys if isinstance(keys, tuple) else (keys,)
         where = ", ".join(f"{c}={v}" for c, v in zip(swept, keys[:-1]))

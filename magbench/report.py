@@ -199,18 +199,24 @@ def paired_section(trials: pd.DataFrame, headlines, raw: dict | None = None) -> 
             paired_table(rows), "", *(claims or ["- No difference between adjacent estimators is significant."])]
 
 
-def uses_section(trials: pd.DataFrame) -> list[str]:
-    """What each estimator of the run used beyond the readings (from its class metadata)."""
+def _estimator_class(label: str):
+    """The class behind a trials label ('ti-scipy[jac=2-point]' -> TIScipy), or None when it
+    cannot be imported here (a plug-in run elsewhere)."""
     from .estimators import resolve
 
+    try:
+        return resolve(str(label).split("[")[0])
+    except Exception:
+        return None
+
+
+def uses_section(trials: pd.DataFrame) -> list[str]:
+    """What each estimator of the run used beyond the readings (from its class metadata)."""
     rows = []
     for est in dict.fromkeys(trials.estimator):
-        try:
-            cls = resolve(str(est).split("[")[0])
-        except Exception:
-            rows.append([f"`{est}`", "—", "—", "not declared"])
-            continue
-        rows.append([f"`{est}`", cls.algorithm, cls.library, cls.uses_text()])
+        cls = _estimator_class(est)
+        rows.append([f"`{est}`", "—", "—", "not declared"] if cls is None else
+                    [f"`{est}`", cls.algorithm, cls.library, cls.uses_text()])
     return ["", "## Estimators and the information they use", "",
             "A ranking is fair only beside this column: an estimator that starts from attitudes or knows "
             "‖B0‖ has information the others lack.", "",
@@ -561,9 +567,9 @@ SUMMARY_END = "<!-- /summary -->"
 
 
 def _swept(trials: pd.DataFrame) -> list[str]:
-    from .runner import COLUMNS
+    from .runner import swept_columns
 
-    return [c for c in trials.columns if c not in COLUMNS]
+    return swept_columns(trials)
 
 
 def summary(results_dir: str | Path) -> str:
@@ -643,12 +649,8 @@ def _sensor_summary(t: pd.DataFrame, swept: list[str]) -> str:
 
 
 def _uses(label: str) -> str:
-    from .estimators import resolve
-
-    try:
-        return resolve(str(label).split("[")[0]).uses_text()
-    except Exception:
-        return "not declared"
+    cls = _estimator_class(label)
+    return "not declared" if cls is None else cls.uses_text()
 
 
 def replace_summary(readme: str, block: str) -> str:

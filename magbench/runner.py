@@ -52,6 +52,11 @@ COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "i
            *CRLB_COLUMNS, *SURVEY_COLUMNS, *SURVEY_REFERENCE, *SENSOR_COLUMNS, *SENSOR_REFERENCE]
 
 
+def swept_columns(trials: pd.DataFrame) -> list[str]:
+    """The columns of a trials table that hold swept values: those that are not runner columns."""
+    return [c for c in trials.columns if c not in COLUMNS]
+
+
 def label(spec: EstimatorSpec) -> str:
     """'ti-scipy[jac=2-point]': the estimator's name with its options, as on the CLI."""
     if not spec.options:
