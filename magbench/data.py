@@ -5,7 +5,9 @@ Recorded data (written by ``magbench simulate``, or by a user from a real array)
 - ``data.csv``: a header, then one row per sample: ``t`` (s), ``m1_x, m1_y, m1_z, ..., mK_z``
   (nT, each sensor's own axes), and optionally ``qw, qx, qy, qz`` (body-to-world attitude
   quaternion, scalar first), and optionally ``scalar`` (nT, a scalar magnetometer's total
-  field, e.g. an optically pumped reference). Floats are written with 17 significant digits, so
+  field, e.g. an optically pumped reference), ``px, py, pz`` (m, world position of the array
+  centre: motion capture, GNSS) and ``gx, gy, gz`` (rad/s, a gyroscope's body rate in body
+  axes). A group is all there or not at all. Floats are written with 17 significant digits, so
   a round trip is exact.
 - ``truth.json`` (optional, simulated data only): T13, E13, T24, E24, per-sensor A and o, the
   drawn sensor errors, and per sample the true fields B_true (N x K x 3, nT, body frame) and
@@ -38,8 +40,8 @@ class Truth:
     A: (K, 3, 3) and o: (K, 3) nT, with B_m = A_k B_t + o_k (eq. 10 composed);
     B_true: (N, K, 3) nT, the true field at each sensor in body axes;
     G_true: (N, 3, 3) nT/m, the true point gradient dB_i/dx_j at the array centre, body frame;
-    attitudes: the true body-to-world attitudes when the data's own (recorded) ones are noisy,
-    else None (the data's are the truth).
+    attitudes: the true body-to-world attitudes when the data's own (recorded) ones are noisy
+    or delayed, else None (the data's are the truth).
     """
 
     A: np.ndarray
@@ -48,6 +50,8 @@ class Truth:
     G_true: np.ndarray | None = None
     sensor_errors: dict | None = None  # the drawn error terms (%, deg, nT), for the record
     attitudes: Rotation | None = None
+    gyro_bias: np.ndarray | None = None  # (3,) rad/s, the simulated gyroscope's constant bias
+    attitude_delay_s: float = 0.0  # recorded attitude at t = true attitude at t - delay
 
     def relative(self):
         """The paper's eq. (13)-(15) truth: T13 = A1 A3^-1, E13 = o1 - T13 o3, same for 2-4."""
@@ -67,7 +71,9 @@ class ArrayData:
     measurements: (N, K, 3) nT, each sensor's own axes; positions: (K, 3) m, body frame,
     relative to the array centre; t: (N,) s; attitudes: body-to-world Rotation of length N,
     or None when unknown; truth: for simulated data; scalar: (N,) nT, a scalar magnetometer's
-    total field at the array (a calibration reference), or None.
+    total field at the array (a calibration reference), or None; trajectory: (N, 3) m, the
+    world position of the array centre (motion capture, a survey), or None; gyro: (N, 3)
+    rad/s, a gyroscope's angular rate of the body in body axes, or None.
     """
 
     measurements: np.ndarray
@@ -79,6 +85,8 @@ class ArrayData:
     seed: int | None = None
     meta: dict = field(default_factory=dict)
     scalar: np.ndarray | None = None
+    trajectory: np.ndarray | None = None
+    gyro: np.ndarray | None = None
 
     def __post_init__(self):
         m = self.measurements
@@ -92,6 +100,10 @@ class ArrayData:
             raise ValueError("attitudes must have one rotation per sample")
         if self.scalar is not None and np.shape(self.scalar) != (m.shape[0],):
             raise ValueError(f"scalar must have {m.shape[0]} samples, got {np.shape(self.scalar)}")
+        for key in ("trajectory", "gyro"):
+            value = getattr(self, key)
+            if value is not None and np.shape(value) != (m.shape[0], 3):
+                raise ValueError(f"{key} must be {m.shape[0]} x 3, got {np.shape(value)}")
 
     @property
     def n_samples(self) -> int:
@@ -118,13 +130,38 @@ class ArrayData:
             attitudes=None if self.attitudes is None else self.attitudes[index],
             truth=truth,
             scalar=None if self.scalar is None else self.scalar[index],
+            trajectory=None if self.trajectory is None else self.trajectory[index],
+            gyro=None if self.gyro is None else self.gyro[index],
         )
 
 
 # ----------------------------------------------------------------------------- writing
-def column_names(n_sensors: int, with_attitude: bool, with_scalar: bool = False) -> list[str]:
+# The optional column groups of data.csv, in file order: (ArrayData attribute, columns).
+OPTIONAL_GROUPS = (("attitudes", ("qw", "qx", "qy", "qz")), ("scalar", ("scalar",)),
+                   ("trajectory", ("px", "py", "pz")), ("gyro", ("gx", "gy", "gz")))
+
+
+def column_names(n_sensors: int, with_attitude: bool = False, with_scalar: bool = False,
+                 with_trajectory: bool = False, with_gyro: bool = False) -> list[str]:
     cols = ["t"] + [f"m{k + 1}_{a}" for k in range(n_sensors) for a in "xyz"]
-    return cols + (["qw", "qx", "qy", "qz"] if with_attitude else []) + (["scalar"] if with_scalar else [])
+    for (_, names), present in zip(OPTIONAL_GROUPS, (with_attitude, with_scalar, with_trajectory, with_gyro)):
+        cols += list(names) if present else []
+    return cols
+
+
+def _groups_in(header: list[str], where: str) -> dict[str, tuple[str, ...]]:
+    """The optional groups in a header; a group given in part is a one-line DataFileError."""
+    present = {}
+    for attr, names in OPTIONAL_GROUPS:
+        found = [c for c in names if c in header]
+        if found and len(found) != len(names):
+            missing = [c for c in names if c not in header]
+            what = {"attitudes": "attitude", "trajectory": "position"}.get(attr, attr)
+            raise DataFileError(f"{where}:1: {what} needs all of "
+                                f"{', '.join(names)} (missing {', '.join(missing)})")
+        if found:
+            present[attr] = names
+    return present
 
 
 def write_recorded(data: ArrayData, out_dir: str | Path) -> tuple[Path, Path | None]:
@@ -133,12 +170,13 @@ def write_recorded(data: ArrayData, out_dir: str | Path) -> tuple[Path, Path | N
     out.mkdir(parents=True, exist_ok=True)
     cols = [data.t[:, None], data.measurements.reshape(data.n_samples, -1)]
     if data.attitudes is not None:
-        q = data.attitudes.as_quat(scalar_first=True)
-        cols.append(q)
-    if data.scalar is not None:
-        cols.append(np.asarray(data.scalar, dtype=float)[:, None])
+        cols.append(data.attitudes.as_quat(scalar_first=True))
+    for extra in (data.scalar, data.trajectory, data.gyro):
+        if extra is not None:
+            cols.append(np.asarray(extra, dtype=float).reshape(data.n_samples, -1))
     table = np.hstack(cols)
-    header = ",".join(column_names(data.n_sensors, data.attitudes is not None, data.scalar is not None))
+    header = ",".join(column_names(data.n_sensors, data.attitudes is not None, data.scalar is not None,
+                                   data.trajectory is not None, data.gyro is not None))
     csv_path = out / "data.csv"
     tmp = csv_path.with_suffix(".csv.tmp")
     np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt="%.17g")
@@ -159,8 +197,12 @@ def write_recorded(data: ArrayData, out_dir: str | Path) -> tuple[Path, Path | N
             doc["B_true_nT"] = t.B_true.tolist()
         if t.G_true is not None:
             doc["G_true_nT_per_m"] = t.G_true.tolist()
-        if t.attitudes is not None:  # the true attitudes, where data.csv holds noisy recorded ones
+        if t.attitudes is not None:  # the true attitudes, where data.csv holds noisy or late ones
             doc["attitudes_true_quat"] = t.attitudes.as_quat(scalar_first=True).tolist()
+        if t.gyro_bias is not None:
+            doc["gyro_bias_rad_s"] = np.asarray(t.gyro_bias).tolist()
+        if t.attitude_delay_s:
+            doc["attitude_delay_s"] = float(t.attitude_delay_s)
         tmp = truth_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(doc))  # json writes floats with repr: exact round trip
         tmp.replace(truth_path)
@@ -179,8 +221,8 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
     K = positions.shape[0]
     fast = _read_clean(csv_path, K)
     if fast is not None:
-        table, has_q, has_s = fast
-        return _assemble(csv_path, table, has_q, has_s, K, positions, truth_path, name, [], np.arange(len(table)),
+        table, groups = fast
+        return _assemble(csv_path, table, groups, K, positions, truth_path, name, [], np.arange(len(table)),
                          len(table))
     try:
         with open(csv_path, newline="") as fh:
@@ -194,12 +236,8 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
     missing = [c for c in need if c not in header]
     if missing:
         raise DataFileError(f"{csv_path}:1: missing column(s) {', '.join(missing)} for a {K}-sensor array")
-    quat_cols = ["qw", "qx", "qy", "qz"]
-    has_q = all(c in header for c in quat_cols)
-    if any(c in header for c in quat_cols) and not has_q:
-        raise DataFileError(f"{csv_path}:1: attitude needs all of qw, qx, qy, qz")
-    has_s = "scalar" in header
-    idx = [header.index(c) for c in need + (quat_cols if has_q else []) + (["scalar"] if has_s else [])]
+    groups = _groups_in(header, str(csv_path))
+    idx = [header.index(c) for c in need + [c for names in groups.values() for c in names]]
     values, bad_lines = [], []
     for line_no, row in enumerate(rows[1:], start=2):
         if not row or all(not c.strip() for c in row):
@@ -223,8 +261,7 @@ def read_recorded(csv_path: str | Path, positions: np.ndarray, truth_path: str |
                       stacklevel=2)
     keep = _kept_rows(len(rows) - 1, bad_lines, rows)
     n_data = sum(1 for r in rows[1:] if r and any(c.strip() for c in r))  # blank lines are no samples
-    return _assemble(csv_path, np.array(values), has_q, has_s, K, positions, truth_path, name, bad_lines, keep,
-                     n_data)
+    return _assemble(csv_path, np.array(values), groups, K, positions, truth_path, name, bad_lines, keep, n_data)
 
 
 # pandas >= 3 parses floats correctly rounded by default (and deprecates the option); before 3
@@ -233,7 +270,7 @@ _ROUND_TRIP = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precisio
 
 
 def _read_clean(csv_path: Path, K: int):
-    """(table, has_q, has_s) by pandas' C reader when the file is clean, else None.
+    """(table, groups) by pandas' C reader when the file is clean, else None.
 
     Clean: the header has the columns, every cell is a finite number, no blank line. Anything
     else (a missing cell, a word, NaN, a blank line, an unreadable file) returns None, and the
@@ -243,36 +280,38 @@ def _read_clean(csv_path: Path, K: int):
     try:
         head = pd.read_csv(csv_path, nrows=0).columns
         header = [str(h).strip() for h in head]
-        need = column_names(K, False)
-        quat_cols = ["qw", "qx", "qy", "qz"]
-        has_q = all(c in header for c in quat_cols)
-        if any(c not in header for c in need) or (any(c in header for c in quat_cols) and not has_q):
+        need = column_names(K)
+        if any(c not in header for c in need):
             return None
-        has_s = "scalar" in header
-        cols = need + (quat_cols if has_q else []) + (["scalar"] if has_s else [])
+        groups = _groups_in(header, str(csv_path))
+        cols = need + [c for names in groups.values() for c in names]
         frame = pd.read_csv(csv_path, engine="c", dtype=float, skip_blank_lines=False, header=0, names=header,
                             **_ROUND_TRIP)
-    except (OSError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
+    except (OSError, ValueError, DataFileError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
         return None
     table = frame[cols].to_numpy(dtype=float)
     if len(table) == 0 or not np.all(np.isfinite(frame.to_numpy(dtype=float))):
         return None
-    return table, has_q, has_s
+    return table, groups
 
 
-def _assemble(csv_path: Path, table: np.ndarray, has_q: bool, has_s: bool, K: int, positions: np.ndarray,
-              truth_path, name: str, bad_lines: list[int], keep: np.ndarray, n_rows: int) -> ArrayData:
-    """ArrayData from the parsed table (columns t, m1_x ... mK_z[, qw..qz][, scalar]); checks
-    that the timestamps increase and the quaternions have unit norm."""
+def _assemble(csv_path: Path, table: np.ndarray, groups: dict, K: int, positions: np.ndarray, truth_path,
+              name: str, bad_lines: list[int], keep: np.ndarray, n_rows: int) -> ArrayData:
+    """ArrayData from the parsed table (columns t, m1_x ... mK_z, then the optional groups in
+    OPTIONAL_GROUPS order); checks that the timestamps increase and the quaternions have unit norm."""
     t = table[:, 0]
     steps = np.diff(t)
     if np.any(steps <= 0):
         i = int(np.argmax(steps <= 0))
         raise DataFileError(f"{csv_path}: timestamps must increase strictly: t = {t[i + 1]!r} after {t[i]!r}")
     meas = table[:, 1:1 + 3 * K].reshape(-1, K, 3)
+    parts, col = {}, 1 + 3 * K
+    for attr, names in groups.items():
+        parts[attr] = table[:, col:col + len(names)].copy()
+        col += len(names)
     att = None
-    if has_q:
-        q = table[:, 1 + 3 * K:5 + 3 * K]
+    if "attitudes" in parts:
+        q = parts["attitudes"]
         norms = np.linalg.norm(q, axis=1)
         if np.any(np.abs(norms - 1) > 1e-6):
             raise DataFileError(f"{csv_path}: attitude quaternions must have unit norm "
@@ -281,7 +320,8 @@ def _assemble(csv_path: Path, table: np.ndarray, has_q: bool, has_s: bool, K: in
     truth = _read_truth(Path(truth_path), positions, n_rows, keep) if truth_path else None
     return ArrayData(meas, np.asarray(positions, dtype=float), t, att, truth, name=name,
                      meta={"dropped_rows": len(bad_lines), "source": str(csv_path)},
-                     scalar=table[:, -1].copy() if has_s else None)
+                     scalar=parts["scalar"][:, 0] if "scalar" in parts else None,
+                     trajectory=parts.get("trajectory"), gyro=parts.get("gyro"))
 
 
 def _is_float(s: str) -> bool:
@@ -327,5 +367,17 @@ def _read_truth(path: Path, positions: np.ndarray, n_rows: int, keep: np.ndarray
                 raise DataFileError(f"{path}: {key}: has {a.shape[0]} samples, data.csv has {n_rows} rows")
             per_sample[key] = a[keep]
     att = per_sample.get("attitudes_true_quat")
+    bias = doc.get("gyro_bias_rad_s")
+    if bias is not None and np.shape(bias) != (3,):
+        raise DataFileError(f"{path}: gyro_bias_rad_s: expected 3 numbers, got {_show_short(bias)}")
+    delay = doc.get("attitude_delay_s", 0.0)
+    if isinstance(delay, bool) or not isinstance(delay, (int, float)):
+        raise DataFileError(f"{path}: attitude_delay_s: expected a number (s), got {_show_short(delay)}")
     return Truth(A, o, per_sample.get("B_true_nT"), per_sample.get("G_true_nT_per_m"), doc.get("sensor_errors"),
-                 attitudes=None if att is None else Rotation.from_quat(att, scalar_first=True))
+                 attitudes=None if att is None else Rotation.from_quat(att, scalar_first=True),
+                 gyro_bias=None if bias is None else np.asarray(bias, dtype=float), attitude_delay_s=float(delay))
+
+
+def _show_short(value) -> str:
+    s = repr(value)
+    return s if len(s) <= 40 else s[:37] + "..."

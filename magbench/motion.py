@@ -28,6 +28,27 @@ def axis_turns(axes=("-x", "-y", "-z"), samples_per_turn: int = 360) -> Rotation
     return Rotation.concatenate(turns)
 
 
+def vehicle(t: np.ndarray, *, yaw_turns: float, duration_s: float, pitch_deg: float, pitch_period_s: float,
+            roll_deg: float, roll_period_s: float) -> Rotation:
+    """A vehicle's manoeuvre at times t (s): the heading turns yaw_turns times through 360 deg
+    at a steady rate over duration_s, while pitch and roll swing as sinusoids of amplitudes
+    pitch_deg, roll_deg (deg) and periods pitch_period_s, roll_period_s (s). Body-to-world
+    attitude Rz(yaw) Ry(pitch) Rx(roll) (intrinsic Z-Y-X): a boat or aircraft covers a band of
+    the sphere, not all of it."""
+    t = np.asarray(t, dtype=float)
+    yaw = 2 * np.pi * yaw_turns * t / duration_s
+    pitch = np.radians(pitch_deg) * np.sin(2 * np.pi * t / pitch_period_s)
+    roll = np.radians(roll_deg) * np.sin(2 * np.pi * t / roll_period_s)
+    return Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll]))
+
+
+def body_rate(attitude_at, t: np.ndarray, h: float = 1e-4) -> np.ndarray:
+    """The body's angular rate (N, 3) rad/s in body axes at times t (s) of a motion given as a
+    function of time, by the central difference rotvec(R(t - h)^T R(t + h)) / 2h (error O(h^2))."""
+    t = np.asarray(t, dtype=float)
+    return (attitude_at(t - h).inv() * attitude_at(t + h)).as_rotvec() / (2 * h)
+
+
 def random_attitudes(samples: int, rng: np.random.Generator) -> Rotation:
     """`samples` attitudes drawn uniformly on SO(3)."""
     return Rotation.random(samples, random_state=rng)

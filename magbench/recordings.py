@@ -10,7 +10,8 @@ other data:
 
 - BROAD (Laidig et al., Data 6(7), 2021, CC-BY-4.0): ``imu_mag`` µT -> nT, sensor frame;
   ``opt_quat`` (w, x, y, z) as the sensor-to-world rotation (ENU world, optical motion
-  capture); rows where the motion capture lost the body (NaN) are dropped and counted.
+  capture), ``opt_pos`` (m, world) as the trajectory, ``imu_gyr`` (rad/s, sensor frame) as
+  the gyro; rows where the motion capture lost the body (NaN) are dropped and counted.
 - MagNav ``test_data_TL.mat`` (US Air Force / MIT): the airborne vector fluxgate
   ``flux_a_x/y/z`` (nT) and a scalar magnetometer (``mag_1_c``, compensated, by default) as the
   reference; no attitude.
@@ -101,7 +102,8 @@ def _field(doc: dict, key: str, path: Path, ncols: int | None) -> np.ndarray:
 
 
 def load_broad(path: Path, *, movement_only: bool = False, name: str = "") -> ArrayData:
-    """A BROAD trial: magnetometer (nT, sensor frame) with motion-capture attitudes.
+    """A BROAD trial: magnetometer (nT, sensor frame) with motion-capture attitudes and
+    positions, and the IMU's gyro.
 
     movement_only keeps the samples of the trial's `movement` mask (the rest are rests
     between motions). meta records the rows dropped for NaN attitude (`dropped_rows`) and the
@@ -110,10 +112,13 @@ def load_broad(path: Path, *, movement_only: bool = False, name: str = "") -> Ar
     doc = _loadmat(path)
     mag = _field(doc, "imu_mag", path, 3) * UT_TO_NT
     quat = _field(doc, "opt_quat", path, 4)
-    if len(quat) != len(mag):
-        raise DataFileError(f"{path}: opt_quat has {len(quat)} rows, imu_mag {len(mag)}")
+    pos = _field(doc, "opt_pos", path, 3)
+    gyr = _field(doc, "imu_gyr", path, 3)
+    for key, a in (("opt_quat", quat), ("opt_pos", pos), ("imu_gyr", gyr)):
+        if len(a) != len(mag):
+            raise DataFileError(f"{path}: {key} has {len(a)} rows, imu_mag {len(mag)}")
     rate = float(np.ravel(_field(doc, "sampling_rate", path, None))[0])
-    keep = np.all(np.isfinite(quat), axis=1) & np.all(np.isfinite(mag), axis=1)
+    keep = np.all(np.isfinite(np.hstack([quat, pos, gyr, mag])), axis=1)
     dropped = int(np.sum(~keep))
     if movement_only:
         keep &= np.ravel(_field(doc, "movement", path, 1)) > 0
@@ -124,7 +129,8 @@ def load_broad(path: Path, *, movement_only: bool = False, name: str = "") -> Ar
     att = Rotation.from_quat(quat[index], scalar_first=True)  # normalises; sensor -> world (ENU)
     return ArrayData(mag[index][:, None, :], np.zeros((1, 3)), t, att, None, name=name,
                      meta={"source": str(path), "dropped_rows": dropped, "rows": len(mag),
-                           "sampling_rate_hz": rate, "movement_only": movement_only})
+                           "sampling_rate_hz": rate, "movement_only": movement_only},
+                     trajectory=pos[index], gyro=gyr[index])
 
 
 def load_magnav_tl(path: Path, *, scalar: str = "mag_1_c", name: str = "") -> ArrayData:

@@ -20,7 +20,9 @@ import yaml
 from .errors import ScenarioError
 from .sensors import ERROR_TERMS
 
-MOTION_PROTOCOLS = ("axis-turns", "random", "recorded")
+MOTION_PROTOCOLS = ("axis-turns", "random", "vehicle", "recorded")
+MAX_ATTITUDE_DELAY_S = 1.0  # s, bound on motion.attitude_delay_s
+MAX_VEHICLE_ANGLE_DEG = 85.0  # deg, pitch/roll amplitudes stay clear of the Euler singularity at 90
 AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1)}
 
 
@@ -75,6 +77,15 @@ class MotionSpec:
     truth: Path | None = None  # recorded: optional truth JSON
     sample_rate_hz: float = 10.0
     attitude_noise_deg: float = 0.0  # RMS error of the recorded attitudes (an IMU), per sample
+    attitude_delay_s: float = 0.0  # the recorded attitude at t is the true one at t - delay (s)
+    # vehicle: yaw through 360 deg yaw_turns times over the run; pitch, roll sinusoids (deg, s)
+    yaw_turns: float = 0.0
+    pitch_deg: float = 0.0
+    pitch_period_s: float = 0.0
+    roll_deg: float = 0.0
+    roll_period_s: float = 0.0
+    gyro_bias_rad_s: np.ndarray | None = None  # a simulated gyro (rad/s, body axes): its constant bias
+    gyro_noise_rad_s: float = 0.0  # and its white noise per axis (rad/s)
 
 
 @dataclass(frozen=True)
@@ -370,14 +381,42 @@ def _sensor_errors(c: _Check, node, n_sensors: int) -> SensorErrorSpec:
     return SensorErrorSpec(terms, noise)
 
 
+MOTION_KEYS = {  # per protocol, besides 'protocol' and the COMMON ones
+    "axis-turns": ("axes", "samples_per_turn"),
+    "random": ("samples",),
+    "vehicle": ("samples", "yaw_turns", "pitch_deg", "pitch_period_s", "roll_deg", "roll_period_s"),
+}
+COMMON_MOTION_KEYS = ("sample_rate_hz", "attitude_noise_deg", "attitude_delay_s", "gyro")
+
+
 def _motion(c: _Check, node, base: Path | None) -> MotionSpec:
-    c.mapping(node, "motion", ("protocol", "axes", "samples_per_turn", "samples", "path", "truth",
-                               "sample_rate_hz", "attitude_noise_deg"), required=("protocol",))
+    c.mapping(node, "motion", ("protocol", "path", "truth", *COMMON_MOTION_KEYS,
+                               *dict.fromkeys(k for keys in MOTION_KEYS.values() for k in keys)),
+              required=("protocol",))
     proto = c.string(node["protocol"], "motion.protocol", MOTION_PROTOCOLS)
-    rate = c.number(node.get("sample_rate_hz", 10.0), "motion.sample_rate_hz", lo=0, lo_open=True)
-    att_noise = c.number(node.get("attitude_noise_deg", 0.0), "motion.attitude_noise_deg", lo=0, hi=90)
+    if proto == "recorded":
+        c.mapping(node, "motion", ("protocol", "path", "truth"), required=("path",))
+        root = base if base is not None else Path.cwd()
+        path = root / c.string(node["path"], "motion.path")
+        truth = root / c.string(node["truth"], "motion.truth") if node.get("truth") is not None else None
+        return MotionSpec(proto, path=path, truth=truth)
+    c.mapping(node, "motion", ("protocol", *MOTION_KEYS[proto], *COMMON_MOTION_KEYS),
+              required=("samples",) if proto != "axis-turns" else ())
+    common = {"sample_rate_hz": c.number(node.get("sample_rate_hz", 10.0), "motion.sample_rate_hz", lo=0,
+                                         lo_open=True),
+              "attitude_noise_deg": c.number(node.get("attitude_noise_deg", 0.0), "motion.attitude_noise_deg", lo=0,
+                                             hi=90),
+              "attitude_delay_s": c.number(node.get("attitude_delay_s", 0.0), "motion.attitude_delay_s",
+                                           lo=-MAX_ATTITUDE_DELAY_S, hi=MAX_ATTITUDE_DELAY_S)}
+    if proto == "random" and (common["attitude_delay_s"] != 0 or "gyro" in node):
+        key = "motion.attitude_delay_s" if common["attitude_delay_s"] != 0 else "motion.gyro"
+        c.fail(key, "needs a continuous motion (protocol vehicle or axis-turns); random attitudes have no "
+                    "rate between samples")
+    if "gyro" in node:
+        g = c.mapping(node["gyro"], "motion.gyro", ("bias_rad_s", "noise_rad_s"))
+        common["gyro_bias_rad_s"] = c.array(g.get("bias_rad_s", [0, 0, 0]), "motion.gyro.bias_rad_s", (3,))
+        common["gyro_noise_rad_s"] = c.number(g.get("noise_rad_s", 0.0), "motion.gyro.noise_rad_s", lo=0)
     if proto == "axis-turns":
-        c.mapping(node, "motion", ("protocol", "axes", "samples_per_turn", "sample_rate_hz", "attitude_noise_deg"))
         axes = node.get("axes", ["-x", "-y", "-z"])
         if not isinstance(axes, list) or not axes:
             c.fail("motion.axes", f"must be a non-empty list like [-x, -y, -z], got {_show(axes)}")
@@ -385,17 +424,19 @@ def _motion(c: _Check, node, base: Path | None) -> MotionSpec:
             if not isinstance(a, str) or a.lstrip("+-") not in AXES or len(a) > 2:
                 c.fail(f"motion.axes[{i}]", f"must be one of x, y, z with an optional sign, got {_show(a)}")
         n = c.integer(node.get("samples_per_turn", 360), "motion.samples_per_turn", lo=1)
-        return MotionSpec(proto, axes=tuple(axes), samples_per_turn=n, sample_rate_hz=rate,
-                          attitude_noise_deg=att_noise)
+        return MotionSpec(proto, axes=tuple(axes), samples_per_turn=n, **common)
+    n = c.integer(node["samples"], "motion.samples", lo=1)
     if proto == "random":
-        c.mapping(node, "motion", ("protocol", "samples", "sample_rate_hz", "attitude_noise_deg"), required=("samples",))
-        n = c.integer(node["samples"], "motion.samples", lo=1)
-        return MotionSpec(proto, samples=n, sample_rate_hz=rate, attitude_noise_deg=att_noise)
-    c.mapping(node, "motion", ("protocol", "path", "truth"), required=("path",))
-    root = base if base is not None else Path.cwd()
-    path = root / c.string(node["path"], "motion.path")
-    truth = root / c.string(node["truth"], "motion.truth") if node.get("truth") is not None else None
-    return MotionSpec(proto, path=path, truth=truth)
+        return MotionSpec(proto, samples=n, **common)
+    angle = {"lo": 0, "hi": MAX_VEHICLE_ANGLE_DEG}
+    return MotionSpec(proto, samples=c.integer(node["samples"], "motion.samples", lo=10), **common,
+                      yaw_turns=c.number(node.get("yaw_turns", 1.0), "motion.yaw_turns", lo=0, lo_open=True),
+                      pitch_deg=c.number(node.get("pitch_deg", 0.0), "motion.pitch_deg", **angle),
+                      pitch_period_s=c.number(node.get("pitch_period_s", 20.0), "motion.pitch_period_s", lo=0,
+                                              lo_open=True),
+                      roll_deg=c.number(node.get("roll_deg", 0.0), "motion.roll_deg", **angle),
+                      roll_period_s=c.number(node.get("roll_period_s", 7.0), "motion.roll_period_s", lo=0,
+                                             lo_open=True))
 
 
 def _scalar(text: str):

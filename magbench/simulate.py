@@ -12,11 +12,12 @@ import numpy as np
 
 from .data import ArrayData, Truth, read_recorded
 from .fields import Field
-from .motion import axis_turns, random_attitudes
+from .kinematics import delayed
+from .motion import axis_turns, body_rate, random_attitudes, vehicle
 from .scenario import Scenario, SensorErrorSpec
 from .sensors import ERROR_TERMS, SensorErrors, measure
 
-_STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE, _STREAM_ATTITUDE = 1, 2, 3, 4
+_STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE, _STREAM_ATTITUDE, _STREAM_GYRO = 1, 2, 3, 4, 5
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
@@ -48,10 +49,19 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
     if scn.motion.protocol == "recorded":
         return read_recorded(scn.motion.path, scn.array.positions, scn.motion.truth, name=scn.name)
 
-    if scn.motion.protocol == "axis-turns":
-        att = axis_turns(scn.motion.axes, scn.motion.samples_per_turn)
+    mo = scn.motion
+    attitude_at = None  # the motion as a function of time (s), where it is one
+    if mo.protocol == "axis-turns":
+        att = axis_turns(mo.axes, mo.samples_per_turn)
+    elif mo.protocol == "vehicle":
+        def attitude_at(times):
+            return vehicle(times, yaw_turns=mo.yaw_turns, duration_s=mo.samples / mo.sample_rate_hz,
+                           pitch_deg=mo.pitch_deg, pitch_period_s=mo.pitch_period_s, roll_deg=mo.roll_deg,
+                           roll_period_s=mo.roll_period_s)
+
+        att = attitude_at(np.arange(mo.samples) / mo.sample_rate_hz)
     else:
-        att = random_attitudes(scn.motion.samples, _rng(seed, _STREAM_MOTION))
+        att = random_attitudes(mo.samples, _rng(seed, _STREAM_MOTION))
     R = att.as_matrix()  # (N, 3, 3) body -> world
     n = len(R)
     pos_body = scn.array.positions
@@ -68,21 +78,40 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
     noise = scn.sensor_errors.noise_rms_nT * _rng(seed, _STREAM_NOISE).standard_normal(B_true.shape)
     meas = measure(A, o, B_true) + noise
 
-    t = np.arange(n) / scn.motion.sample_rate_hz
-    truth = Truth(A, o, B_true, G_true, errors.as_dict())
-    if scn.motion.attitude_noise_deg > 0:
+    t = np.arange(n) / mo.sample_rate_hz
+    gyro = bias = None
+    if mo.gyro_bias_rad_s is not None:
+        # A gyro: the true body rate at each sample, plus a constant bias and white noise (rad/s).
+        rate = body_rate(attitude_at, t) if attitude_at is not None else _sampled_rate(att, t)
+        bias = np.asarray(mo.gyro_bias_rad_s, dtype=float)
+        gyro = rate + bias + mo.gyro_noise_rad_s * _rng(seed, _STREAM_GYRO).standard_normal((n, 3))
+    recorded = att
+    if mo.attitude_delay_s != 0:
+        # The attitude recorder lags: at t it reports the true attitude at t - delay.
+        recorded = attitude_at(t - mo.attitude_delay_s) if attitude_at is not None else delayed(att, t,
+                                                                                               mo.attitude_delay_s)
+    if mo.attitude_noise_deg > 0:
         # The recorded attitudes (an IMU's) are off by a random rotation of this RMS angle; the
         # truth keeps the real ones. Isotropic: each axis gets 1/sqrt(3) of the RMS.
         from scipy.spatial.transform import Rotation
 
-        sd = np.radians(scn.motion.attitude_noise_deg) / np.sqrt(3)
-        err = Rotation.from_rotvec(sd * _rng(seed, _STREAM_ATTITUDE).standard_normal((n, 3)))
-        truth = Truth(A, o, B_true, G_true, errors.as_dict(), attitudes=att)
-        att = att * err
+        sd = np.radians(mo.attitude_noise_deg) / np.sqrt(3)
+        recorded = recorded * Rotation.from_rotvec(sd * _rng(seed, _STREAM_ATTITUDE).standard_normal((n, 3)))
+    truth = Truth(A, o, B_true, G_true, errors.as_dict(), attitudes=None if recorded is att else att,
+                  gyro_bias=bias, attitude_delay_s=mo.attitude_delay_s)
+    att = recorded
     # An ideal scalar magnetometer at the array centre: the array turns about that point, so
     # its total field is one constant (the reference of the scalar-reference calibration).
     scalar = np.full(n, float(np.linalg.norm(field.B(center[None, None, :])[0, 0])))
-    return ArrayData(meas, pos_body.copy(), t, att, truth, name=scn.name, seed=seed, scalar=scalar)
+    return ArrayData(meas, pos_body.copy(), t, att, truth, name=scn.name, seed=seed, scalar=scalar, gyro=gyro)
+
+
+def _sampled_rate(att, t: np.ndarray) -> np.ndarray:
+    """Body rate (N, 3) rad/s of a sampled attitude stream: each interval's constant rate, the
+    last sample keeping the last interval's (axis-turns: constant within a turn)."""
+    from .kinematics import Streams
+
+    return Streams(t, att).at(0.0).omega
 
 
 @lru_cache(maxsize=4)

@@ -1,0 +1,66 @@
+"""Streams at a shifted time: attitudes, positions and their rates between samples.
+
+A recording's attitude (and position) stream and its readings need not be simultaneous: the
+reading at time t is modelled with the attitude at t + tau (tau in s; tau < 0 when the readings
+lag the attitudes). Attitudes are interpolated on the geodesic between samples
+(scipy.spatial.transform.Slerp), positions linearly; outside the recorded span both are held at
+the end values. Within one sample interval the body turns at the constant rate
+omega = rotvec(R_i^T R_i+1) / dt (body axes, rad/s) and moves at (p_i+1 - p_i) / dt (m/s):
+the exact derivatives of the interpolants, which the time-offset fits use as the Jacobian
+column of tau. A shifted time that falls in a gap of the stream (an interval longer than GAP
+times the median sample interval: dropped rows, a held-out block) is flagged, not trusted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+GAP = 2.0  # an interval longer than GAP median sample intervals is a gap in the stream
+
+
+@dataclass(frozen=True)
+class Shifted:
+    """The streams at t + tau: attitudes (Rotation, sensor-to-world), omega (N, 3) rad/s body
+    axes, and, where there is a trajectory, positions (N, 3) m and velocity (N, 3) m/s; in_gap
+    (N,) True where t + tau lies in a gap of the stream or outside it."""
+
+    attitudes: Rotation
+    omega: np.ndarray
+    positions: np.ndarray | None
+    velocity: np.ndarray | None
+    in_gap: np.ndarray
+
+
+class Streams:
+    """Interpolants of one recording's attitude stream (and trajectory) on its time axis t (s)."""
+
+    def __init__(self, t: np.ndarray, attitudes: Rotation, trajectory: np.ndarray | None = None):
+        self.t = np.asarray(t, dtype=float)
+        self._slerp = Slerp(self.t, attitudes)
+        dt = np.diff(self.t)
+        # per interval: the body rate (body axes) and the velocity that the interpolants follow
+        self._omega = (attitudes[:-1].inv() * attitudes[1:]).as_rotvec() / dt[:, None]
+        self._traj = None if trajectory is None else np.asarray(trajectory, dtype=float)
+        self._vel = None if trajectory is None else np.diff(self._traj, axis=0) / dt[:, None]
+        self._gap = dt > GAP * np.median(dt)
+
+    def at(self, tau: float, t: np.ndarray | None = None) -> Shifted:
+        """The streams at the times t + tau (t defaults to the recording's own)."""
+        tq = (self.t if t is None else np.asarray(t, dtype=float)) + tau
+        outside = (tq < self.t[0]) | (tq > self.t[-1])
+        tq = np.clip(tq, self.t[0], self.t[-1])
+        i = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
+        pos = vel = None
+        if self._traj is not None:
+            pos = np.column_stack([np.interp(tq, self.t, self._traj[:, a]) for a in range(3)])
+            vel = self._vel[i]
+        return Shifted(self._slerp(tq), self._omega[i], pos, vel, outside | self._gap[i])
+
+
+def delayed(attitudes: Rotation, t: np.ndarray, delay_s: float) -> Rotation:
+    """The attitude stream as a recorder with a lag delay_s (s) reports it: at t, the true
+    attitude at t - delay_s (held at the first one before the start)."""
+    return Streams(t, attitudes).at(-delay_s).attitudes
