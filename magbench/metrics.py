@@ -130,6 +130,18 @@ def field_rmse(B: np.ndarray, B_true: np.ndarray, align_rotation: bool) -> float
     return float(np.sqrt(np.mean(np.sum((B - B_true) ** 2, axis=1))))
 
 
+def soft_iron_error(M: np.ndarray, M_true: np.ndarray, align_rotation: bool) -> float:
+    """||M - M_true||_F / ||M_true||_F of a calibration matrix (dimensionless). With
+    align_rotation, after the rotation Q that best maps M onto M_true (orthogonal Procrustes,
+    for calibrations that fix M only up to a rotation)."""
+    if align_rotation:
+        from scipy.linalg import orthogonal_procrustes
+
+        Q, _ = orthogonal_procrustes(M.T, M_true.T)  # min ||M^T Q - M_true^T||: (Q^T M) vs M_true
+        M = Q.T @ M
+    return float(np.linalg.norm(M - M_true) / np.linalg.norm(M_true))
+
+
 def align_to_world(B: np.ndarray, attitudes, iterations: int = 50):
     """The constant sensor rotation Q and world vector b (nT) that make R_k Q B_k closest to b.
 

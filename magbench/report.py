@@ -279,12 +279,25 @@ def is_sensor_run(trials: pd.DataFrame) -> bool:
     return "n_fit" in trials and bool(trials.n_fit.notna().any())
 
 
+# Truth columns of a simulated per-sensor run: (column, header), shown where any row has them.
+SENSOR_TRUTH = (("field_rmse", "field RMSE vs truth"), ("err_offset", "‖o err‖"),
+                ("err_soft_iron", "soft-iron err %"), ("err_gyro_bias", "‖gyro bias err‖ rad/s"),
+                ("err_time_offset_ms", "|τ err| ms"))
+
+
+def _sensor_truth_columns(trials: pd.DataFrame) -> list[tuple[str, str]]:
+    if not bool(trials.field_rmse_raw.notna().any()):
+        return []
+    return [(c, h) for c, h in SENSOR_TRUTH if c in trials and bool(trials[c].notna().any())]
+
+
 def sensor_table(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> str:
     """Truth-free scores (nT) of each per-sensor calibration, raw readings first; fit and
     hold-out side by side. Truth columns where the data are simulated."""
-    truth = bool(trials.field_rmse_raw.notna().any())
+    truth_cols = _sensor_truth_columns(trials)
+    truth = bool(truth_cols)
     header = [*keys, "", "converged", "samples fit / hold-out", "‖B‖ RMS fit", "‖B‖ RMS hold-out",
-              "world RMS fit", "world RMS hold-out"] + (["field RMSE vs truth", "‖o err‖"] if truth else [])
+              "world RMS fit", "world RMS hold-out"] + [h for _, h in truth_cols]
     rows = []
     groups = trials.groupby(list(keys), sort=False) if keys else [((), trials)]
     for vals, g in groups:
@@ -293,13 +306,39 @@ def sensor_table(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> str:
         n = f"{int(one.n_fit.median())} / {int(one.n_holdout.median())}"
         rows.append([*map(str, vals), "raw (uncalibrated)", "", n, _med(one.mag_rms_raw_fit), _med(one.mag_rms_raw_holdout),
                      _med(one.world_rms_raw_fit), _med(one.world_rms_raw_holdout)]
-                    + ([_med(one.field_rmse_raw), ""] if truth else []))
+                    + ([_med(one.field_rmse_raw)] + [""] * (len(truth_cols) - 1) if truth else []))
         for est, e in g.groupby("estimator", sort=False):
             ok = e[e.status != "failed"]
             rows.append([*map(str, vals), est, f"{(e.status == 'converged').sum()}/{len(e)}", n, _med(ok.mag_rms_fit),
                          _med(ok.mag_rms_holdout), _med(ok.world_rms_fit), _med(ok.world_rms_holdout)]
-                        + ([_med(ok.field_rmse), _med(ok.err_offset)] if truth else []))
+                        + [_med(ok[c]) for c, _ in truth_cols])
     return _table(header, rows)
+
+
+def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> list[str]:
+    """The time offset tau (ms) and world gradient G (nT/m) of the estimators that fit them:
+    medians over trials with their intervals, and the median standard error beside each."""
+    cols = ["time_offset_ms", "G_xx"]
+    if not any(c in trials and bool(trials[c].notna().any()) for c in cols):
+        return []
+    header = [*keys, "estimator", "τ ms", "SE(τ) ms", "G_xx", "G_xy", "G_xz", "G_yy", "G_yz", "max SE(G)"]
+    rows = []
+    groups = trials.groupby(list(keys), sort=False) if keys else [((), trials)]
+    for vals, g in groups:
+        vals = vals if isinstance(vals, tuple) else (vals,)
+        for est, e in g.groupby("estimator", sort=False):
+            ok = e[e.status != "failed"]
+            if not any(bool(ok[c].notna().any()) for c in cols):
+                continue
+            rows.append([*map(str, vals), est, _med(ok.time_offset_ms, 2), _med(ok.time_offset_se_ms, 2),
+                         *(_med(ok[f"G_{n}"], 0) for n in ("xx", "xy", "xz", "yy", "yz")), _med(ok.G_se_max, 0)])
+    return ["", "## Stream time offset and field gradient", "",
+            "τ: the offset between the attitude stream and the readings, fitted with the calibration (the reading "
+            "at t goes with the attitude at t + τ; τ < 0: the readings lag). G: the world field's gradient, "
+            "symmetric and traceless, nT/m, world axes (ENU), from the recorded positions. Standard errors are "
+            "cluster-robust over 1 s blocks; a G entry several SE from zero is pinned down by the data. Where an "
+            "estimator fits τ and G, its world RMS and ‖B‖ RMS are scored in its own world (attitudes at t + τ, "
+            "b_w = b0 + G (p − p̄)).", "", _table(header, rows)]
 
 
 def sensor_render(result, seeds: int, figures: list[str] = (), provenance: dict | None = None) -> tuple[str, str]:
@@ -320,15 +359,16 @@ def sensor_render(result, seeds: int, figures: list[str] = (), provenance: dict 
              f"{MEDIAN_NOTE.replace('seeds', 'trials')}, all in nT. ‖B‖ RMS: RMS of |B_cal| − reference (the scalar "
              "magnetometer where there is one, else the magnitude the estimator fixed, else the mean |B_cal| "
              "of the fitted samples). World RMS: RMS over samples and axes of R·B_cal − b_w, the calibrated "
-             "field turned into the world frame by the recorded attitudes against one constant vector "
-             "(the estimator's b_w, else the mean over the fitted samples; calibrations blind to rotation, such as the "
-             "magnitude fits, after the constant rotation that best fits their fitted samples). " + folds +
+             "field turned into the world frame by the recorded attitudes against the estimator's world field "
+             "(its b_w, or its b0 + G (p − p̄) with the attitudes read at t + τ where it fits them; else one constant "
+             "vector, the mean over the fitted samples; calibrations blind to rotation, such as the magnitude fits, "
+             "after the constant rotation that best fits their fitted samples). " + folds +
              (f" Samples without a valid attitude dropped: {dropped_text}." if dropped > 0 else "") +
              (" Noise floor: the readings' white noise per axis from first differences, "
               f"{_med(t.drop_duplicates('seed').noise_floor)} nT (an upper bound where the field changes between "
               "samples); no calibration scores below it." if recorded else
               f" Noise: {_med(t.drop_duplicates('seed').noise_floor)} nT per axis (the scenario's, simulated)."),
-             "", sensor_table(t, result.sweep_keys), *uses_section(t)]
+             "", sensor_table(t, result.sweep_keys), *streams_section(t, result.sweep_keys), *uses_section(t)]
     if not result.sweep_keys:
         lines += paired_section(t, SENSOR_HEADLINES, raw={"world_rms_holdout": "world_rms_raw_holdout",
                                                           "mag_rms_holdout": "mag_rms_raw_holdout",

@@ -43,8 +43,12 @@ SURVEY_COLUMNS = ["survey_peak_err_m", "survey_pbr", "survey_tensor_rmse"]
 SURVEY_REFERENCE = [f"{c}_{w}" for w in ("raw", "theory", "truth") for c in ("survey_peak_err_m", "survey_pbr")]
 # Per-sensor calibrations (one-sensor recordings, real or simulated), nT. _fit: on the samples
 # the estimator saw; _holdout: on the held-out blocks of a recording; _raw: uncalibrated readings.
+# Against a simulation's truth: err_offset nT, err_soft_iron %, err_gyro_bias rad/s, err_time_offset_ms.
+# Estimated streams and world field (attitude-fit): time_offset_ms and its cluster-robust standard
+# error (ms), the world gradient G_xx ... G_yz and the largest standard error of the five (nT/m).
 SENSOR_COLUMNS = ["n_fit", "n_holdout", "mag_rms_fit", "mag_rms_holdout", "world_rms_fit", "world_rms_holdout",
-                  "field_rmse", "err_offset"]
+                  "field_rmse", "err_offset", "err_soft_iron", "err_gyro_bias", "err_time_offset_ms",
+                  "time_offset_ms", "time_offset_se_ms", "G_xx", "G_xy", "G_xz", "G_yy", "G_yz", "G_se_max"]
 SENSOR_REFERENCE = ["mag_rms_raw_fit", "mag_rms_raw_holdout", "world_rms_raw_fit", "world_rms_raw_holdout",
                     "field_rmse_raw", "noise_floor", "dropped_rows"]
 COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "iterations", "nfev",

@@ -5,16 +5,19 @@ good calibration, on the samples it was fitted to and on held-out blocks of the 
 (over-fitting shows as a gap between the two):
 
 - mag_rms: RMS of |B_cal| - reference (nT). Reference: the scalar magnetometer where the data
-  has one, else the magnitude the estimator fixed (its field_nT), else the mean |B_cal| of the
-  fitted samples.
-- world_rms (data with attitudes): RMS over samples and axes of R_k B_cal,k - b_w (nT), the
-  calibrated field turned into the world frame against one constant vector b_w (the
-  estimator's own, else the mean over the fitted samples). A calibration blind to rotation
-  (determines_rotation False) is first turned by the constant rotation that best fits its
-  fitted samples to one world vector (metrics.align_to_world).
+  has one, else the magnitude of the estimator's world field (|b0 + G (p - p_mean)|, or the
+  field_nT it fixed), else the mean |B_cal| of the fitted samples.
+- world_rms (data with attitudes): RMS over samples and axes of R_k B_cal,k - b_w,k (nT), the
+  calibrated field turned into the world frame against the estimator's world field: its own
+  model where it has one (attitudes read at t + tau, b_w = b0 + G (p - p_mean) at the recorded
+  position; attitude-fit), else one constant vector (the mean over the fitted samples). A
+  calibration blind to rotation (determines_rotation False) is first turned by the constant
+  rotation that best fits its fitted samples to one world vector (metrics.align_to_world).
 The raw readings are scored the same way (the _raw columns). Simulated data add truth:
-field_rmse (nT, after the best rotation for estimators that cannot fix it) and err_offset
-(|o - o_true|, nT).
+field_rmse (nT, after the best rotation for estimators that cannot fix it), err_offset
+(|o - o_true|, nT), err_soft_iron (||M - M_true||_F / ||M_true|| in %, M_true = A^-1, after the
+best rotation for rotation-blind estimators), err_gyro_bias (rad/s) and err_time_offset (ms,
+against motion.attitude_delay_s) where the estimator reports them.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import numpy as np
 
 from .errors import MagbenchInputError
 from .estimators import make_estimator
-from .metrics import align_to_world, field_rmse, magnitude_rms, world_rms
+from .kinematics import Streams
+from .metrics import align_to_world, field_rmse, magnitude_rms, soft_iron_error, world_rms
 
 NAN = math.nan
 SERIES_POINTS = 2000  # |B| along the recording, decimated for the figure and the journal
@@ -53,38 +57,70 @@ def _rms(values) -> float:
     return float(np.sqrt(np.mean(v ** 2))) if v.size else NAN
 
 
-def _scores(B_fit, B_hold, fit, hold, ref_fit, ref_hold, b_world) -> dict:
-    """mag_rms and world_rms of one sensor's fields on the fit and hold-out samples."""
+def _scores(B_fit, B_hold, ref_fit, ref_hold, world) -> dict:
+    """mag_rms and world_rms of one sensor's fields on the fit and hold-out samples; world:
+    (attitudes fit, attitudes hold-out, b_w fit, b_w hold-out) or None without attitudes."""
     out = {"mag_rms_fit": magnitude_rms(B_fit, ref_fit),
-           "mag_rms_holdout": magnitude_rms(B_hold, ref_hold) if hold.n_samples else NAN,
+           "mag_rms_holdout": magnitude_rms(B_hold, ref_hold) if len(B_hold) else NAN,
            "world_rms_fit": NAN, "world_rms_holdout": NAN}
-    if fit.attitudes is not None:
-        out["world_rms_fit"] = world_rms(B_fit, fit.attitudes, b_world)
-        if hold.n_samples:
-            out["world_rms_holdout"] = world_rms(B_hold, hold.attitudes, b_world)
+    if world is not None:
+        att_fit, att_hold, b_fit, b_hold = world
+        out["world_rms_fit"] = world_rms(B_fit, att_fit, b_fit)
+        if len(B_hold):
+            out["world_rms_holdout"] = world_rms(B_hold, att_hold, b_hold)
     return out
 
 
-def _evaluate(B_fit_all, B_hold_all, fit, hold, fixed_F, fixed_b, align: bool = False) -> dict:
-    """Scores over all sensors (RMS across sensors). B_*_all: (N, K, 3) nT calibrated (or raw).
-    fixed_F / fixed_b: per-sensor magnitude / world vector the estimator fixed, or None.
-    align: turn each sensor's calibrated frame by the rotation that best fits the fitted
-    samples to one world vector (for calibrations blind to rotation) before the world scores."""
+def world_model(data, fit_idx, hold_idx, extra: dict | None, k: int):
+    """The world in which sensor k's calibrated field is scored: (attitudes fit, hold-out,
+    b_w fit, hold-out), from the estimator's own time offset and field model in `extra`
+    (time_offset_s, b_world_nT, field_gradient_nT_per_m, trajectory_mean_m), else the recorded
+    attitudes at t and b_w None (the mean over the fitted samples). None without attitudes."""
+    if data.attitudes is None:
+        return None
+    extra = extra or {}
+
+    def get(key):
+        v = extra.get(key)
+        return None if v is None else v[k]
+
+    tau, b0, G = get("time_offset_s"), get("b_world_nT"), get("field_gradient_nT_per_m")
+    if tau is None and G is None:
+        att = data.attitudes
+        b = None if b0 is None else np.broadcast_to(np.asarray(b0, dtype=float), (data.n_samples, 3))
+    else:
+        s = Streams(data.t, data.attitudes, data.trajectory).at(tau or 0.0)
+        att, b = s.attitudes, np.broadcast_to(np.asarray(b0, dtype=float), (data.n_samples, 3))
+        if G is not None:
+            b = b + (s.positions - np.asarray(get("trajectory_mean_m"))) @ np.asarray(G).T
+    return (att[fit_idx], att[hold_idx] if len(hold_idx) else None,
+            None if b is None else b[fit_idx], None if b is None else b[hold_idx])
+
+
+def _evaluate(B_all, data, fit_idx, hold_idx, fixed_F, extra=None, align: bool = False) -> dict:
+    """Scores over all sensors (RMS across sensors). B_all: (N, K, 3) nT calibrated (or raw).
+    fixed_F: per-sensor magnitude the estimator fixed, or None; extra: the estimator's result
+    extras (its world model, see world_model), or None. align: turn each sensor's calibrated
+    frame by the rotation that best fits the fitted samples to one world vector (for
+    calibrations blind to rotation) before the world scores."""
     per = []
-    for k in range(B_fit_all.shape[1]):
-        Bf, Bh = B_fit_all[:, k], B_hold_all[:, k]
-        if align and fit.attitudes is not None:
-            Q, _ = align_to_world(Bf, fit.attitudes)
+    for k in range(B_all.shape[1]):
+        Bf, Bh = B_all[fit_idx, k], B_all[hold_idx, k]
+        world = world_model(data, fit_idx, hold_idx, extra, k)
+        if align and world is not None:
+            Q, _ = align_to_world(Bf, world[0])
             Bf, Bh = Q.apply(Bf), (Q.apply(Bh) if len(Bh) else Bh)
-        if fit.scalar is not None:
-            rf, rh = fit.scalar, hold.scalar
+        if data.scalar is not None:
+            rf, rh = data.scalar[fit_idx], data.scalar[hold_idx]
+        elif world is not None and world[2] is not None:  # the estimator's own world field, |b_w,k|
+            rf, rh = np.linalg.norm(world[2], axis=1), np.linalg.norm(world[3], axis=1)
         else:
             F = fixed_F[k] if fixed_F is not None else float(np.mean(np.linalg.norm(Bf, axis=1)))
             rf = rh = F
-        b = None
-        if fit.attitudes is not None:
-            b = np.asarray(fixed_b[k]) if fixed_b is not None else fit.attitudes.apply(Bf).mean(axis=0)
-        per.append(_scores(Bf, Bh, fit, hold, rf, rh, b))
+        if world is not None and world[2] is None:
+            b = world[0].apply(Bf).mean(axis=0)
+            world = (world[0], world[1], b, b)
+        per.append(_scores(Bf, Bh, rf, rh, world))
     return {key: _rms([p[key] for p in per]) for key in per[0]}
 
 
@@ -93,6 +129,38 @@ def _truth_scores(B_all, data, align: bool) -> dict:
         return {"field_rmse": NAN}
     return {"field_rmse": _rms([field_rmse(B_all[:, k], data.truth.B_true[:, k], align)
                                 for k in range(data.n_sensors)])}
+
+
+def stream_fields(extra: dict) -> dict:
+    """The time offset (ms) and world gradient (nT/m) an estimator reports, of its first sensor,
+    as trials.csv columns: time_offset_ms, time_offset_se_ms, G_xx ... G_yz, G_se_max."""
+    out = {}
+    tau, se = extra.get("time_offset_s"), extra.get("time_offset_se_s")
+    if tau is not None and tau[0] is not None:
+        out.update(time_offset_ms=1e3 * tau[0], time_offset_se_ms=1e3 * se[0])
+    G, G_se = extra.get("field_gradient_nT_per_m"), extra.get("field_gradient_se_nT_per_m")
+    if G is not None and G[0] is not None:
+        g = np.asarray(G[0])
+        out.update({f"G_{n}": float(g[i, j]) for n, (i, j) in GRADIENT_ENTRIES.items()}, G_se_max=max(G_se[0]))
+    return out
+
+
+GRADIENT_ENTRIES = {"xx": (0, 0), "xy": (0, 1), "xz": (0, 2), "yy": (1, 1), "yz": (1, 2)}  # the 5 of G
+
+
+def _truth_errors(res, truth, blind: bool) -> dict:
+    """Errors against a simulation's truth: hard iron (nT), soft iron (%), gyro bias (rad/s),
+    time offset (ms), RMS over sensors where there are several."""
+    out = {"err_offset": _rms([np.linalg.norm(s.o - truth.o[k]) for k, s in enumerate(res.sensors)]),
+           "err_soft_iron": _rms([100 * soft_iron_error(s.M, np.linalg.inv(truth.A[k]), blind)
+                                  for k, s in enumerate(res.sensors)])}
+    bias = res.extra.get("gyro_bias_rad_s")
+    if bias is not None and truth.gyro_bias is not None:
+        out["err_gyro_bias"] = _rms([np.linalg.norm(np.asarray(b) - truth.gyro_bias) for b in bias])
+    tau = res.extra.get("time_offset_s")
+    if tau is not None and tau[0] is not None:
+        out["err_time_offset_ms"] = 1e3 * abs(tau[0] - truth.attitude_delay_s)
+    return out
 
 
 def _series(data, B_all) -> np.ndarray:
@@ -112,7 +180,7 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
     else:
         fit_idx, hold_idx = np.arange(data.n_samples), np.arange(0)
     fit, hold = data.take(fit_idx), data.take(hold_idx)
-    raw = _evaluate(fit.measurements, hold.measurements, fit, hold, None, None)
+    raw = _evaluate(data.measurements, data, fit_idx, hold_idx, None)
     ref = {k.replace("_fit", "_raw_fit").replace("_holdout", "_raw_holdout"): v for k, v in raw.items()}
     ref["field_rmse_raw"] = _truth_scores(data.measurements, data, False)["field_rmse"]
     ref["dropped_rows"] = data.meta.get("dropped_rows", 0)
@@ -145,15 +213,15 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
             fields = result_fields(res, f"{scn.name}, seed {seed}, {name}")
             finite, status = res.finite(), fields["status"]
             row.update(fields, c=NAN, **{k: NAN for k in ACCURACY_COLUMNS})
+            row.update(stream_fields(res.extra))
             if finite:
                 B_all = res.calibrated(data)
                 blind = not getattr(est, "determines_rotation", False)
-                row.update(_evaluate(B_all[fit_idx], B_all[hold_idx], fit, hold, res.extra.get("field_nT"),
-                                     None if blind else res.extra.get("b_world_nT"), align=blind))
+                row.update(_evaluate(B_all, data, fit_idx, hold_idx, res.extra.get("field_nT"),
+                                     None if blind else res.extra, align=blind))
                 row.update(_truth_scores(B_all, data, blind))
                 if data.truth is not None:
-                    row["err_offset"] = _rms([np.linalg.norm(s.o - data.truth.o[k])
-                                              for k, s in enumerate(res.sensors)])
+                    row.update(_truth_errors(res, data.truth, blind))
                 if keep_series and status != "failed":
                     series[name] = _series(data, B_all)
             estimates.append({"estimator": name, "seed": seed, "status": status,

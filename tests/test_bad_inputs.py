@@ -31,8 +31,13 @@ CATALOGUE = [
     ("csv_empty.yaml", 2, "empty.csv: the file is empty"),
     ("truth_does_not_match_array.yaml", 2, "truth_3_sensors.json: A/o_nT are for 3 sensors, the array has 4"),
     ("data_file_missing.yaml", 2, "no_such_file.csv: cannot read the data file"),
+    ("csv_partial_position.yaml", 2, "partial_position.csv:1: position needs all of px, py, pz (missing pz)"),
+    ("time_offset_bound_zero.yaml", 2, "attitude-fit: max_time_offset_s must be a number > 0 s, got 0"),
+    ("vehicle_pitch_out_of_range.yaml", 2, "motion.pitch_deg: must be <= 85.0, got 95"),
+    ("delay_on_random_motion.yaml", 2, "motion.attitude_delay_s: needs a continuous motion"),
     # The run goes on: a warning, and a row that says what happened.
     ("csv_nan_rows.yaml", 0, "nan_rows.csv: dropped 2 row(s) with NaN/Inf (lines 8, 10)"),
+    ("csv_nan_gyro.yaml", 0, "nan_gyro.csv: dropped 1 row(s) with NaN/Inf (lines 6)"),
     ("too_few_samples.yaml", 0, "ti-casadi: needs more samples than its 25 unknowns, got 20"),
     ("single_axis_motion.yaml", 0, "vmf: parameters not identifiable from this motion (Jacobian rank 3 of 4)"),
     # Real recordings (the data directory is this folder, see run()) and estimator kinds.

@@ -48,16 +48,22 @@ def test_broad_quaternions_are_sensor_to_world(real_data):
     scores = []
     for att in (data.attitudes, data.attitudes.inv()):
         d = replace(data, attitudes=att)
-        res = make_estimator("attitude-fit").fit(d)
+        res = make_estimator("attitude-fit", {"time_offset": False, "gradient": "none"}).fit(d)
         scores.append(world_rms(res.calibrated(d)[:, 0], att, np.array(res.extra["b_world_nT"][0])))
     assert scores[0] < 1_200 and scores[1] > 20 * scores[0], scores
 
 
+BROAD06 = "broad/06_undisturbed_fast_rotation_A.mat"
+UNIFORM = "attitude-fit[gradient=none,time_offset=False]"
+
+
 def test_broad_rotation_attitude_fit_reaches_about_1_uT_with_its_holdout(real_data):
-    """The issue's must-show: trial 01, fold 0. Measured: world RMS 1065 nT on the fitted
-    samples, 1111 nT on the held-out blocks; raw |B| spread 1.52 µT, noise floor 338 nT."""
-    r = runner.run(recording_scenario({"format": "broad", "file": BROAD01}, ["attitude-fit", "sphere-fit"]))
-    att = row(r, "attitude-fit")
+    """Trial 01, fold 0, the uniform-field model without a time offset. Measured: world RMS
+    1065 nT on the fitted samples, 1111 nT on the held-out blocks; raw |B| spread 1.52 µT,
+    noise floor 338 nT."""
+    r = runner.run(recording_scenario({"format": "broad", "file": BROAD01},
+                                      ["attitude-fit[time_offset=false,gradient=none]", "sphere-fit"]))
+    att = row(r, UNIFORM)
     assert att.status == "converged"
     assert att.n_holdout > 0.2 * att.n_samples
     assert att.noise_floor < att.world_rms_fit <= 1_100  # nT: measured 1065
@@ -66,6 +72,23 @@ def test_broad_rotation_attitude_fit_reaches_about_1_uT_with_its_holdout(real_da
     assert att.world_rms_holdout < raw_spread  # 1.52 µT
     sph = row(r, "sphere-fit")  # blind to rotation: scored after its best rotation
     assert sph.status == "converged" and sph.mag_rms_fit < sph.mag_rms_raw_fit
+
+
+def test_broad_time_offset_and_gradient_reach_the_issue_bounds(real_data):
+    """Issue 19's must-show, fold 0 of trials 01 and 06: attitude-fit with its time offset and
+    linear field gradient scores world RMS <= 800 nT (01) and <= 900 nT (06) on the held-out
+    blocks (measured 732.7 / 779.5; the uniform model without offset 1111 / 1926), and finds the
+    same offset on both trials within 2 ms (measured -14.41 / -15.22 ms)."""
+    taus = {}
+    for file, bound in ((BROAD01, 800.0), (BROAD06, 900.0)):
+        att = row(runner.run(recording_scenario({"format": "broad", "file": file}, ["attitude-fit"])), "attitude-fit")
+        assert att.status == "converged", att.message
+        assert att.world_rms_holdout <= bound, (file, att.world_rms_holdout)
+        assert att.noise_floor < att.world_rms_fit
+        assert abs(att.time_offset_ms) < 200 and att.time_offset_se_ms < 2
+        assert att.G_se_max > 0 and np.isfinite([att.G_xx, att.G_xy, att.G_xz, att.G_yy, att.G_yz]).all()
+        taus[file] = att.time_offset_ms
+    assert abs(taus[BROAD01] - taus[BROAD06]) <= 2.0, taus  # ms
 
 
 def test_attached_magnet_phase_is_explained_by_the_linear_model(real_data):

@@ -1,13 +1,17 @@
 """attitude-fit: one sensor calibrated with recorded attitudes (motion capture, an IMU).
 
-Model: B_m,k = A R_k^T b_w + o, R_k the sensor-to-world rotation of sample k and b_w the
-(constant) world field. With the attitudes, A is identified completely, misalignment to the
-attitude frame included; only the scale is shared between A and |b_w|, fixed at |b_w| = F
-(option field_nT, else the mean of the data's scalar reference; with neither, the unit-gain
-gauge det(A) = 1). Unknowns: A (9),
-o (3, nT), the inclination and declination of b_w (2). Start: linear least squares for the
-product A b_w^T and o, split by its rank-one factorisation; refinement: Levenberg-Marquardt
-on the measurement residuals (nT) with a CasADi Jacobian.
+Model (attitude_model.py): B_m,k = A R(t_k + tau)^T (b0 + G (p(t_k + tau) - p_mean)) + o, R the
+recorded sensor-to-world rotation, p the recorded position. With the attitudes, A is identified
+completely, misalignment to the attitude frame included; only the scale is shared between A and
+|b0|, fixed at |b0| = F (option field_nT, else the mean of the data's scalar reference; with
+neither, the unit-gain gauge det(A) = 1). Unknowns: A (9), o (3, nT), the inclination and
+declination of b0 (2), and where asked for: the time offset tau (s) between the attitude stream
+and the readings, and the world gradient G (5, nT/m, symmetric traceless) where the data carry
+positions. Start: tau on a grid of one sample interval over |tau| <= max_time_offset_s (the
+linear fit's residual), then linear least squares for A b0^T and o split by its rank-one
+factorisation; refinement: Levenberg-Marquardt on the measurement residuals (nT), all unknowns
+together, with a CasADi Jacobian. Standard errors of tau and G are cluster-robust over 1 s
+blocks: model errors make the residuals of neighbouring samples alike.
 """
 
 from __future__ import annotations
@@ -16,42 +20,135 @@ import time
 
 import numpy as np
 
+from ..kinematics import Streams
+from .attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
 from .base import SensorCalibration, SensorEstimator
-from .sensor_model import (O_SCALE, LeastSquares, angles_of, attitude_function, attitude_start, reference_magnitude,
-                           solve, unit_gain, world_field)
+from .sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
+
+GRADIENTS = ("auto", "none", "linear")
+MAX_STEP_RAD = 0.1  # rad: a stream turning more between samples is too coarse to interpolate in time
+SE_BLOCK_S = 1.0  # s: the blocks of the cluster-robust standard errors
+GRID_SAMPLES = 20000  # the tau grid scores at most this many samples (evenly strided)
+
+
+def _linear_cost(B_m: np.ndarray, R: np.ndarray) -> float:
+    """Residual sum of squares (nT^2) of the linear start B_m ~ W vec(R^T) + o."""
+    X = np.column_stack([np.transpose(R, (0, 2, 1)).reshape(len(R), 9), np.ones(len(R))])
+    coef, *_ = np.linalg.lstsq(X, B_m, rcond=None)
+    return float(np.sum((B_m - X @ coef) ** 2))
+
+
+def tau_grid_start(B_m, t, streams: Streams, bound_s: float) -> float:
+    """The tau (s) on a grid of one median sample interval over [-bound_s, bound_s] with the
+    lowest linear-start residual: the start of the joint fit (its objective has other minima)."""
+    step = max(1, len(t) // GRID_SAMPLES)
+    dt = float(np.median(np.diff(t)))
+    grid = np.arange(-np.floor(bound_s / dt), np.floor(bound_s / dt) + 1) * dt
+    costs = []
+    for tau in grid:
+        s = streams.at(tau, t[::step])
+        keep = ~s.in_gap
+        costs.append(_linear_cost(B_m[::step][keep], s.attitudes.as_matrix()[keep]) / max(np.sum(keep), 1))
+    return float(grid[int(np.argmin(costs))])
+
+
+def cluster_se(J: np.ndarray, r: np.ndarray, t: np.ndarray, block_s: float) -> np.ndarray:
+    """Cluster-robust standard errors of least-squares unknowns: J (3N, n), r (3N,) at the
+    solution, samples (3 rows each) grouped in blocks of block_s seconds of t."""
+    H = J.T @ J
+    scores = (J * r[:, None]).reshape(len(t), 3, -1).sum(axis=1)  # per sample
+    block = np.floor((t - t[0]) / block_s).astype(int)
+    per_block = np.zeros((block.max() + 1, J.shape[1]))
+    np.add.at(per_block, block, scores)
+    Hinv = np.linalg.pinv(H)
+    cov = Hinv @ (per_block.T @ per_block) @ Hinv
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
 
 class AttitudeFit(SensorEstimator):
-    """Attitude-aided fit of one sensor; field_nT: |b_w| (nT) or None; max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns)."""
+    """Attitude-aided fit of one sensor.
+
+    Parameters
+    ----------
+    field_nT : float or None
+        |b0| (nT) that fixes the scale; None: the scalar reference's mean, else unit gain.
+    max_nfev : int or None
+        Levenberg-Marquardt evaluation limit; None: SciPy's default (100 x unknowns).
+    time_offset : bool
+        Fit the offset tau (s) between the attitude stream and the readings (the reading at t
+        goes with the attitude at t + tau). Only where the stream is continuous (at most
+        MAX_STEP_RAD between samples); else tau = 0.
+    max_time_offset_s : float
+        Bound on |tau| (s), > 0: the start grid covers it and a fit beyond it is not converged.
+    gradient : {'auto', 'none', 'linear'}
+        The world field model: 'none' uniform, 'linear' b0 + G (p - p_mean) with G symmetric and
+        traceless (needs positions), 'auto' linear where the data carry positions.
+    """
 
     name = "attitude-fit"
-    model_summary = 'per sensor: B_m = A R^T b_w + o'
+    model_summary = 'per sensor: B_m = A R(t+τ)^T b(p) + o'
     algorithm = 'Levenberg-Marquardt (MINPACK lmder)'
     library = 'SciPy least_squares; Jacobian from CasADi'
-    uses = ('attitudes', 'uniform field (assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
+    uses = ('attitudes (time offset τ fitted)', 'positions where recorded (linear field gradient; else uniform '
+            'field assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
     n_unknowns = 14
     determines_rotation = True
     needs_attitudes = True
 
-    def __init__(self, field_nT: float | None = None, max_nfev: int | None = None):
+    def __init__(self, field_nT: float | None = None, max_nfev: int | None = None, time_offset: bool = True,
+                 max_time_offset_s: float = 0.2, gradient: str = "auto"):
         if field_nT is not None and not field_nT > 0:
             raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
+        if not isinstance(time_offset, bool):
+            raise ValueError(f"time_offset must be true or false, got {time_offset!r}")
+        if isinstance(max_time_offset_s, bool) or not (isinstance(max_time_offset_s, (int, float))
+                                                       and max_time_offset_s > 0 and np.isfinite(max_time_offset_s)):
+            raise ValueError(f"max_time_offset_s must be a number > 0 s, got {max_time_offset_s!r}")
+        if gradient not in GRADIENTS:
+            raise ValueError(f"gradient must be one of {', '.join(GRADIENTS)}, got {gradient!r}")
         self.field_nT = field_nT
         self.max_nfev = None if max_nfev is None else int(max_nfev)
+        self.time_offset = time_offset
+        self.max_time_offset_s = float(max_time_offset_s)
+        self.gradient = gradient
 
     def _fit_sensor(self, B_m, data, k):
         F, free = reference_magnitude(data, self.field_nT)
-        R = data.attitudes.as_matrix()
-        A0, o0, b0 = attitude_start(B_m, R, F)
+        if self.gradient == "linear" and data.trajectory is None:
+            raise ValueError("attitude-fit: gradient 'linear' needs positions (columns px, py, pz)")
+        with_G = data.trajectory is not None and self.gradient != "none"
+        steps = (data.attitudes[:-1].inv() * data.attitudes[1:]).magnitude()
+        with_tau = self.time_offset and float(np.median(steps)) <= MAX_STEP_RAD
         t0 = time.perf_counter()
-        D = np.vstack([B_m.T, R.reshape(len(R), 9).T, np.full(len(R), F)])
-        problem = LeastSquares(attitude_function(), D)
+        streams = Streams(data.t, data.attitudes, data.trajectory)
+        p_mean = data.trajectory.mean(axis=0) if with_G else np.zeros(3)
+        problem = TimeShiftedProblem(B_m, data.t, streams, p_mean, F)
         build_s = time.perf_counter() - t0
-        x, info = solve(problem, np.concatenate([A0.ravel(), o0 / O_SCALE, angles_of(b0)]), max_nfev=self.max_nfev)
+        tau0 = tau_grid_start(B_m, data.t, streams, self.max_time_offset_s) if with_tau else 0.0
+        A0, o0, b0 = attitude_start(B_m, streams.at(tau0, data.t).attitudes.as_matrix(), F)
+        x0 = np.zeros(N_UNKNOWNS)
+        x0[:9], x0[9:12], x0[12:14], x0[I_TAU] = A0.ravel(), o0 / O_SCALE, angles_of(b0), tau0
+        free_cols = list(range(14)) + (list(range(14, 19)) if with_G else []) + ([I_TAU] if with_tau else [])
+        S = np.eye(N_UNKNOWNS)[:, free_cols]
+        x, info = solve(problem, x0, max_nfev=self.max_nfev, basis=S)
         A = x[:9].reshape(3, 3)
-        b_w = world_field(F, x[12], x[13])
+        b0 = world_field(F, x[12], x[13])
+        G = gradient_matrix(x[I_GRADIENT])
+        tau = float(x[I_TAU])
+        se = cluster_se(problem.jacobian(x) @ S, problem.residual(x), data.t, SE_BLOCK_S)
+        se_of = dict(zip(free_cols, se))
+        if with_tau and abs(tau) > self.max_time_offset_s and info["status"] == "converged":
+            info["status"] = "not_converged"
+            info["message"] = (f"time offset {tau * 1e3:.1f} ms beyond max_time_offset_s "
+                               f"{self.max_time_offset_s * 1e3:g} ms")
         if free and np.linalg.det(A) > 0:
             s = unit_gain(A)
-            A, b_w, F = A / s, b_w * s, F * s
-        info.update(build_s=build_s, field_nT=F, b_world_nT=b_w.tolist())
+            A, b0, G, F = A / s, b0 * s, G * s, F * s
+            se_of = {c: v * s if c in range(14, 19) else v for c, v in se_of.items()}
+        info.update(build_s=build_s, field_nT=F, b_world_nT=b0.tolist(),
+                    time_offset_s=tau if with_tau else None,
+                    time_offset_se_s=float(se_of[I_TAU]) if with_tau else None,
+                    field_gradient_nT_per_m=G.tolist() if with_G else None,
+                    field_gradient_se_nT_per_m=[float(se_of[c]) for c in range(14, 19)] if with_G else None,
+                    trajectory_mean_m=p_mean.tolist() if with_G else None)
         return SensorCalibration(np.linalg.inv(A), x[9:12] * O_SCALE), info
