@@ -7,7 +7,7 @@ Recorded data (written by ``magbench simulate``, or by a user from a real array)
   quaternion, scalar first), and optionally ``scalar`` (nT, a scalar magnetometer's total
   field, e.g. an optically pumped reference), ``px, py, pz`` (m, world position of the array
   centre: motion capture, GNSS) and ``gx, gy, gz`` (rad/s, a gyroscope's body rate in body
-  axes). A group is all there or not at all. Floats are written with 17 significant digits, so
+  axes; row k read as the mean rate over [t_k, t_k+1]). A group is all there or not at all. Floats are written with 17 significant digits, so
   a round trip is exact.
 - ``truth.json`` (optional, simulated data only): T13, E13, T24, E24, per-sensor A and o, the
   drawn sensor errors, and per sample the true fields B_true (N x K x 3, nT, body frame) and

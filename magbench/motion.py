@@ -42,13 +42,6 @@ def vehicle(t: np.ndarray, *, yaw_turns: float, duration_s: float, pitch_deg: fl
     return Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll]))
 
 
-def body_rate(attitude_at, t: np.ndarray, h: float = 1e-4) -> np.ndarray:
-    """The body's angular rate (N, 3) rad/s in body axes at times t (s) of a motion given as a
-    function of time, by the central difference rotvec(R(t - h)^T R(t + h)) / 2h (error O(h^2))."""
-    t = np.asarray(t, dtype=float)
-    return (attitude_at(t - h).inv() * attitude_at(t + h)).as_rotvec() / (2 * h)
-
-
 def random_attitudes(samples: int, rng: np.random.Generator) -> Rotation:
     """`samples` attitudes drawn uniformly on SO(3)."""
     return Rotation.random(samples, random_state=rng)

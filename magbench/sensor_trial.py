@@ -156,7 +156,7 @@ def _truth_errors(res, truth, blind: bool) -> dict:
                                   for k, s in enumerate(res.sensors)])}
     bias = res.extra.get("gyro_bias_rad_s")
     if bias is not None and truth.gyro_bias is not None:
-        out["err_gyro_bias"] = _rms([np.linalg.norm(np.asarray(b) - truth.gyro_bias) for b in bias])
+        out["err_gyro_bias"] = float(np.linalg.norm(np.asarray(bias, dtype=float) - truth.gyro_bias))  # one gyro
     tau = res.extra.get("time_offset_s")
     if tau is not None and tau[0] is not None:
         out["err_time_offset_ms"] = 1e3 * abs(tau[0] - truth.attitude_delay_s)

@@ -13,7 +13,7 @@ import numpy as np
 from .data import ArrayData, Truth, read_recorded
 from .fields import Field
 from .kinematics import delayed
-from .motion import axis_turns, body_rate, random_attitudes, vehicle
+from .motion import axis_turns, random_attitudes, vehicle
 from .scenario import Scenario, SensorErrorSpec
 from .sensors import ERROR_TERMS, SensorErrors, measure
 
@@ -81,8 +81,9 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
     t = np.arange(n) / mo.sample_rate_hz
     gyro = bias = None
     if mo.gyro_bias_rad_s is not None:
-        # A gyro: the true body rate at each sample, plus a constant bias and white noise (rad/s).
-        rate = body_rate(attitude_at, t) if attitude_at is not None else _sampled_rate(att, t)
+        # A gyro: the body's mean rate over each sample interval (data.py), plus a constant bias
+        # and white noise (rad/s).
+        rate = _sampled_rate(att, t)
         bias = np.asarray(mo.gyro_bias_rad_s, dtype=float)
         gyro = rate + bias + mo.gyro_noise_rad_s * _rng(seed, _STREAM_GYRO).standard_normal((n, 3))
     recorded = att
@@ -107,8 +108,8 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
 
 
 def _sampled_rate(att, t: np.ndarray) -> np.ndarray:
-    """Body rate (N, 3) rad/s of a sampled attitude stream: each interval's constant rate, the
-    last sample keeping the last interval's (axis-turns: constant within a turn)."""
+    """Body rate (N, 3) rad/s of a sampled attitude stream: sample k the mean rate over
+    [t_k, t_k+1], rotvec(R_k^T R_k+1) / dt; the last sample repeats the last interval's."""
     from .kinematics import Streams
 
     return Streams(t, att).at(0.0).omega

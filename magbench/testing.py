@@ -14,7 +14,9 @@ exactly:
   the VMF start; so the check is on the calibrated tensor and on what is identifiable.
 - per-sensor estimators (kind 'sensor'): one simulated sensor with scale, hard-iron, soft-iron
   and misalignment errors in a uniform field, an ideal scalar reference; the truth is then an
-  exact solution (up to the rotation the magnitude fits cannot see).
+  exact solution (up to the rotation the magnitude fits cannot see). Estimators with needs_gyro
+  also get gyro rates: the true body rate between samples plus a constant bias, noise-free
+  (`with_gyro`), which the truth records.
 Random attitudes (400 samples) excite every axis. This module imports no test framework.
 """
 
@@ -88,6 +90,32 @@ def sensor_data(samples: int = 400, seed: int = 3, motion: dict | None = None):
                              "soft_iron": {"uniform": [-0.5, 0.5]}, "misalignment": {"uniform": [-2, 2]}},
            "motion": motion or {"protocol": "random", "samples": samples}}
     return simulate(scenario.from_dict(raw), seed)
+
+
+# The constant gyro bias (rad/s) of the conformance data's rates: a MEMS gyro's order (0.6-1.1 °/s).
+CONFORMANCE_GYRO_BIAS = (0.01, -0.02, 0.015)
+
+
+def with_gyro(data, bias_rad_s=CONFORMANCE_GYRO_BIAS, noise_rad_s: float = 0.0, seed: int = 0):
+    """The data with gyro rates (N, 3) rad/s, body axes: the body's mean rate over each sample
+    interval, rotvec(R_k^T R_{k+1}) / dt_k from the true attitudes (the last sample repeats the
+    one before), plus the constant bias and white noise of noise_rad_s RMS per axis (rad/s);
+    truth.gyro_bias is the bias."""
+    from scipy.spatial.transform import Rotation
+
+    att = data.truth.attitudes if data.truth.attitudes is not None else data.attitudes
+    R = att.as_matrix()
+    rate = Rotation.from_matrix(np.einsum("nji,njk->nik", R[:-1], R[1:])).as_rotvec() / np.diff(data.t)[:, None]
+    rate = np.vstack([rate, rate[-1:]])
+    bias = np.asarray(bias_rad_s, dtype=float)
+    gyro = rate + bias + noise_rad_s * np.random.default_rng(seed).standard_normal(rate.shape)
+    return replace(data, gyro=gyro, truth=replace(data.truth, gyro_bias=bias))
+
+
+def _sensor_data_for(est, **kwargs):
+    """sensor_data, with gyro rates for an estimator that needs them."""
+    data = sensor_data(**kwargs)
+    return with_gyro(data) if getattr(est, "needs_gyro", False) else data
 
 
 # ----------------------------------------------------------------------------- the checks
@@ -219,6 +247,9 @@ def check_truth_recovered(est, data, res) -> None:
         if est.determines_rotation:  # the full A, misalignment included
             a_err = np.abs(res.sensors[0].M @ data.truth.A[0] - np.eye(3)).max()
             assert a_err < 1e-9, f"{who}: max |M A - I| = {a_err:.3g} (limit 1e-9)"
+        if getattr(est, "needs_gyro", False) and "gyro_bias_rad_s" in res.extra:
+            b_err = np.linalg.norm(np.asarray(res.extra["gyro_bias_rad_s"]) - data.truth.gyro_bias)
+            assert b_err < 1e-9, f"{who}: gyro bias error {b_err:.3g} rad/s (limit 1e-9 rad/s)"
         return
     m = evaluate(res, data)
     # The reference: the tensor the true T/E give (the best any relative calibration can do).
@@ -255,15 +286,15 @@ def check_too_few_samples(est, options: dict) -> None:
     """N <= n_unknowns samples: a clear EstimatorInputError, not a solver failure."""
     from .estimators import EstimatorInputError
 
-    data = (sensor_data(samples=est.n_unknowns) if est.kind == "sensor"
+    data = (_sensor_data_for(est, samples=est.n_unknowns) if est.kind == "sensor"
             else conformance_data(est.assumes_uniform_field, samples=est.n_unknowns))
     _raises(EstimatorInputError, rf"needs more samples than its {est.n_unknowns} unknowns",
             lambda: _fresh(est, options).fit(data), f"{_who(est)}: fit on {est.n_unknowns} samples")
 
 
 def check_missing_inputs(est, options: dict, data) -> None:
-    """Sensor estimators: data without the attitudes or scalar they need is a clear error;
-    one that needs neither still runs without them."""
+    """Sensor estimators: data without the attitudes, scalar or gyro rates they need is a clear
+    error; one that needs neither attitudes nor a scalar still runs without them."""
     from .estimators import EstimatorInputError
 
     who = _who(est)
@@ -273,6 +304,9 @@ def check_missing_inputs(est, options: dict, data) -> None:
     if est.needs_scalar:
         _raises(EstimatorInputError, "needs a scalar magnetometer reference",
                 lambda: _fresh(est, options).fit(replace(data, scalar=None)), f"{who}: fit without a scalar")
+    if getattr(est, "needs_gyro", False):
+        _raises(EstimatorInputError, "needs gyro rates",
+                lambda: _fresh(est, options).fit(replace(data, gyro=None)), f"{who}: fit without gyro rates")
     if not (est.needs_attitudes or est.needs_scalar):
         res = _fresh(est, options).fit(replace(data, attitudes=None, scalar=None))
         assert res.success, f"{who}: needs neither attitudes nor a scalar, but fails without them: {res.message}"
@@ -281,8 +315,8 @@ def check_missing_inputs(est, options: dict, data) -> None:
 def check_single_axis_turn_flagged(est, options: dict) -> None:
     """Sensor estimators: a turn about one axis traces a circle, not a sphere; the result must say
     so, as a degenerate (failed) calibration or a rank-deficient Jacobian, never a clean success."""
-    res = _fresh(est, options).fit(sensor_data(motion={"protocol": "axis-turns", "axes": ["-z"],
-                                                       "samples_per_turn": 360}))
+    res = _fresh(est, options).fit(_sensor_data_for(est, motion={"protocol": "axis-turns", "axes": ["-z"],
+                                                                  "samples_per_turn": 360}))
     flagged = res.status == "failed" or res.extra.get("jac_rank", np.inf) < res.extra.get("n_free", -np.inf)
     assert flagged, (f"{_who(est)}: a single-axis turn does not determine a calibration, yet the result is "
                      f"{res.status} without a rank-deficient Jacobian (extra jac_rank / n_free: "
@@ -297,7 +331,7 @@ def check_estimator(cls_or_spec) -> None:
     check_metadata(cls)
     check_options(cls)
     est = cls(**options)
-    data = sensor_data() if est.kind == "sensor" else conformance_data(est.assumes_uniform_field)
+    data = _sensor_data_for(est) if est.kind == "sensor" else conformance_data(est.assumes_uniform_field)
     res = _fresh(est, options).fit(data)
     check_result_typed(est, data, res)
     check_truth_recovered(est, data, res)

@@ -13,4 +13,4 @@ recording:
   holdout_every: 4
 sweep:
   recording.file: [broad/32_disturbed_attached_magnet_1cm.mat, broad/33_disturbed_attached_magnet_2cm.mat]
-estimators: [sphere-fit, attitude-fit]
+estimators: [sphere-fit, "attitude-fit[time_offset=false,gradient=none]", attitude-fit, gyro-fit]

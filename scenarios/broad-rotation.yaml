@@ -11,4 +11,4 @@ recording:
   holdout_every: 4
 sweep:
   recording.file: [broad/01_undisturbed_slow_rotation_A.mat, broad/06_undisturbed_fast_rotation_A.mat]
-estimators: [sphere-fit, attitude-fit]
+estimators: [sphere-fit, "attitude-fit[time_offset=false,gradient=none]", "attitude-fit[gradient=none]", attitude-fit, gyro-fit]

@@ -9,4 +9,4 @@ recording:
   file: broad/28_disturbed_stationary_magnet_A.mat
   holdout_block_s: 10     # s
   holdout_every: 4
-estimators: [sphere-fit, attitude-fit]
+estimators: [sphere-fit, "attitude-fit[time_offset=false,gradient=none]", attitude-fit, gyro-fit]

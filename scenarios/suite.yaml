@@ -10,6 +10,8 @@ suite:
   - {file: samples-sweep.yaml, seeds: 5}             # error against sample count
   - {file: survey-pipe.yaml, seeds: 10}              # detection survey (paper Fig. 11)
   - {file: sensor-random.yaml, seeds: 20}            # one simulated sensor
+  - {file: vehicle.yaml, seeds: 20}                  # one sensor, a vehicle's band of attitudes
+  - {file: attitude-delay.yaml, seeds: 10}           # attitudes 15 ms late
   - {file: broad-rotation.yaml, seeds: 4}            # real: BROAD rotations
   - {file: broad-magnet.yaml, seeds: 4}              # real: BROAD, magnet on the board
   - {file: broad-stationary-magnet.yaml, seeds: 4}   # real: BROAD, magnet in the room

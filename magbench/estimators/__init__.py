@@ -26,6 +26,7 @@ REGISTRY: dict[str, str] = {
     "sphere-fit": "magbench.estimators.sphere_fit:SphereFit",
     "attitude-fit": "magbench.estimators.attitude_fit:AttitudeFit",
     "scalar-fit": "magbench.estimators.scalar_fit:ScalarFit",
+    "gyro-fit": "magbench.estimators.gyro_fit:GyroFit",
 }
 
 __all__ = ["REGISTRY", "CalibrationResult", "Estimator", "EstimatorInputError", "estimator_table", "make_estimator",
