@@ -27,6 +27,10 @@ efficiency = crlb^2 / mean(err^2) (1 for an efficient estimator).
 `pair_crlb` is the bound of the model the VMF regression assumes (one pair, uniform field, the
 per-sample field vector free): there the linear least squares of eq. (15) is efficient to first
 order in sigma / |B|, which is how the bounds are checked against Monte Carlo (tests).
+
+`magnitude_crlb` is the bound of one sensor's magnitude model (sphere-fit, scalar-fit): the 9
+unknowns of M = A^-1 in its upper-triangular gauge and o, checked against sphere-fit by Monte
+Carlo (tests/test_sphere_fit_coverage.py).
 """
 
 from __future__ import annotations
@@ -250,3 +254,67 @@ def scenario_crlb(scn, data: ArrayData, **kw) -> Bound:
     """full_crlb for a simulated scenario trial (its field, centre and noise)."""
     field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
     return full_crlb(data, field, scn.array.center, scn.sensor_errors.noise_rms_nT, **kw)
+
+
+# ----------------------------------------------------------------------------- one sensor's magnitude model
+@dataclass
+class MagnitudeBound:
+    """CRLB of one sensor's magnitude model |U (B_m - o)| = F over its 9 unknowns.
+
+    o_nT: sqrt(trace Cov(o)) (nT), bounding the RMS over seeds of |o_est - o|; M:
+    sqrt(trace Cov(U)) (dimensionless), bounding the RMS of ||upper_gauge(M_est) - U||_F; cov
+    (9, 9): in [U's upper entries (sensor_model.UPPER order), o (nT)]; U: the true calibration
+    A^-1 in the upper-triangular gauge; rank: of the Fisher information (9 when every unknown
+    is determined; the bounds are inf otherwise).
+    """
+
+    o_nT: float
+    M: float
+    cov: np.ndarray
+    U: np.ndarray
+    rank: int
+
+
+def upper_gauge(M: np.ndarray) -> np.ndarray:
+    """U: the upper-triangular, positive-diagonal factor of M = Q U (Q orthogonal). |M x| = |U x|
+    for every x, so U is what a magnitude fit can find of M: the comparable form of an
+    estimate and of the true A^-1."""
+    _, U = np.linalg.qr(np.asarray(M, dtype=float))
+    sign = np.where(np.diag(U) < 0, -1.0, 1.0)
+    return sign[:, None] * U
+
+
+def magnitude_crlb(B_true: np.ndarray, A: np.ndarray, o: np.ndarray, sigma_nT: float) -> MagnitudeBound:
+    """CRLB for one sensor's magnitude model r_k = |U (B_m,k - o)| - F_k (sphere-fit with the
+    field magnitude known, scalar-fit with a noise-free scalar reference).
+
+    B_true: (N, 3) nT, the true field in the sensor's axes (F_k = |B_true,k| known); A (3, 3),
+    o (3,) nT: the truth, B_m = A B + o; sigma_nT: white Gaussian reading noise per axis. The
+    Fisher information J^T W J is taken at the truth, U = upper_gauge(A^-1) (the magnitude cannot
+    see a rotation of M = A^-1): J_k = dr_k / d(U upper, o), W_k = 1 / Var r_k with the
+    propagated Var r_k = sigma^2 |U^T b_hat_k|^2, b_hat_k = U (B_m,k - o) / |U (B_m,k - o)|.
+    To first order in sigma / F this is the bound of the model with each sample's true field
+    direction unknown (the reading's component normal to the ellipsoid carries the information).
+    """
+    from .estimators.sensor_model import UPPER
+
+    B_true, A, o = np.asarray(B_true, dtype=float), np.asarray(A, dtype=float), np.asarray(o, dtype=float)
+    if not sigma_nT > 0:
+        raise ValueError("the CRLB needs reading noise sigma > 0")
+    U = upper_gauge(np.linalg.inv(A))
+    d = B_true @ A.T  # B_m - o
+    b = d @ U.T
+    b_hat = b / np.linalg.norm(b, axis=1, keepdims=True)
+    g = b_hat @ U  # U^T b_hat per sample: dr / dB_m
+    J = np.column_stack([b_hat[:, i] * d[:, j] for i, j in UPPER] + [-g])
+    J_w = J / (sigma_nT * np.linalg.norm(g, axis=1, keepdims=True))
+    scale = np.linalg.norm(J_w, axis=0)
+    scale[scale == 0] = 1.0
+    _, sv, Vt = np.linalg.svd(J_w / scale, full_matrices=False)
+    keep = sv > RANK_RTOL * sv[0]
+    V = Vt[keep].T / scale[:, None]
+    cov = (V / sv[keep] ** 2) @ V.T
+    rank = int(keep.sum())
+    if rank < 9:
+        return MagnitudeBound(np.inf, np.inf, cov, U, rank)
+    return MagnitudeBound(float(np.sqrt(np.trace(cov[6:, 6:]))), float(np.sqrt(np.trace(cov[:6, :6]))), cov, U, rank)

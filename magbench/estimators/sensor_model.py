@@ -6,7 +6,8 @@ Two residuals, each written once for one sample as an SX function and mapped ove
 - magnitude (sphere-fit, scalar-fit): r = |M (B_m - o)| - F (nT), F the reference magnitude of
   the sample (a constant, or a scalar magnetometer's reading). |.| is blind to a rotation of
   M, so M is upper triangular (6 numbers): scale, non-orthogonality and soft iron up to the
-  unobservable rotation.
+  unobservable rotation. Its noise-normalised form (distance_function) divides r by
+  |M^T b_hat|: the distance (nT) of the reading from the ellipsoid, what the fits minimise.
 - attitude (attitude-fit): r = A R^T b_w + o - B_m (nT), R the recorded sensor-to-world
   rotation and b_w the world field, |b_w| = F fixed, its direction (inclination, declination)
   fitted. With the attitudes the full A (9 numbers, misalignment to the attitude frame
@@ -27,6 +28,8 @@ import numpy as np
 O_SCALE = 1000.0  # nT per internal unit of the offset o: the solver sees o in µT
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]  # entries of the upper-triangular M
+# The magnitude model's 9 numbers by name, in the order of its x: M upper (UPPER), then o (nT).
+MAGNITUDE_PARAMETERS = ("m11", "m12", "m13", "m22", "m23", "m33", "o_x", "o_y", "o_z")
 
 
 def upper_from_vector(v) -> np.ndarray:
@@ -56,6 +59,25 @@ def magnitude_function() -> ca.Function:
     b = M @ (d[:3] - O_SCALE * x[6:9])
     r = ca.sqrt(ca.sumsqr(b)) - d[3]
     return ca.Function("magnitude_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
+
+
+@lru_cache(maxsize=None)
+def distance_function() -> ca.Function:
+    """The magnitude residual over its noise: x, d as magnitude_function -> (r, dr/dx) with
+    r = (|M (B_m - o)| - F) / |M^T b_hat|, b_hat = M (B_m - o) / |M (B_m - o)|: to first order
+    the distance (nT) of the reading B_m from the ellipsoid |M (B - o)| = F (Sampson's
+    distance). White reading noise of sigma per axis gives r a variance sigma^2 whatever M is,
+    so least squares on r is the maximum-likelihood fit; the plain magnitude residual has the
+    variance sigma^2 |M^T b_hat|^2, which a fit lowers by shrinking M: on a band of the sphere
+    it slides to a huge, flat ellipsoid (M -> 0, |o| -> 1e6 nT) that scores below the noise."""
+    x, d = ca.SX.sym("x", 9), ca.SX.sym("d", 4)
+    M = ca.SX.zeros(3, 3)
+    for (i, j), k in zip(UPPER, range(6)):
+        M[i, j] = x[k]
+    b = M @ (d[:3] - O_SCALE * x[6:9])
+    norm_b = ca.sqrt(ca.sumsqr(b))
+    r = (norm_b - d[3]) / ca.sqrt(ca.sumsqr(M.T @ b / norm_b))
+    return ca.Function("distance_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
 
 
 @lru_cache(maxsize=None)
@@ -163,15 +185,88 @@ def solve(problem: LeastSquares, x0: np.ndarray, *, max_nfev: int, basis: np.nda
 
 
 # ----------------------------------------------------------------------------- start values
-def ellipsoid_start(B: np.ndarray, F: float) -> tuple[np.ndarray, np.ndarray]:
-    """Algebraic ellipsoid fit (linear least squares on the quadric) -> (M upper, o nT).
-
-    Solves u^T Q u + 2 v^T u = 1 for centred, scaled readings u; when Q is not positive definite
-    (too little of the sphere covered) it falls back to M = F / mean|B| I, o = 0.
-    """
+def _centred(B: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """(u, mean, s): readings B (N, 3) nT centred on their mean and divided by their RMS
+    distance s (nT) from it, so that the quadric's columns are all of order one."""
     mean = B.mean(axis=0)
     s = float(np.sqrt(np.mean(np.sum((B - mean) ** 2, axis=1)))) or 1.0
-    u = (B - mean) / s
+    return (B - mean) / s, mean, s
+
+
+def sphere_start(B: np.ndarray, F: float) -> tuple[np.ndarray, np.ndarray]:
+    """(M = F / mean|B| I, o = 0 nT): the start of the reduced models and the fallback."""
+    return np.eye(3) * F / float(np.mean(np.linalg.norm(B, axis=1))), np.zeros(3)
+
+
+def _quadric_calibration(Q, p, d, mean, s, F, B):
+    """(M upper, o nT) of the quadric u^T Q u + 2 p^T u + d = 0 in the centred, scaled readings
+    u = (B - mean) / s: centre c = -Q^-1 p, Q / g = L L^T with g = c^T Q c - d, M = F L^T / s,
+    o = mean + s c. The sphere start when the quadric is no real ellipsoid (Q not definite,
+    g of the wrong sign)."""
+    if np.all(np.linalg.eigvalsh(Q) < 0):  # the same quadric with the opposite sign
+        Q, p, d = -Q, -p, -d
+    try:
+        c = -np.linalg.solve(Q, p)
+        L = np.linalg.cholesky(Q / (c @ Q @ c - d))
+    except np.linalg.LinAlgError:
+        return sphere_start(B, F)
+    if not np.all(np.isfinite(L)):
+        return sphere_start(B, F)
+    return F * L.T / s, mean + s * c
+
+
+# Li & Griffiths' constraint k J - I^2 = 1 on the quadric's second-order part (I its trace, J
+# the sum of its principal 2x2 minors): k = 4 makes every solution an ellipsoid, and admits
+# every ellipsoid whose shortest axis is at least half its longest (a calibration M that
+# stretches no axis more than 2x another, as a sensor on a platform does).
+ELLIPSOID_K = 4.0
+
+
+def ellipsoid_specific_start(B: np.ndarray, F: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ellipsoid-specific algebraic fit (Li & Griffiths 2004, k = 4) -> (M upper, o nT).
+
+    The quadric a x^2 + b y^2 + c z^2 + 2f yz + 2g xz + 2h xy + 2p x + 2q y + 2r z + d = 0 of the
+    centred, scaled readings minimises |D v|^2 subject to v1^T C1 v1 = 1 (ELLIPSOID_K), v1 =
+    (a, b, c, f, g, h): with the linear part eliminated (v2 = -S22^-1 S21 v1) this is the
+    generalised eigenproblem S v1 = lambda C1 v1 on the reduced scatter matrix S = S11 - S12
+    S22^-1 S21, whose one eigenvector with v1^T C1 v1 > 0 is the fit. S comes from the QR
+    factor of D (never D^T D itself); unlike the unconstrained fit (ellipsoid_start) the result
+    is an ellipsoid on any data, a cap or a band of the sphere included.
+    """
+    u, mean, s = _centred(B)
+    x, y, z = u.T
+    # Linear columns first: the Schur complement of D^T D = R^T R on them is R22^T R22.
+    D = np.column_stack([2 * x, 2 * y, 2 * z, np.ones(len(u)), x * x, y * y, z * z, 2 * y * z, 2 * x * z, 2 * x * y])
+    R = np.linalg.qr(D, mode="r")
+    R11, R12, R22 = R[:4, :4], R[:4, 4:], R[4:, 4:]
+    C1 = np.zeros((6, 6))
+    C1[:3, :3] = ELLIPSOID_K / 2 - 1
+    C1[[0, 1, 2], [0, 1, 2]] = -1.0
+    C1[[3, 4, 5], [3, 4, 5]] = -ELLIPSOID_K
+    _, V = np.linalg.eig(np.linalg.solve(C1, R22.T @ R22))
+    V = np.real(V)
+    # Real spectrum (C1^-1 S is similar to a symmetric matrix); exactly one eigenvector has a
+    # positive constraint value: pick it by that value, not by the eigenvalue's sign, which is
+    # round-off for readings exactly on an ellipsoid.
+    v1 = V[:, int(np.argmax(np.einsum("ij,ik,kj->j", V, C1, V) / np.sum(V * V, axis=0)))]
+    try:
+        v2 = -np.linalg.solve(R11, R12 @ v1)
+    except np.linalg.LinAlgError:
+        return sphere_start(B, F)
+    a, b, c, f, g, h = v1
+    Q = np.array([[a, h, g], [h, b, f], [g, f, c]])
+    return _quadric_calibration(Q, v2[:3], v2[3], mean, s, F, B)
+
+
+def ellipsoid_start(B: np.ndarray, F: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unconstrained algebraic ellipsoid fit (linear least squares on the quadric) -> (M upper, o nT).
+
+    Solves u^T Q u + 2 v^T u = 1 for centred, scaled readings u; when Q is not positive definite
+    (too little of the sphere covered) it falls back to M = F / mean|B| I, o = 0. On a band or a
+    cap of the sphere it can return a hyperboloid or a huge sphere: the fits start from
+    ellipsoid_specific_start instead.
+    """
+    u, mean, s = _centred(B)
     x, y, z = u.T
     X = np.column_stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, 2 * x, 2 * y, 2 * z])
     p, *_ = np.linalg.lstsq(X, np.ones(len(u)), rcond=None)
