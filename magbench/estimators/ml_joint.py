@@ -2,9 +2,19 @@
 
 Unknowns (magbench/full_model.py): every sensor's A_k and o_k, the field at the array as a
 Taylor series to `field_order` (b0 with |b0| fixed, the gradient, and higher orders), and, per
-sample, the attitude (3 numbers, started at the recorded or nominal attitudes). With Gaussian
-reading noise of equal variance on every axis the maximum likelihood is the least squares of
-the readings m_ki against the model.
+sample, the attitude (3 numbers, started at the recorded or nominal attitudes, or at attitudes
+from the readings). With Gaussian reading noise of equal variance on every axis the maximum
+likelihood is the least squares of the readings m_ki against the model.
+
+Start from the readings (option start; the paper's protocol turns the array without an IMU):
+a TI calibration (ti-newton), refined so that the rotation invariants of the pair (b, G) stay
+constant (I1, u.G u and |G u|, u = b/|b|: I1 alone leaves T13, E13 off along directions that
+bias G by tens of nT/m on the paper's three turns); then per sample the attitude that turns the
+body-frame vectors b_i and G_i b_i (centre field and calibrated tensor, both rotating with the
+body) onto those of sample 0, Wahba's problem with b exact (Rotation.align_vectors). The world
+frame is sample 0's body frame; the gradient starts at the mean of R_i G_i R_i^T (from zero, the
+first step cannot tell a sample's turn about b0 and may flip it). No gyro is used. Measured:
+docs/design-notes.md, 'ml-joint without attitudes'.
 
 About 3N + 71 unknowns (third-order field): the solver is a block Levenberg-Marquardt. Each
 iteration forms the normal equations from the Jacobian's nonzero blocks (full_model.
@@ -34,10 +44,11 @@ import time
 import numpy as np
 
 from .. import full_model as fm
-from ..tensor import RelativeCalibration
+from ..tensor import RelativeCalibration, array_tensor, invariants
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 
 ATTITUDES = ("estimate", "fixed")
+STARTS = ("auto", "attitudes", "readings")
 CHUNK = 2048  # samples per block of the Jacobian: ~5 MB blocks stay in cache (20000 took 2x longer per sample)
 KEEP_BYTES = 512 * 2**20  # the blocks of all samples are kept for J^T w up to this size (~2e5 samples)
 # Marquardt damping: start at LAM0 times the diagonal; after an accepted step divide by LAM_DOWN
@@ -60,6 +71,62 @@ def _relative(A: np.ndarray, o: np.ndarray) -> RelativeCalibration:
     T13 = A[0] @ np.linalg.inv(A[2])
     T24 = A[1] @ np.linalg.inv(A[3])
     return RelativeCalibration(T13, o[0] - T13 @ o[2], T24, o[1] - T24 @ o[3])
+
+
+def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
+    """The body-frame field at the centre b (N, 3) nT, the mean of Mag1 and Mag3 mapped onto
+    Mag1, and the calibrated tensor G (N, 3, 3) nT/m, from readings m (N, 4, 3) nT."""
+    b = 0.5 * (m[:, 0] + m[:, 2] @ cal.T13.T + cal.E13)
+    return b, array_tensor(m, P, cal)
+
+
+def _pair_invariants(cal: RelativeCalibration, m: np.ndarray, P: np.ndarray, ct: float) -> np.ndarray:
+    """Residuals (3N,) nT/m of the constancy of the pair (b, G)'s rotation invariants: I1 / ct,
+    u.G u and |G u| (u = b/|b|), each about its mean over the samples; ct (nT/m) scales I1."""
+    b, G = _centre_and_tensor(m, P, cal)
+    u = b / np.linalg.norm(b, axis=1, keepdims=True)
+    Gu = np.einsum("nij,nj->ni", G, u)
+    r = np.stack([invariants(G)[1] / ct, np.einsum("ni,ni->n", u, Gu), np.linalg.norm(Gu, axis=1)], axis=1)
+    return (r - r.mean(axis=0)).ravel()
+
+
+def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.ndarray]:
+    """A start for ml-joint from the readings alone: body-to-world attitudes R (N, 3, 3), the
+    world frame being sample 0's body frame (R[0] the identity), and the world gradient
+    (3, 3) nT/m, the mean of R_i G_i R_i^T.
+
+    1. T13, E13, T24, E24 from ti-newton; 2. refined (MINPACK LM) so that I1, u.G u and |G u|
+    stay constant, in the null space of TI's B_xy-split gauge (which G, with B_xy averaged,
+    does not see); 3. per sample, the rotation taking u_i onto u_0 exactly and G_i b_i as close
+    as it can onto G_0 b_0 (Rotation.align_vectors, the primary vector of infinite weight).
+    d13, d24: the pair baselines (m).
+    """
+    from scipy.linalg import null_space
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    from .ti_model import SCALES, gauge_rows
+    from .ti_newton import TINewton
+
+    m, P = data.measurements, data.positions
+    cal = TINewton().fit(data).params
+    x0, scale = cal.as_vector(), SCALES[:24]  # T dimensionless, E in units of E_SCALE nT
+    basis = null_space(gauge_rows(d13, d24, "bxy-split")[:, :24])
+    ct = float(np.sqrt(np.mean(np.sum(array_tensor(m, P, cal) ** 2, axis=(1, 2)))))  # nT/m
+
+    def calibration(w):
+        return RelativeCalibration.from_vector(x0 + scale * (basis @ w))
+
+    sol = least_squares(lambda w: _pair_invariants(calibration(w), m, P, ct), np.zeros(basis.shape[1]),
+                        method="lm", x_scale="jac")
+    b, G = _centre_and_tensor(m, P, calibration(sol.x))
+    Gb = np.einsum("nij,nj->ni", G, b)
+    vectors = np.stack([b, Gb], axis=1)
+    norm = np.linalg.norm(vectors, axis=2, keepdims=True)
+    vectors = np.divide(vectors, norm, out=np.zeros_like(vectors), where=norm > 0)  # Gb = 0: b alone
+    R = Rotation.concatenate([Rotation.align_vectors(vectors[0], v, weights=[np.inf, 1.0])[0] for v in vectors])
+    R = (R[0].inv() * R).as_matrix()
+    return R, np.mean(R @ G @ np.swapaxes(R, 1, 2), axis=0)
 
 
 class _DampedSystem:
@@ -116,22 +183,31 @@ class MLJoint(Estimator):
     started at the data's attitudes) or 'fixed' (taken as exact); field_nT: |b0| (nT) or None
     (scalar reference, else the raw magnitude); max_iter: LM iterations; ftol: stop when the
     cost falls by less than this fraction, or when even the linear model predicts less;
-    acceleration: add the geodesic acceleration to each LM step (see ACCEL_H).
+    acceleration: add the geodesic acceleration to each LM step (see ACCEL_H); start: where the
+    attitudes start, 'attitudes' (the data's recorded ones; an error without them), 'readings'
+    (from the readings alone, see start_from_readings; recorded attitudes are ignored; needs
+    attitudes='estimate') or 'auto' (the recorded ones when the data have them, else the
+    readings). result.extra['start'] says which was used, extra['start_s'] its time (s).
     """
 
     name = "ml-joint"
     model_summary = 'full measurement model: every A_k, o_k, field to 3rd order, attitudes'
     algorithm = 'block Levenberg-Marquardt, geodesic acceleration'
     library = 'magbench (numpy/LAPACK)'
-    uses = ('attitudes (start)', '‖B0‖ (scalar reference)')
+    uses = ('attitudes as a start (when recorded)', '‖B0‖ (scalar reference)')
     n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
 
     def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,
-                 max_iter: int = 100, ftol: float = 1e-12, acceleration: bool = True):
+                 max_iter: int = 100, ftol: float = 1e-12, acceleration: bool = True, start: str = "auto"):
         if field_order not in (1, 2, 3):
             raise ValueError(f"field_order must be 1, 2 or 3, got {field_order!r}")
         if attitudes not in ATTITUDES:
             raise ValueError(f"attitudes must be one of {', '.join(ATTITUDES)}, got {attitudes!r}")
+        if start not in STARTS:
+            raise ValueError(f"start must be one of {', '.join(STARTS)}, got {start!r}")
+        if start == "readings" and attitudes == "fixed":
+            raise ValueError("start='readings' needs attitudes='estimate' (attitudes from the readings are a start, "
+                             "not exact)")
         if field_nT is not None and not field_nT > 0:
             raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
         self.field_order = field_order
@@ -140,17 +216,25 @@ class MLJoint(Estimator):
         self.max_iter = int(max_iter)
         self.ftol = ftol
         self.acceleration = bool(acceleration)
+        self.start = start
 
     def _fit(self, data, d13, d24):
         from scipy.spatial.transform import Rotation
 
-        if data.attitudes is None:
-            raise EstimatorInputError(f"{self.name}: needs attitudes to start from (recorded, or the protocol's)")
         t0 = time.perf_counter()
+        if self.start == "readings" or (self.start == "auto" and data.attitudes is None):
+            if self.attitudes == "fixed":
+                raise EstimatorInputError(f"{self.name}: attitudes='fixed' needs recorded attitudes "
+                                          "(the data has none)")
+            start, (R, G_world) = "readings", start_from_readings(data, d13, d24)
+        elif data.attitudes is None:
+            raise EstimatorInputError(f"{self.name}: start='attitudes' needs recorded attitudes (the data has none)")
+        else:
+            start, R = "attitudes", data.attitudes.as_matrix()
+        start_s = time.perf_counter() - t0
         order, local = self.field_order, self.attitudes == "estimate"
         y = data.measurements.reshape(data.n_samples, 12)
         P = data.positions
-        R = data.attitudes.as_matrix()
         F = (self.field_nT if self.field_nT is not None else
              float(np.mean(data.scalar)) if data.scalar is not None else
              float(np.mean(np.linalg.norm(data.measurements[:, 0], axis=1))))
@@ -159,6 +243,8 @@ class MLJoint(Estimator):
         A = np.repeat(np.eye(3)[None], 4, axis=0)
         o = np.zeros((4, 3))
         coeffs = np.zeros(fm.n_field(order) - 2)
+        if start == "readings":  # the gradient too (see the module docstring)
+            coeffs[:5] = fm.project_tensors([G_world])
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
             m, Rs = np.empty((data.n_samples, 12)), state[4]
@@ -226,6 +312,7 @@ class MLJoint(Estimator):
             estimator=self.name, params=cal, success=status == "converged", status=status, message=message,
             iterations=it, nfev=nfev, fit_s=fit_s, build_s=0.0, sensors=sensors, fitted_tensor=G_model,
             extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
+                   "start": start, "start_s": start_s,
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True), **ident})
 
     @staticmethod

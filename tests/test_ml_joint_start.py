@@ -1,0 +1,75 @@
+"""ml-joint started from the readings alone (option start), against the attitude-started fit.
+
+The paper's protocol turns the array without an IMU: ml-joint then takes its attitudes from
+the readings (ml_joint.start_from_readings). It must reach the same solution as from the
+recorded attitudes: E13 and E24 errors within 10 % of those of the attitude-started fit on every
+seed, and no sample's attitude left in another minimum. Measured on seeds 1-20 of dipole.yaml
+(docs/design-notes.md, 'ml-joint without attitudes'): the same minimum on all 20, the ratios
+1 +- 3e-5.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from magbench import scenario
+from magbench.errors import MagbenchInputError
+from magbench.estimators import EstimatorInputError, make_estimator
+from magbench.estimators.ml_joint import MLJoint
+from magbench.metrics import evaluate
+from magbench.simulate import simulate
+from magbench.testing import SCENARIOS
+
+SEEDS = (1, 2, 3, 4, 5, 6)  # of dipole.yaml: ~1 s a seed (two fits)
+
+
+def _attitude_error_deg(res, data) -> np.ndarray:
+    """Per sample, the angle (deg) between the fitted attitude and the true one, both with
+    sample 0's attitude as the world frame (the readings start's gauge)."""
+    truth = data.truth.attitudes if data.truth.attitudes is not None else data.attitudes
+    fitted = Rotation.from_quat(res.extra["attitudes"], scalar_first=True)
+    return np.degrees(((fitted[0].inv() * fitted) * (truth[0].inv() * truth).inv()).magnitude())
+
+
+@pytest.mark.parametrize("name, seed", [("dipole", s) for s in SEEDS] + [("dipole-random", s) for s in (1, 2)])
+def test_readings_start_reaches_the_attitude_started_solution(name, seed):
+    data = simulate(scenario.load(SCENARIOS / f"{name}.yaml"), seed)
+    ref = make_estimator("ml-joint").fit(data)
+    res = make_estimator("ml-joint", {"start": "readings"}).fit(data)
+    assert ref.extra["start"] == "attitudes" and res.extra["start"] == "readings"
+    assert ref.success and res.success, res.message
+    e_ref, e = evaluate(ref, data), evaluate(res, data)
+    for key in ("err_E13", "err_E24"):
+        assert e[key] == pytest.approx(e_ref[key], rel=0.10), (key, e[key], e_ref[key])
+        assert e[key] < 0.1  # nT: the full model's accuracy (CRLB ~0.013 nT), not TI's tens of nT
+    assert _attitude_error_deg(res, data).max() < 1.0  # no sample left turned away (deg)
+
+
+def test_auto_without_attitudes_starts_from_the_readings():
+    """start='auto' on data without attitudes is start='readings' (which ignores recorded ones)."""
+    data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
+    bare = make_estimator("ml-joint").fit(dataclasses.replace(data, attitudes=None))
+    assert bare.extra["start"] == "readings" and bare.success
+    same = make_estimator("ml-joint", {"start": "readings"}).fit(data)
+    np.testing.assert_array_equal(bare.params.as_vector(), same.params.as_vector())
+
+
+@pytest.mark.parametrize("options", [{"start": "imu"}, {"start": "readings", "attitudes": "fixed"}])
+def test_a_bad_start_is_a_one_line_error(options):
+    with pytest.raises(ValueError, match="start") as info:
+        MLJoint(**options)
+    assert "\n" not in str(info.value)
+    with pytest.raises(MagbenchInputError, match="ml-joint: start") as info:  # as the CLI reports it
+        make_estimator("ml-joint", options)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("options, message", [({"start": "attitudes"}, "start='attitudes' needs recorded attitudes"),
+                                              ({"attitudes": "fixed"}, "attitudes='fixed' needs recorded attitudes")])
+def test_recorded_attitudes_asked_for_but_absent_is_a_one_line_input_error(options, message):
+    data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
+    with pytest.raises(EstimatorInputError, match=message) as info:
+        make_estimator("ml-joint", options).fit(dataclasses.replace(data, attitudes=None))
+    assert "\n" not in str(info.value)
