@@ -341,6 +341,22 @@ def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> list[st
             "b_w = b0 + G (p − p̄)).", "", _table(header, rows)]
 
 
+def _magnitude_bound_text(t: pd.DataFrame) -> str:
+    """The magnitude model's hard-iron CRLB and each magnitude fit's RMS error against it."""
+    if "crlb_offset_magnitude" not in t or not bool(t.crlb_offset_magnitude.notna().any()):
+        return ""
+    parts = []
+    for est, e in t.groupby("estimator", sort=False):
+        cls = _estimator_class(est)
+        if cls is None or getattr(cls, "determines_rotation", True) or not e.err_offset.notna().any():
+            continue
+        ratio = float(np.sqrt(np.nanmean((e.err_offset / e.crlb_offset_magnitude) ** 2)))
+        parts.append(f"{est} {_fmt(ratio)}")
+    text = (f" Hard-iron CRLB of the magnitude model (|B_cal| = F, F known: sphere-fit's): "
+            f"{_med(t.drop_duplicates('seed').crlb_offset_magnitude)} nT")
+    return text + (f"; RMS over trials of ‖o err‖ / CRLB: {', '.join(parts)}." if parts else ".")
+
+
 def sensor_render(result, seeds: int, figures: list[str] = (), provenance: dict | None = None) -> tuple[str, str]:
     scn, t = result.scenario, result.trials
     rec = scn.recording
@@ -367,7 +383,8 @@ def sensor_render(result, seeds: int, figures: list[str] = (), provenance: dict 
              (" Noise floor: the readings' white noise per axis from first differences, "
               f"{_med(t.drop_duplicates('seed').noise_floor)} nT (an upper bound where the field changes between "
               "samples); no calibration scores below it." if recorded else
-              f" Noise: {_med(t.drop_duplicates('seed').noise_floor)} nT per axis (the scenario's, simulated)."),
+              f" Noise: {_med(t.drop_duplicates('seed').noise_floor)} nT per axis (the scenario's, simulated)."
+              + _magnitude_bound_text(t)),
              "", sensor_table(t, result.sweep_keys), *streams_section(t, result.sweep_keys), *uses_section(t)]
     if not result.sweep_keys:
         lines += paired_section(t, SENSOR_HEADLINES, raw={"world_rms_holdout": "world_rms_raw_holdout",

@@ -50,7 +50,7 @@ SENSOR_COLUMNS = ["n_fit", "n_holdout", "mag_rms_fit", "mag_rms_holdout", "world
                   "field_rmse", "err_offset", "err_soft_iron", "err_gyro_bias", "err_time_offset_ms",
                   "time_offset_ms", "time_offset_se_ms", "G_xx", "G_xy", "G_xz", "G_yy", "G_yz", "G_se_max"]
 SENSOR_REFERENCE = ["mag_rms_raw_fit", "mag_rms_raw_holdout", "world_rms_raw_fit", "world_rms_raw_holdout",
-                    "field_rmse_raw", "noise_floor", "dropped_rows"]
+                    "field_rmse_raw", "noise_floor", "dropped_rows", "crlb_offset_magnitude"]
 COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "iterations", "nfev",
            "build_s", "fit_s", *ACCURACY_COLUMNS, "c", "jac_rank", "jac_cond", "n_free", *REFERENCE_COLUMNS,
            *CRLB_COLUMNS, *SURVEY_COLUMNS, *SURVEY_REFERENCE, *SENSOR_COLUMNS, *SENSOR_REFERENCE]

@@ -163,6 +163,17 @@ def _truth_errors(res, truth, blind: bool) -> dict:
     return out
 
 
+def _magnitude_bound(data, noise_nT: float) -> float:
+    """The hard-iron CRLB (nT, RMS over sensors) of the magnitude model (sphere-fit's, |B0|
+    known) at a simulation's truth; NaN for recordings or noise-free data."""
+    from .crlb import magnitude_crlb
+
+    t = data.truth
+    if t is None or t.B_true is None or not noise_nT > 0:
+        return NAN
+    return _rms([magnitude_crlb(t.B_true[:, k], t.A[k], t.o[k], noise_nT).o_nT for k in range(data.n_sensors)])
+
+
 def _series(data, B_all) -> np.ndarray:
     step = max(1, data.n_samples // SERIES_POINTS)
     return np.linalg.norm(B_all[::step, 0], axis=1)
@@ -183,6 +194,7 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
     raw = _evaluate(data.measurements, data, fit_idx, hold_idx, None)
     ref = {k.replace("_fit", "_raw_fit").replace("_holdout", "_raw_holdout"): v for k, v in raw.items()}
     ref["field_rmse_raw"] = _truth_scores(data.measurements, data, False)["field_rmse"]
+    ref["crlb_offset_magnitude"] = _magnitude_bound(data, scn.sensor_errors.noise_rms_nT)
     ref["dropped_rows"] = data.meta.get("dropped_rows", 0)
     # Simulation: the scenario's noise; a recording: estimated from first differences.
     simulated = rec is None and getattr(scn.motion, "protocol", None) != "recorded"
