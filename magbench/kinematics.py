@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 GAP = 2.0  # an interval longer than GAP median sample intervals is a gap in the stream
+CONTINUOUS_STEP_RAD = 0.1  # rad: a stream turning more between samples is too coarse to shift in time
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,48 @@ class Streams:
         return Shifted(self._slerp(tq), self._omega[i], pos, vel, outside | self._gap[i])
 
 
+def is_continuous(attitudes: Rotation) -> bool:
+    """True when the median turn between successive attitudes is at most CONTINUOUS_STEP_RAD:
+    a stream that can be interpolated in time (not independent random attitudes)."""
+    return len(attitudes) > 2 and float(np.median((attitudes[:-1].inv() * attitudes[1:]).magnitude())) \
+        <= CONTINUOUS_STEP_RAD
+
+
 def delayed(attitudes: Rotation, t: np.ndarray, delay_s: float) -> Rotation:
     """The attitude stream as a recorder with a lag delay_s (s) reports it: at t, the true
     attitude at t - delay_s (held at the first one before the start)."""
     return Streams(t, attitudes).at(-delay_s).attitudes
+
+
+def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: float,
+                  block_s: float = 1.0) -> tuple[float, float]:
+    """(tau, its standard error) in s: the shift that best lays a recorded attitude stream onto
+    attitudes estimated from the readings (ml-joint's), fitted[k] ~ Q recorded(t_k + tau) with
+    one constant world rotation Q (the two world gauges may differ). Least squares on the
+    rotation vectors of fitted[k]^-1 Q recorded(t_k + tau): a grid of one median sample interval
+    over |tau| <= bound_s, then a bounded scalar minimisation in the best cell; the standard
+    error cluster-robust over blocks of block_s seconds (stats.cluster_se)."""
+    from scipy.optimize import minimize_scalar
+
+    from .stats import cluster_se
+
+    streams = Streams(t, recorded)
+
+    def residual(tau: float) -> np.ndarray:
+        s = streams.at(tau, t)
+        Q = (fitted * s.attitudes.inv()).mean()
+        r = (fitted.inv() * Q * s.attitudes).as_rotvec()
+        r[s.in_gap] = 0.0
+        return r.ravel()
+
+    def cost(tau: float) -> float:
+        return float(np.sum(residual(tau) ** 2))
+
+    dt = float(np.median(np.diff(t)))
+    grid = np.arange(-np.floor(bound_s / dt), np.floor(bound_s / dt) + 1) * dt
+    best = grid[int(np.argmin([cost(x) for x in grid]))]
+    lo, hi = max(best - dt, -bound_s), min(best + dt, bound_s)
+    tau = float(minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6 * dt}).x)
+    h = 1e-3 * dt
+    J = ((residual(tau + h) - residual(tau - h)) / (2 * h))[:, None]
+    return tau, float(cluster_se(J, residual(tau), t, block_s)[0])

@@ -130,6 +130,33 @@ def field_rmse(B: np.ndarray, B_true: np.ndarray, align_rotation: bool) -> float
     return float(np.sqrt(np.mean(np.sum((B - B_true) ** 2, axis=1))))
 
 
+GRADIENT_ENTRIES = {"xx": (0, 0), "xy": (0, 1), "xz": (0, 2), "yy": (1, 1), "yz": (1, 2)}  # the 5 of G
+
+
+def stream_fields(extra: dict, truth=None) -> dict:
+    """The time offset (ms) and world gradient (nT/m) an estimator reports (of its first sensor
+    for per-sensor lists) as trials.csv columns: time_offset_ms, time_offset_se_ms, G_xx ...
+    G_yz, G_se_max; with a simulation's truth, err_time_offset_ms against its attitude delay.
+    Per-sensor estimators report lists (an item a sensor), array estimators one value."""
+    per_sensor = extra.get("kind") == "sensor" or isinstance(extra.get("time_offset_s"), list)
+
+    def first(key):
+        v = extra.get(key)
+        return v[0] if per_sensor and isinstance(v, list) else v
+
+    out = {}
+    tau, se = first("time_offset_s"), first("time_offset_se_s")
+    if tau is not None:
+        out.update(time_offset_ms=1e3 * tau, time_offset_se_ms=1e3 * se)
+        if truth is not None:
+            out["err_time_offset_ms"] = 1e3 * abs(tau - truth.attitude_delay_s)
+    G, G_se = first("field_gradient_nT_per_m"), first("field_gradient_se_nT_per_m")
+    if G is not None:
+        g = np.asarray(G)
+        out.update({f"G_{n}": float(g[i, j]) for n, (i, j) in GRADIENT_ENTRIES.items()}, G_se_max=max(G_se))
+    return out
+
+
 def soft_iron_error(M: np.ndarray, M_true: np.ndarray, align_rotation: bool) -> float:
     """||M - M_true||_F / ||M_true||_F of a calibration matrix (dimensionless). With
     align_rotation, after the rotation Q that best maps M onto M_true (orthogonal Procrustes,

@@ -315,9 +315,10 @@ def sensor_table(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> str:
     return _table(header, rows)
 
 
-def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> list[str]:
+def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = (), sensor: bool = True) -> list[str]:
     """The time offset tau (ms) and world gradient G (nT/m) of the estimators that fit them:
-    medians over trials with their intervals, and the median standard error beside each."""
+    medians over trials with their intervals, and the median standard error beside each.
+    sensor: a per-sensor run (whose scores use each estimator's own world model)."""
     cols = ["time_offset_ms", "G_xx"]
     if not any(c in trials and bool(trials[c].notna().any()) for c in cols):
         return []
@@ -338,7 +339,11 @@ def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> list[st
             "symmetric and traceless, nT/m, world axes (ENU), from the recorded positions. Standard errors are "
             "cluster-robust over 1 s blocks; a G entry several SE from zero is pinned down by the data. Where an "
             "estimator fits τ and G, its world RMS and ‖B‖ RMS are scored in its own world (attitudes at t + τ, "
-            "b_w = b0 + G (p − p̄)).", "", _table(header, rows)]
+            "b_w = b0 + G (p − p̄))." if sensor else
+            "τ: the offset between the recorded attitude stream and the attitudes the estimator fitted "
+            "(kinematics.stream_offset: the reading at t goes with the recorded attitude at t + τ). ml-joint's "
+            "attitudes are unknowns, so τ does not enter its calibration; it is what the fit says of the recorder. "
+            "Standard errors are cluster-robust over 1 s blocks.", "", _table(header, rows)]
 
 
 def _magnitude_bound_text(t: pd.DataFrame) -> str:
@@ -433,7 +438,7 @@ def _render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
              "", "## C_T (paper Table 3)", "", ct_table(t, paper),
              "", "## Parameter and tensor errors (paper Table 4)", "", error_table(t, paper),
              "", "## Estimates (paper Table 4 layout)", "", estimates_table(result),
-             *uses_section(t), *paired_section(t, ARRAY_HEADLINES)]
+             *streams_section(t, sensor=False), *uses_section(t), *paired_section(t, ARRAY_HEADLINES)]
     if "crlb_E13" in t and t.crlb_E13.notna().any():
         lines += ["", "## Efficiency against the Cramér–Rao bound", "",
                   "mean(CRLB²) / mean(error²) over the seeds ± its standard error (delta method). The bound is that of the full measurement model "

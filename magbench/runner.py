@@ -27,7 +27,7 @@ import pandas as pd
 
 from .errors import MagbenchInputError
 from .estimators import make_estimator
-from .metrics import difference_tensor_rmse, evaluate, reference_ct, truth_tensor_rmse
+from .metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
 from .scenario import EstimatorSpec, Scenario
 from .simulate import simulate
 
@@ -138,6 +138,7 @@ def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_s
             finite, status = res.finite(), fields["status"]
             row.update(fields, c=math.nan if res.c is None else res.c)
             row.update(evaluate(res, data) if finite else {k: math.nan for k in ACCURACY_COLUMNS})
+            row.update(stream_fields(res.extra, data.truth))
             estimates.append({"estimator": name, "seed": seed, "status": status, "params": res.params.as_dict(),
                               "c": res.c})
             if survey is not None and finite:

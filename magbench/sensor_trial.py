@@ -29,7 +29,7 @@ import numpy as np
 from .errors import MagbenchInputError
 from .estimators import make_estimator
 from .kinematics import Streams
-from .metrics import align_to_world, field_rmse, magnitude_rms, soft_iron_error, world_rms
+from .metrics import align_to_world, field_rmse, magnitude_rms, soft_iron_error, stream_fields, world_rms
 
 NAN = math.nan
 SERIES_POINTS = 2000  # |B| along the recording, decimated for the figure and the journal
@@ -131,23 +131,6 @@ def _truth_scores(B_all, data, align: bool) -> dict:
                                 for k in range(data.n_sensors)])}
 
 
-def stream_fields(extra: dict) -> dict:
-    """The time offset (ms) and world gradient (nT/m) an estimator reports, of its first sensor,
-    as trials.csv columns: time_offset_ms, time_offset_se_ms, G_xx ... G_yz, G_se_max."""
-    out = {}
-    tau, se = extra.get("time_offset_s"), extra.get("time_offset_se_s")
-    if tau is not None and tau[0] is not None:
-        out.update(time_offset_ms=1e3 * tau[0], time_offset_se_ms=1e3 * se[0])
-    G, G_se = extra.get("field_gradient_nT_per_m"), extra.get("field_gradient_se_nT_per_m")
-    if G is not None and G[0] is not None:
-        g = np.asarray(G[0])
-        out.update({f"G_{n}": float(g[i, j]) for n, (i, j) in GRADIENT_ENTRIES.items()}, G_se_max=max(G_se[0]))
-    return out
-
-
-GRADIENT_ENTRIES = {"xx": (0, 0), "xy": (0, 1), "xz": (0, 2), "yy": (1, 1), "yz": (1, 2)}  # the 5 of G
-
-
 def _truth_errors(res, truth, blind: bool) -> dict:
     """Errors against a simulation's truth: hard iron (nT), soft iron (%), gyro bias (rad/s),
     time offset (ms), RMS over sensors where there are several."""
@@ -157,9 +140,7 @@ def _truth_errors(res, truth, blind: bool) -> dict:
     bias = res.extra.get("gyro_bias_rad_s")
     if bias is not None and truth.gyro_bias is not None:
         out["err_gyro_bias"] = float(np.linalg.norm(np.asarray(bias, dtype=float) - truth.gyro_bias))  # one gyro
-    tau = res.extra.get("time_offset_s")
-    if tau is not None and tau[0] is not None:
-        out["err_time_offset_ms"] = 1e3 * abs(tau[0] - truth.attitude_delay_s)
+    out.update(stream_fields(res.extra, truth))
     return out
 
 

@@ -3,7 +3,8 @@
 Every number a table prints over seeds is an estimate from a few draws; these functions give
 its uncertainty so that a reader (and the summary lines) can tell a real difference from seed
 noise. All are deterministic for given inputs (the bootstrap uses a fixed generator seed), so
-tables.md stays reproducible.
+tables.md stays reproducible. cluster_se is the one within-fit uncertainty: standard errors of
+least-squares unknowns whose residuals are correlated in time.
 """
 
 from __future__ import annotations
@@ -82,3 +83,16 @@ def paired_test(x, y) -> tuple[float, int, float]:
     if n < MIN_PAIRS or not np.any(d != 0):
         return math.nan, n, med
     return float(stats.wilcoxon(x[keep], y[keep], alternative="two-sided").pvalue), n, med
+
+
+def cluster_se(J: np.ndarray, r: np.ndarray, t: np.ndarray, block_s: float) -> np.ndarray:
+    """Cluster-robust standard errors of least-squares unknowns: J (3N, n), r (3N,) at the
+    solution, samples (3 rows each) grouped in blocks of block_s seconds of t."""
+    H = J.T @ J
+    scores = (J * r[:, None]).reshape(len(t), 3, -1).sum(axis=1)  # per sample
+    block = np.floor((t - t[0]) / block_s).astype(int)
+    per_block = np.zeros((block.max() + 1, J.shape[1]))
+    np.add.at(per_block, block, scores)
+    Hinv = np.linalg.pinv(H)
+    cov = Hinv @ (per_block.T @ per_block) @ Hinv
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None))

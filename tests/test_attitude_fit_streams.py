@@ -99,3 +99,23 @@ def test_streams_interpolate_and_flag_gaps():
     assert np.allclose(s.attitudes.as_rotvec()[:3, 2], t[:3] + 0.05)
     assert np.allclose(s.omega[:3], [0, 0, 1.0]) and np.allclose(s.velocity[:3], [2.0, 0, 0])
     assert s.in_gap.tolist() == [False, False, False, True, False, True]  # 0.35 in the gap; 1.15 past the end
+
+
+def test_ml_joint_reports_the_attitude_delay_and_keeps_its_minimum():
+    """dipole.yaml with the recorded attitudes 50 ms late (half a sample at 10 Hz): ml-joint's
+    attitudes are unknowns, so its E13 stays at the same minimum (relative change 1.4e-6
+    measured on seed 1), and the recorder's offset is read off its fitted attitudes within 1 ms
+    (measured 50.5 ms, SE 0.17 ms)."""
+    import yaml
+
+    raw = yaml.safe_load((SCENARIOS / "dipole.yaml").read_text())
+    raw["estimators"] = ["ml-joint"]
+    plain = simulate(scenario.from_dict(raw), 1)
+    raw["motion"]["attitude_delay_s"] = 0.05
+    late = simulate(scenario.from_dict(raw), 1)
+    a, b = (make_estimator("ml-joint").fit(d) for d in (plain, late))
+    assert b.status == "converged"
+    assert abs(b.extra["time_offset_s"] - 0.05) < 1e-3
+    truth = late.truth.relative()
+    err_a, err_b = (np.linalg.norm(r.params.E13 - truth.E13) for r in (a, b))
+    assert abs(err_b - err_a) < 1e-4 * err_a

@@ -20,13 +20,13 @@ import time
 
 import numpy as np
 
-from ..kinematics import Streams
+from ..kinematics import Streams, is_continuous
+from ..stats import cluster_se
 from .attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
 from .base import SensorCalibration, SensorEstimator
 from .sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
 
 GRADIENTS = ("auto", "none", "linear")
-MAX_STEP_RAD = 0.1  # rad: a stream turning more between samples is too coarse to interpolate in time
 SE_BLOCK_S = 1.0  # s: the blocks of the cluster-robust standard errors
 GRID_SAMPLES = 20000  # the tau grid scores at most this many samples (evenly strided)
 
@@ -52,19 +52,6 @@ def tau_grid_start(B_m, t, streams: Streams, bound_s: float) -> float:
     return float(grid[int(np.argmin(costs))])
 
 
-def cluster_se(J: np.ndarray, r: np.ndarray, t: np.ndarray, block_s: float) -> np.ndarray:
-    """Cluster-robust standard errors of least-squares unknowns: J (3N, n), r (3N,) at the
-    solution, samples (3 rows each) grouped in blocks of block_s seconds of t."""
-    H = J.T @ J
-    scores = (J * r[:, None]).reshape(len(t), 3, -1).sum(axis=1)  # per sample
-    block = np.floor((t - t[0]) / block_s).astype(int)
-    per_block = np.zeros((block.max() + 1, J.shape[1]))
-    np.add.at(per_block, block, scores)
-    Hinv = np.linalg.pinv(H)
-    cov = Hinv @ (per_block.T @ per_block) @ Hinv
-    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
-
-
 class AttitudeFit(SensorEstimator):
     """Attitude-aided fit of one sensor.
 
@@ -76,8 +63,8 @@ class AttitudeFit(SensorEstimator):
         Levenberg-Marquardt evaluation limit; None: SciPy's default (100 x unknowns).
     time_offset : bool
         Fit the offset tau (s) between the attitude stream and the readings (the reading at t
-        goes with the attitude at t + tau). Only where the stream is continuous (at most
-        MAX_STEP_RAD between samples); else tau = 0.
+        goes with the attitude at t + tau). Only where the stream is continuous
+        (kinematics.is_continuous); else tau = 0.
     max_time_offset_s : float
         Bound on |tau| (s), > 0: the start grid covers it and a fit beyond it is not converged.
     gradient : {'auto', 'none', 'linear'}
@@ -117,8 +104,7 @@ class AttitudeFit(SensorEstimator):
         if self.gradient == "linear" and data.trajectory is None:
             raise ValueError("attitude-fit: gradient 'linear' needs positions (columns px, py, pz)")
         with_G = data.trajectory is not None and self.gradient != "none"
-        steps = (data.attitudes[:-1].inv() * data.attitudes[1:]).magnitude()
-        with_tau = self.time_offset and float(np.median(steps)) <= MAX_STEP_RAD
+        with_tau = self.time_offset and is_continuous(data.attitudes)
         t0 = time.perf_counter()
         streams = Streams(data.t, data.attitudes, data.trajectory)
         p_mean = data.trajectory.mean(axis=0) if with_G else np.zeros(3)

@@ -44,6 +44,7 @@ import time
 import numpy as np
 
 from .. import full_model as fm
+from ..kinematics import is_continuous, stream_offset
 from ..tensor import RelativeCalibration, array_tensor, invariants
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 
@@ -187,7 +188,11 @@ class MLJoint(Estimator):
     attitudes start, 'attitudes' (the data's recorded ones; an error without them), 'readings'
     (from the readings alone, see start_from_readings; recorded attitudes are ignored; needs
     attitudes='estimate') or 'auto' (the recorded ones when the data have them, else the
-    readings). result.extra['start'] says which was used, extra['start_s'] its time (s).
+    readings). result.extra['start'] says which was used, extra['start_s'] its time (s);
+    time_offset: with recorded attitudes of a continuous motion, also report the offset tau (s)
+    between them and the fitted attitudes (kinematics.stream_offset; extra['time_offset_s'] and
+    its standard error): the attitudes are unknowns here, so a late attitude stream only moves
+    the start, and tau is what the fit says of the recorder; max_time_offset_s: bound on |tau| (s).
     """
 
     name = "ml-joint"
@@ -198,7 +203,8 @@ class MLJoint(Estimator):
     n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
 
     def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,
-                 max_iter: int = 100, ftol: float = 1e-12, acceleration: bool = True, start: str = "auto"):
+                 max_iter: int = 100, ftol: float = 1e-12, acceleration: bool = True, start: str = "auto",
+                 time_offset: bool = True, max_time_offset_s: float = 0.2):
         if field_order not in (1, 2, 3):
             raise ValueError(f"field_order must be 1, 2 or 3, got {field_order!r}")
         if attitudes not in ATTITUDES:
@@ -217,6 +223,13 @@ class MLJoint(Estimator):
         self.ftol = ftol
         self.acceleration = bool(acceleration)
         self.start = start
+        if not isinstance(time_offset, bool):
+            raise ValueError(f"time_offset must be true or false, got {time_offset!r}")
+        if isinstance(max_time_offset_s, bool) or not (isinstance(max_time_offset_s, (int, float))
+                                                       and max_time_offset_s > 0 and np.isfinite(max_time_offset_s)):
+            raise ValueError(f"max_time_offset_s must be a number > 0 s, got {max_time_offset_s!r}")
+        self.time_offset = time_offset
+        self.max_time_offset_s = float(max_time_offset_s)
 
     def _fit(self, data, d13, d24):
         from scipy.spatial.transform import Rotation
@@ -301,8 +314,12 @@ class MLJoint(Estimator):
             if drop < self.ftol:
                 status, message = "converged", f"relative cost decrease {drop:.2g} < ftol"
                 break
-        fit_s = time.perf_counter() - t0
         A, o, b0, coeffs, R = state
+        offset = {}
+        if self.time_offset and local and start == "attitudes" and is_continuous(data.attitudes):
+            tau, tau_se = stream_offset(data.t, data.attitudes, Rotation.from_matrix(R), self.max_time_offset_s)
+            offset = {"time_offset_s": tau, "time_offset_se_s": tau_se}
+        fit_s = time.perf_counter() - t0
         cal = _relative(A, o)
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(4))
         ident = self._identifiability(A, o, b0, coeffs, R, P, local)
@@ -312,7 +329,7 @@ class MLJoint(Estimator):
             estimator=self.name, params=cal, success=status == "converged", status=status, message=message,
             iterations=it, nfev=nfev, fit_s=fit_s, build_s=0.0, sensors=sensors, fitted_tensor=G_model,
             extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
-                   "start": start, "start_s": start_s,
+                   "start": start, "start_s": start_s, **offset,
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True), **ident})
 
     @staticmethod
