@@ -119,3 +119,23 @@ def test_ml_joint_reports_the_attitude_delay_and_keeps_its_minimum():
     truth = late.truth.relative()
     err_a, err_b = (np.linalg.norm(r.params.E13 - truth.E13) for r in (a, b))
     assert abs(err_b - err_a) < 1e-4 * err_a
+
+
+def test_the_residual_is_continuous_in_tau_next_to_gaps():
+    """Held-out blocks leave gaps in the streams. The residual must not jump as tau crosses a
+    sample time: a weight that moved with tau (a sample dropping out of the fit as its shifted
+    time entered a gap) stopped LM after one iteration at the grid start on BROAD trial 33,
+    fold 0 (tau -17.5 ms = 5 samples, G left at 0). The weights are fixed at the start."""
+    from magbench.estimators.attitude_model import I_TAU, N_UNKNOWNS, TimeShiftedProblem
+
+    data = _moving_sensor(4, G_TRUE, tau=0.0)
+    block = (np.arange(data.n_samples) // 300) % 4  # 3 s blocks, every 4th held out
+    fit = data.take(np.flatnonzero(block != 1))
+    x = np.zeros(N_UNKNOWNS)
+    x[[0, 4, 8]] = 1.0
+    x[I_TAU] = -0.02  # 2 samples at 100 Hz: shifted times on sample times
+    problem = TimeShiftedProblem(fit.measurements[:, 0], fit.t, Streams(fit.t, fit.attitudes, fit.trajectory),
+                                 np.zeros(3), 47_000.0)
+    r0 = problem.residual(x)
+    x[I_TAU] -= 1e-9
+    assert np.max(np.abs(problem.residual(x) - r0)) < 1.0  # nT: |dr/dtau| ~ 1e4 nT/s here, times 1e-9 s

@@ -10,7 +10,8 @@ and the readings, and the world gradient G (5, nT/m, symmetric traceless) where 
 positions. Start: tau on a grid of one sample interval over |tau| <= max_time_offset_s (the
 linear fit's residual), then linear least squares for A b0^T and o split by its rank-one
 factorisation; refinement: Levenberg-Marquardt on the measurement residuals (nT), all unknowns
-together, with a CasADi Jacobian. Standard errors of tau and G are cluster-robust over 1 s
+together, with a CasADi Jacobian; a sample whose shifted time lies within one sample interval
+of a gap in the streams (at the start's tau) is left out. Standard errors of tau and G are cluster-robust over 1 s
 blocks: model errors make the residuals of neighbouring samples alike.
 """
 
@@ -108,9 +109,12 @@ class AttitudeFit(SensorEstimator):
         t0 = time.perf_counter()
         streams = Streams(data.t, data.attitudes, data.trajectory)
         p_mean = data.trajectory.mean(axis=0) if with_G else np.zeros(3)
-        problem = TimeShiftedProblem(B_m, data.t, streams, p_mean, F)
-        build_s = time.perf_counter() - t0
         tau0 = tau_grid_start(B_m, data.t, streams, self.max_time_offset_s) if with_tau else 0.0
+        # samples whose shifted time lies within a sample interval of a gap are left out
+        dt = float(np.median(np.diff(data.t)))
+        near_gap = np.any([streams.at(tau0 + h, data.t).in_gap for h in (-dt, 0.0, dt)], axis=0)
+        problem = TimeShiftedProblem(B_m, data.t, streams, p_mean, F, weight=(~near_gap).astype(float))
+        build_s = time.perf_counter() - t0
         A0, o0, b0 = attitude_start(B_m, streams.at(tau0, data.t).attitudes.as_matrix(), F)
         x0 = np.zeros(N_UNKNOWNS)
         x0[:9], x0[9:12], x0[12:14], x0[I_TAU] = A0.ravel(), o0 / O_SCALE, angles_of(b0), tau0

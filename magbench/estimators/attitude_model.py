@@ -64,15 +64,18 @@ class TimeShiftedProblem(LeastSquares):
     """LeastSquares on the shifted attitude model, re-reading the streams whenever tau moves.
 
     B_m: (N, 3) nT readings at times t (s); streams: the recording's attitudes (and trajectory);
-    p_mean (3,) m; F nT. A sample whose shifted time falls in a gap of the streams weighs 0.
+    p_mean (3,) m; F nT; weight (N,): 1, or 0 for a sample left out (its shifted time near a gap
+    of the streams). The weights stay fixed while tau moves: a sample that drops out as tau
+    crosses a sample time would make the cost jump and stop the solver there.
     """
 
-    def __init__(self, B_m, t, streams: Streams, p_mean, F: float):
+    def __init__(self, B_m, t, streams: Streams, p_mean, F: float, weight=None):
         self._t, self._streams, self._p_mean = np.asarray(t, dtype=float), streams, np.asarray(p_mean, dtype=float)
         N = len(self._t)
         D = np.zeros((N_DATA, N))
         D[:3] = np.asarray(B_m, dtype=float).T
         D[21] = F
+        D[23] = 1.0 if weight is None else weight
         self._tau = None
         super().__init__(shifted_attitude_function(), D)
         self._view = self._D.reshape(N, N_DATA).T  # CasADi's buffer, one column a sample
@@ -86,7 +89,6 @@ class TimeShiftedProblem(LeastSquares):
             self._view[15:18] = (s.positions - self._p_mean).T
             self._view[18:21] = s.velocity.T
         self._view[22] = tau
-        self._view[23] = ~s.in_gap
         self._tau = tau
         self._at = None
 
