@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from .errors import MagbenchInputError
 from .estimators import make_estimator
@@ -372,8 +373,11 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     else:
-        for item in todo:
-            finished(_batch_worker((scn, specs, [item])))
+        # One BLAS thread, as in the workers: OpenBLAS's sums depend on its thread count (the CRLB
+        # and the TI fits differed in the last bits between serial and pool runs).
+        with threadpool_limits(limits=1):
+            for item in todo:
+                finished(_batch_worker((scn, specs, [item])))
     rows, estimates, series = [], [], {}
     for k in range(n):  # seed order, whatever order the trials finished in
         _collect(results[k], rows, estimates, series)
