@@ -210,13 +210,23 @@ def _estimator_class(label: str):
         return None
 
 
+def _options(label: str) -> dict:
+    """The options of a trials label ('attitude-fit[gradient=none]' -> {'gradient': 'none'})."""
+    from .scenario import parse_estimator_list
+
+    try:
+        return parse_estimator_list(str(label))[0].options
+    except Exception:
+        return {}
+
+
 def uses_section(trials: pd.DataFrame) -> list[str]:
     """What each estimator of the run used beyond the readings (from its class metadata)."""
     rows = []
     for est in dict.fromkeys(trials.estimator):
         cls = _estimator_class(est)
         rows.append([f"`{est}`", "—", "—", "not declared"] if cls is None else
-                    [f"`{est}`", cls.algorithm, cls.library, cls.uses_text()])
+                    [f"`{est}`", cls.algorithm, cls.library, cls.uses_text(_options(est))])
     return ["", "## Estimators and the information they use", "",
             "A ranking is fair only beside this column: an estimator that starts from attitudes or knows "
             "‖B0‖ has information the others lack.", "",
@@ -281,8 +291,9 @@ def is_sensor_run(trials: pd.DataFrame) -> bool:
 
 # Truth columns of a simulated per-sensor run: (column, header), shown where any row has them.
 SENSOR_TRUTH = (("field_rmse", "field RMSE vs truth"), ("err_offset", "‖o err‖"),
-                ("err_soft_iron", "soft-iron err %"), ("err_gyro_bias", "‖gyro bias err‖ rad/s"),
+                ("err_soft_iron", "soft-iron err %"), ("err_gyro_bias", "‖gyro bias err‖ mrad/s"),
                 ("err_time_offset_ms", "|τ err| ms"))
+TABLE_SCALE = {"err_gyro_bias": 1e3}  # trials.csv holds rad/s; the table shows mrad/s
 
 
 def _sensor_truth_columns(trials: pd.DataFrame) -> list[tuple[str, str]]:
@@ -311,7 +322,7 @@ def sensor_table(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> str:
             ok = e[e.status != "failed"]
             rows.append([*map(str, vals), est, f"{(e.status == 'converged').sum()}/{len(e)}", n, _med(ok.mag_rms_fit),
                          _med(ok.mag_rms_holdout), _med(ok.world_rms_fit), _med(ok.world_rms_holdout)]
-                        + [_med(ok[c]) for c, _ in truth_cols])
+                        + [_med(ok[c] * TABLE_SCALE.get(c, 1.0)) for c, _ in truth_cols])
     return _table(header, rows)
 
 
@@ -712,7 +723,7 @@ def _sensor_summary(t: pd.DataFrame, swept: list[str]) -> str:
 
 def _uses(label: str) -> str:
     cls = _estimator_class(label)
-    return "not declared" if cls is None else cls.uses_text()
+    return "not declared" if cls is None else cls.uses_text(_options(label))
 
 
 def replace_summary(readme: str, block: str) -> str:

@@ -79,6 +79,12 @@ class AttitudeFit(SensorEstimator):
     library = 'SciPy least_squares; Jacobian from CasADi'
     uses = ('attitudes (time offset τ fitted)', 'positions where recorded (linear field gradient; else uniform '
             'field assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
+    @classmethod
+    def uses_given(cls, options: dict) -> tuple[str, ...]:
+        attitudes = cls.uses[0] if options.get("time_offset", True) not in (False, "false") else "attitudes"
+        world = cls.uses[1] if options.get("gradient", "auto") != "none" else "uniform field (assumed)"
+        return (attitudes, world, cls.uses[2])
+
     n_unknowns = 14
     determines_rotation = True
     needs_attitudes = True

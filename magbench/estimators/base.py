@@ -132,11 +132,17 @@ class Estimator:
     uses: ClassVar[tuple[str, ...] | None] = None  # None: not declared (a plug-in that says nothing)
 
     @classmethod
-    def uses_text(cls) -> str:
-        """'readings only', the declared items joined, or 'not declared'."""
-        if cls.uses is None:
+    def uses_given(cls, options: dict) -> tuple[str, ...] | None:
+        """What the estimator uses with these options; `uses` unless an option changes it."""
+        return cls.uses
+
+    @classmethod
+    def uses_text(cls, options: dict | None = None) -> str:
+        """'readings only', the declared items joined, or 'not declared' (for these options)."""
+        uses = cls.uses if options is None else cls.uses_given(options)
+        if uses is None:
             return "not declared"
-        return ", ".join(cls.uses) if cls.uses else "readings only"
+        return ", ".join(uses) if uses else "readings only"
 
     def get_params(self) -> dict:
         """The options, read back from the __init__ signature (as in scikit-learn)."""

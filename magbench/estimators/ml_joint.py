@@ -200,6 +200,10 @@ class MLJoint(Estimator):
     algorithm = 'block Levenberg-Marquardt, geodesic acceleration'
     library = 'magbench (numpy/LAPACK)'
     uses = ('attitudes as a start (when recorded)', '‖B0‖ (scalar reference)')
+    @classmethod
+    def uses_given(cls, options: dict) -> tuple[str, ...]:
+        return cls.uses[1:] if options.get("start") == "readings" else cls.uses
+
     n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
 
     def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,
