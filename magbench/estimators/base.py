@@ -18,10 +18,20 @@ Metadata are class attributes (benchopt style):
 - uses: what the estimator takes beyond the readings and the array geometry (attitudes as a
   start, |B0|, a scalar reference, a uniform-field assumption); () for readings only. A
   comparison of estimators is fair only beside this column.
+- options: the declaration of the __init__ keyword options, a tuple of options.Option in their
+  order (() for none; None, the default: not declared, for a plug-in that checks its own).
+
+Options are explicit keyword arguments of `__init__` (get_params reads them back from the
+signature, as in scikit-learn); `__init__` only stores them. The base class wraps every
+subclass's `__init__` (in __init_subclass__): each declared option's value is checked
+(Option.check: type, allowed values, bounds; one-line ValueError) and passed on as checked,
+then `_check_option_combination` checks rules that join options. It also appends the numpydoc
+Parameters section rendered from the declaration to the class docstring.
 """
 
 from __future__ import annotations
 
+import functools
 import inspect
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -32,6 +42,7 @@ from ..array import pair_baselines
 from ..data import ArrayData
 from ..errors import MagbenchInputError
 from ..tensor import RelativeCalibration, array_tensor
+from .options import Option, with_parameters
 
 STATUSES = ("converged", "not_converged", "failed")
 
@@ -130,6 +141,23 @@ class Estimator:
     algorithm: ClassVar[str] = "not declared"
     library: ClassVar[str] = "not declared"
     uses: ClassVar[tuple[str, ...] | None] = None  # None: not declared (a plug-in that says nothing)
+    options: ClassVar[tuple[Option, ...] | None] = None  # None: not declared (its options unchecked)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "__init__" in cls.__dict__:
+            cls.__init__ = _checked_init(cls.__dict__["__init__"])
+        if cls.options is not None and ("options" in cls.__dict__ or cls.__dict__.get("__doc__")):
+            cls.__doc__ = with_parameters(cls.__dict__.get("__doc__"), cls.options)
+
+    @classmethod
+    def declared_options(cls) -> dict[str, Option] | None:
+        """name -> Option of the declared options, or None when the class declares none."""
+        return None if cls.options is None else {o.name: o for o in cls.options}
+
+    def _check_option_combination(self) -> None:
+        """Rules that join options (e.g. one option only applies with a value of another):
+        raise ValueError in one line. Runs after __init__, on the stored options."""
 
     @classmethod
     def uses_text(cls) -> str:
@@ -166,6 +194,28 @@ class Estimator:
 
     def _fit(self, data: ArrayData, d13: float, d24: float) -> CalibrationResult:
         raise NotImplementedError
+
+
+def _checked_init(init):
+    """init, with the declared options of type(self) checked (and passed on as checked) before it
+    runs, and _check_option_combination after it when it is the outermost __init__ (a subclass's
+    __init__ that calls its parent's: once, on the finished instance)."""
+    sig = inspect.signature(init)
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        declared = type(self).declared_options()
+        if declared:
+            bound = sig.bind(self, *args, **kwargs)
+            for name, value in bound.arguments.items():
+                if name in declared:
+                    bound.arguments[name] = declared[name].check(value)
+            args, kwargs = bound.args[1:], bound.kwargs
+        init(self, *args, **kwargs)
+        if type(self).__init__ is __init__:
+            self._check_option_combination()
+
+    return __init__
 
 
 # A sensor plus its platform distorts the field by scale errors of %, non-orthogonality of
