@@ -24,6 +24,7 @@ from ..kinematics import Streams, is_continuous
 from ..stats import cluster_se
 from .attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
 from .base import SensorCalibration, SensorEstimator
+from .options import FIELD_NT, MAX_NFEV, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 from .sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
 
 GRADIENTS = ("auto", "none", "linear")
@@ -53,24 +54,7 @@ def tau_grid_start(B_m, t, streams: Streams, bound_s: float) -> float:
 
 
 class AttitudeFit(SensorEstimator):
-    """Attitude-aided fit of one sensor.
-
-    Parameters
-    ----------
-    field_nT : float or None
-        |b0| (nT) that fixes the scale; None: the scalar reference's mean, else unit gain.
-    max_nfev : int or None
-        Levenberg-Marquardt evaluation limit; None: SciPy's default (100 x unknowns).
-    time_offset : bool
-        Fit the offset tau (s) between the attitude stream and the readings (the reading at t
-        goes with the attitude at t + tau). Only where the stream is continuous
-        (kinematics.is_continuous); else tau = 0.
-    max_time_offset_s : float
-        Bound on |tau| (s), > 0: the start grid covers it and a fit beyond it is not converged.
-    gradient : {'auto', 'none', 'linear'}
-        The world field model: 'none' uniform, 'linear' b0 + G (p - p_mean) with G symmetric and
-        traceless (needs positions), 'auto' linear where the data carry positions.
-    """
+    """Attitude-aided fit of one sensor."""
 
     name = "attitude-fit"
     model_summary = 'per sensor: B_m = A R(t+τ)^T b(p) + o'
@@ -81,22 +65,19 @@ class AttitudeFit(SensorEstimator):
     n_unknowns = 14
     determines_rotation = True
     needs_attitudes = True
+    options = (FIELD_NT, MAX_NFEV, TIME_OFFSET,
+               MAX_TIME_OFFSET_S.but(doc="bound on |τ|: the start grid covers it and a fit beyond it is not "
+                                     "converged"),
+               Option("gradient", str, "auto", "the world field model: 'none' uniform, 'linear' b0 + G (p - p_mean) "
+                      "with G symmetric and traceless (needs positions), 'auto' linear where the data carry "
+                      "positions", allowed=GRADIENTS))
 
     def __init__(self, field_nT: float | None = None, max_nfev: int | None = None, time_offset: bool = True,
                  max_time_offset_s: float = 0.2, gradient: str = "auto"):
-        if field_nT is not None and not field_nT > 0:
-            raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
-        if not isinstance(time_offset, bool):
-            raise ValueError(f"time_offset must be true or false, got {time_offset!r}")
-        if isinstance(max_time_offset_s, bool) or not (isinstance(max_time_offset_s, (int, float))
-                                                       and max_time_offset_s > 0 and np.isfinite(max_time_offset_s)):
-            raise ValueError(f"max_time_offset_s must be a number > 0 s, got {max_time_offset_s!r}")
-        if gradient not in GRADIENTS:
-            raise ValueError(f"gradient must be one of {', '.join(GRADIENTS)}, got {gradient!r}")
         self.field_nT = field_nT
-        self.max_nfev = None if max_nfev is None else int(max_nfev)
+        self.max_nfev = max_nfev
         self.time_offset = time_offset
-        self.max_time_offset_s = float(max_time_offset_s)
+        self.max_time_offset_s = max_time_offset_s
         self.gradient = gradient
 
     def _fit_sensor(self, B_m, data, k):

@@ -28,6 +28,7 @@ from scipy.spatial.transform import Rotation
 
 from ..metrics import identifiability
 from .base import MAX_AXIS_RATIO, EstimatorInputError, SensorCalibration, SensorEstimator
+from .options import FIELD_NT, MAX_NFEV, Option
 from .sensor_model import O_SCALE, reference_magnitude, solve, unit_gain
 
 G_SCALE = 1e-3  # rad/s per internal unit of the gyro bias: the solver sees b_g in mrad/s
@@ -238,10 +239,7 @@ def _proper(x: np.ndarray) -> bool:
 
 
 class GyroFit(SensorEstimator):
-    """Gyro-aided fit of one sensor; field_nT: the magnitude F (nT) that sets the scale, or None;
-    window: L in samples between the paired readings, or None: the shortest with a median
-    rotation of WINDOW_ANGLE_DEG (at most a quarter of the samples); max_nfev: LM evaluation limit (None:
-    SciPy's default, 100 x unknowns)."""
+    """Gyro-aided fit of one sensor."""
 
     name = "gyro-fit"
     model_summary = "per sensor: M (B_m - o) turns with the integrated gyro rates less bias (dB/dt = -ω × B)"
@@ -251,15 +249,17 @@ class GyroFit(SensorEstimator):
     n_unknowns = 15
     determines_rotation = True  # M maps the sensor axes onto the gyro (body) axes
     needs_gyro = True
+    options = (FIELD_NT.but(doc="the field magnitude F that sets the scale (mean ‖B_cal‖ = F); None: the mean of "
+                            "the data's scalar reference, else unit gain (det M = 1)"),
+               Option("window", int, None, "L, the samples between the paired readings; None: the shortest with a "
+                      "median rotation of WINDOW_ANGLE_DEG (at most a quarter of the samples)", unit="samples", ge=1,
+                      nullable=True),
+               MAX_NFEV)
 
     def __init__(self, field_nT: float | None = None, window: int | None = None, max_nfev: int | None = None):
-        if field_nT is not None and not field_nT > 0:
-            raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
-        if window is not None and not int(window) >= 1:
-            raise ValueError(f"window must be >= 1 sample, got {window}")
         self.field_nT = field_nT
-        self.window = None if window is None else int(window)
-        self.max_nfev = None if max_nfev is None else int(max_nfev)
+        self.window = window
+        self.max_nfev = max_nfev
 
     def check_data(self, data):
         super().check_data(data)

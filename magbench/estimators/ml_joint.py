@@ -47,6 +47,7 @@ from .. import full_model as fm
 from ..kinematics import is_continuous, stream_offset
 from ..tensor import RelativeCalibration, array_tensor, invariants
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
+from .options import FIELD_NT, FTOL, MAX_ITER, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 
 ATTITUDES = ("estimate", "fixed")
 STARTS = ("auto", "attitudes", "readings")
@@ -180,19 +181,11 @@ class _DampedSystem:
 class MLJoint(Estimator):
     """Joint maximum likelihood of all sensors, the field and the attitudes.
 
-    field_order: Taylor order of the field model (1, 2 or 3); attitudes: 'estimate' (unknowns,
-    started at the data's attitudes) or 'fixed' (taken as exact); field_nT: |b0| (nT) or None
-    (scalar reference, else the raw magnitude); max_iter: LM iterations; ftol: stop when the
-    cost falls by less than this fraction, or when even the linear model predicts less;
-    acceleration: add the geodesic acceleration to each LM step (see ACCEL_H); start: where the
-    attitudes start, 'attitudes' (the data's recorded ones; an error without them), 'readings'
-    (from the readings alone, see start_from_readings; recorded attitudes are ignored; needs
-    attitudes='estimate') or 'auto' (the recorded ones when the data have them, else the
-    readings). result.extra['start'] says which was used, extra['start_s'] its time (s);
-    time_offset: with recorded attitudes of a continuous motion, also report the offset tau (s)
-    between them and the fitted attitudes (kinematics.stream_offset; extra['time_offset_s'] and
-    its standard error): the attitudes are unknowns here, so a late attitude stream only moves
-    the start, and tau is what the fit says of the recorder; max_time_offset_s: bound on |tau| (s).
+    result.extra['start'] says where the attitudes started, extra['start_s'] that start's time
+    (s). With time_offset, recorded attitudes of a continuous motion are compared with the
+    fitted ones (kinematics.stream_offset; extra['time_offset_s'] and its standard error): the
+    attitudes are unknowns here, so a late attitude stream only moves the start, and τ is what
+    the fit says of the recorder.
     """
 
     name = "ml-joint"
@@ -201,35 +194,40 @@ class MLJoint(Estimator):
     library = 'magbench (numpy/LAPACK)'
     uses = ('attitudes as a start (when recorded)', '‖B0‖ (scalar reference)')
     n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
+    options = (Option("field_order", int, 3, "Taylor order of the field model", allowed=(1, 2, 3)),
+               Option("attitudes", str, "estimate", "'estimate': unknowns, started as option start says; "
+                      "'fixed': the data's recorded attitudes taken as exact", allowed=ATTITUDES),
+               FIELD_NT.but(doc="‖b0‖ that fixes the scale; None: the mean of the data's scalar reference, else "
+                            "the mean raw ‖B‖ of the reference sensor"),
+               MAX_ITER.but(default=100, doc="Levenberg-Marquardt iterations before giving up (not_converged)"),
+               FTOL.but(doc="stop when the cost falls by less than this fraction, or when even the linear model "
+                        "predicts less"),
+               Option("acceleration", bool, True, "add the geodesic acceleration to each LM step (see ACCEL_H)"),
+               Option("start", str, "auto", "where the attitudes start: 'attitudes' the data's recorded ones (an "
+                      "error without them), 'readings' from the readings alone (start_from_readings; needs "
+                      "attitudes='estimate'), 'auto' the recorded ones where the data have them, else the readings",
+                      allowed=STARTS),
+               TIME_OFFSET.but(doc="report the offset τ between the recorded attitudes and the fitted ones (the "
+                               "attitude stream's delay), where the stream is continuous"),
+               MAX_TIME_OFFSET_S)
 
     def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,
                  max_iter: int = 100, ftol: float = 1e-12, acceleration: bool = True, start: str = "auto",
                  time_offset: bool = True, max_time_offset_s: float = 0.2):
-        if field_order not in (1, 2, 3):
-            raise ValueError(f"field_order must be 1, 2 or 3, got {field_order!r}")
-        if attitudes not in ATTITUDES:
-            raise ValueError(f"attitudes must be one of {', '.join(ATTITUDES)}, got {attitudes!r}")
-        if start not in STARTS:
-            raise ValueError(f"start must be one of {', '.join(STARTS)}, got {start!r}")
-        if start == "readings" and attitudes == "fixed":
-            raise ValueError("start='readings' needs attitudes='estimate' (attitudes from the readings are a start, "
-                             "not exact)")
-        if field_nT is not None and not field_nT > 0:
-            raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
         self.field_order = field_order
         self.attitudes = attitudes
         self.field_nT = field_nT
-        self.max_iter = int(max_iter)
+        self.max_iter = max_iter
         self.ftol = ftol
-        self.acceleration = bool(acceleration)
+        self.acceleration = acceleration
         self.start = start
-        if not isinstance(time_offset, bool):
-            raise ValueError(f"time_offset must be true or false, got {time_offset!r}")
-        if isinstance(max_time_offset_s, bool) or not (isinstance(max_time_offset_s, (int, float))
-                                                       and max_time_offset_s > 0 and np.isfinite(max_time_offset_s)):
-            raise ValueError(f"max_time_offset_s must be a number > 0 s, got {max_time_offset_s!r}")
         self.time_offset = time_offset
-        self.max_time_offset_s = float(max_time_offset_s)
+        self.max_time_offset_s = max_time_offset_s
+
+    def _check_option_combination(self):
+        if self.start == "readings" and self.attitudes == "fixed":
+            raise ValueError("start='readings' needs attitudes='estimate' (attitudes from the readings are a start, "
+                             "not exact)")
 
     def _fit(self, data, d13, d24):
         from scipy.spatial.transform import Rotation

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sphere_fit import SphereFit
+from .options import MAX_NFEV
+from .sphere_fit import MODEL, SphereFit
 
 
 class ScalarFit(SphereFit):
-    """Scalar-reference fit of one sensor; model: 'full' | 'diagonal' | 'scale-offset' (see
-    sphere-fit); max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns)."""
+    """Scalar-reference fit of one sensor (the magnitude model of sphere-fit, the scale observed)."""
 
     name = "scalar-fit"
     model_summary = 'per sensor: ‖B_cal‖ = scalar reference'
@@ -22,6 +22,7 @@ class ScalarFit(SphereFit):
     library = 'SciPy least_squares; Jacobian from CasADi'
     uses = ("scalar reference",)
     needs_scalar = True
+    options = (MODEL, MAX_NFEV)
 
     def __init__(self, model: str = "full", max_nfev: int | None = None):
         super().__init__(field_nT=None, model=model, max_nfev=max_nfev)

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..metrics import RANK_RTOL
 from .base import SensorCalibration, SensorEstimator
+from .options import FIELD_NT, MAX_NFEV, Option
 from .sensor_model import (MAGNITUDE_MODELS, MAGNITUDE_PARAMETERS, O_SCALE, UPPER, LeastSquares, distance_function,
                            ellipsoid_specific_start, magnitude_basis, reference_magnitude, solve, sphere_start,
                            unit_gain, upper_from_vector)
@@ -99,16 +100,23 @@ def determination(problem: LeastSquares, x: np.ndarray, basis: np.ndarray, F_nT:
             "weakest": weakest}
 
 
+# The magnitude model's unknowns (sphere-fit, scalar-fit).
+MODEL = Option("model", str, "full", "the unknowns: 'full' M upper triangular and o (9), 'diagonal' per-axis "
+               "scales and o (6), 'scale-offset' one scale and o (4), for data that turn the sensor through too "
+               "little of the sphere", allowed=MAGNITUDE_MODELS)
+
+
 def _determined(d: dict) -> bool:
     return not d["reasons"] and not d["undetermined"]
 
 
 class SphereFit(SensorEstimator):
-    """Ellipsoid (sphere-constraint) fit of one sensor; field_nT: the magnitude F (nT) or None;
-    model: 'full' | 'diagonal' | 'scale-offset'; max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns).
+    """Ellipsoid (sphere-constraint) fit of one sensor.
+
     Per sensor, extra holds 'undetermined' (names, [] when all are determined; None for a failed
     fit), 'suggested_model' (the largest reduced model the data determine, or None) and
-    'standard_error' (name -> value, o in nT, at the fit's scale F before the unit-gain gauge)."""
+    'standard_error' (name -> value, o in nT, at the fit's scale F before the unit-gain gauge).
+    """
 
     name = "sphere-fit"
     model_summary = 'per sensor: ‖B_cal‖ constant (ellipsoid)'
@@ -117,15 +125,13 @@ class SphereFit(SensorEstimator):
     uses = ('uniform field (assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
     n_unknowns = 9
     uses_scalar_reference = False
+    options = (FIELD_NT.but(doc="the field magnitude F that fixes the scale; None: the mean of the data's scalar "
+                            "reference, else unit gain (det M = 1)"), MODEL, MAX_NFEV)
 
     def __init__(self, field_nT: float | None = None, model: str = "full", max_nfev: int | None = None):
-        if field_nT is not None and not field_nT > 0:
-            raise ValueError(f"field_nT must be > 0 nT, got {field_nT}")
-        if model not in MAGNITUDE_MODELS:
-            raise ValueError(f"model must be one of {', '.join(MAGNITUDE_MODELS)}, got {model!r}")
         self.field_nT = field_nT
         self.model = model
-        self.max_nfev = None if max_nfev is None else int(max_nfev)
+        self.max_nfev = max_nfev
 
     def _reference(self, data) -> tuple[np.ndarray, bool]:
         """Per-sample reference magnitude (nT), and whether its scale is free (see unit_gain)."""

@@ -30,8 +30,9 @@ import numpy as np
 
 from .base import Estimator
 from . import ti_moments
-from .ti_model import (GAUGES, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis, sample_functions,
-                       start_point)
+from .options import MAX_ITER, Option
+from .ti_model import (GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis,
+                       sample_functions, start_point)
 
 HESSIANS = ("gauss-newton", "exact")
 FORMULATIONS = ("moments", "samples")
@@ -122,27 +123,7 @@ def solver(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float
 
 
 class TICasadi(Estimator):
-    """Tensor-invariant calibration (eq. 19-20), CasADi model, IPOPT (MUMPS) through nlpsol.
-
-    Parameters
-    ----------
-    init : {'vmf', 'identity'}
-        Start point: the uniform-field least squares (VMF) or T = I, E = 0 nT.
-    gauge : {'bxy-split', 'exact'}
-        Directions TI cannot see, held at the start point (see ti_model.gauge_rows).
-    formulation : {'moments', 'samples'}
-        The NLP: 92 pseudo-residuals from the data moment (N-independent), or the per-sample
-        residuals mapped over the 12 x N data.
-    hessian : {'gauss-newton', 'exact'}
-        What `hess_lag` hands IPOPT: J^T J, or J^T J plus the residual curvature.
-    tol : float
-        IPOPT's `tol` on its scaled NLP error (dimensionless); IPOPT's own default is 1e-8.
-    max_iter : int
-        IPOPT iterations before giving up (status not_converged); IPOPT's default is 3000.
-    jit : bool
-        Compile the sample-form NLP functions to C with the system compiler (seconds of build
-        per N); falls back to the interpreter when no compiler works.
-    """
+    """Tensor-invariant calibration (eq. 19-20), CasADi model, IPOPT (MUMPS) through nlpsol."""
 
     name = "ti-casadi"
     n_unknowns = N_UNKNOWNS
@@ -150,26 +131,32 @@ class TICasadi(Estimator):
     algorithm = "IPOPT interior point (MUMPS), Hessian via hess_lag"
     library = "CasADi nlpsol / IPOPT"
     uses = ()
+    options = (INIT, GAUGE,
+               Option("formulation", str, "moments", "the NLP: 92 pseudo-residuals from the data moment "
+                      "(N-independent), or the per-sample residuals mapped over the 12 x N data",
+                      allowed=FORMULATIONS),
+               Option("hessian", str, "gauss-newton", "what hess_lag hands IPOPT: J^T J, or J^T J plus the "
+                      "residual curvature", allowed=HESSIANS),
+               Option("tol", float, 1e-8, "IPOPT's tol on its scaled NLP error (the default is IPOPT's own)", gt=0),
+               MAX_ITER.but(default=3000, doc="IPOPT iterations before giving up (not_converged; the default "
+                            "is IPOPT's own)"),
+               Option("jit", bool, False, "compile the sample-form NLP functions to C with the system compiler "
+                      "(seconds of build per N; the interpreter where no compiler works); formulation=samples "
+                      "only"))
 
     def __init__(self, init: str = "vmf", gauge: str = "bxy-split", formulation: str = "moments",
                  hessian: str = "gauss-newton", tol: float = 1e-8, max_iter: int = 3000, jit: bool = False):
-        if formulation not in FORMULATIONS:
-            raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {formulation!r}")
-        if init not in ("vmf", "identity"):
-            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
-        if gauge not in GAUGES:
-            raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
-        if hessian not in HESSIANS:
-            raise ValueError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
-        if jit and formulation == "moments":
-            raise ValueError("jit applies to formulation=samples (the moment NLP is N-independent and small)")
         self.init = init
         self.gauge = gauge
         self.formulation = formulation
         self.hessian = hessian
         self.tol = tol
-        self.max_iter = int(max_iter)
-        self.jit = bool(jit)
+        self.max_iter = max_iter
+        self.jit = jit
+
+    def _check_option_combination(self):
+        if self.jit and self.formulation == "moments":
+            raise ValueError("jit applies to formulation=samples (the moment NLP is N-independent and small)")
 
     def _fit(self, data, d13, d24):
         B = free_basis(d13, d24, self.gauge)

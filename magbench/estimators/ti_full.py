@@ -24,8 +24,9 @@ from scipy.spatial.transform import Rotation
 from ..metrics import identifiability
 from ..tensor import RelativeCalibration
 from .base import CalibrationResult, Estimator
+from .options import MAX_NFEV
 from .sensor_model import LeastSquares
-from .ti_model import E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical
+from .ti_model import INIT, E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical
 from .ti_sym import sym_data
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
@@ -95,7 +96,7 @@ def _from_x(x: np.ndarray):
 
 class TIFull(Estimator):
     """TI + symmetry with T13 = R13 P3, T24 = R24 P4 fitted as factors (misalignment angles
-    and per-sensor corrections reported); init: 'vmf' or 'identity'; max_nfev: LM evaluation limit (None: SciPy's default, 100 x unknowns)."""
+    and per-sensor corrections reported in extra)."""
 
     name = "ti-full"
     model_summary = 'TI + symmetry, T = R P factored (misalignment angles)'
@@ -103,12 +104,11 @@ class TIFull(Estimator):
     library = 'SciPy least_squares; Jacobian from CasADi'
     uses = ()
     n_unknowns = N_UNKNOWNS
+    options = (INIT, MAX_NFEV)
 
     def __init__(self, init: str = "vmf", max_nfev: int | None = None):
-        if init not in ("vmf", "identity"):
-            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
         self.init = init
-        self.max_nfev = None if max_nfev is None else int(max_nfev)
+        self.max_nfev = max_nfev
 
     def _fit(self, data, d13, d24):
         from scipy.optimize import least_squares

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from ..tensor import RelativeCalibration, gradient_columns
+from .options import Option
 
 N_UNKNOWNS = 25
 E_SCALE = 100.0  # nT per internal unit
@@ -45,6 +46,14 @@ def to_internal(cal: RelativeCalibration, c: float) -> np.ndarray:
 
 
 GAUGES = ("bxy-split", "exact")
+INITS = ("vmf", "identity")
+
+# The options of the TI estimators' start point and gauge (declared once, see estimators/options.py).
+INIT = Option("init", str, "vmf", "start point: the uniform-field least squares (VMF) or T = I, E = 0 nT",
+              allowed=INITS)
+GAUGE = Option("gauge", str, "bxy-split", "directions TI cannot see, held at the start point: 'exact' the one "
+               "offset combination I1 cannot see at all, 'bxy-split' also the split of the B_xy calibration "
+               "between the pairs (gauge_rows)", allowed=GAUGES)
 
 
 def gauge_rows(d13: float, d24: float, gauge: str) -> np.ndarray:

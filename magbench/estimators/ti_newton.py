@@ -16,26 +16,17 @@ import numpy as np
 
 from . import newton, ti_moments
 from .base import Estimator
-from .ti_model import GAUGES, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
+from .options import MAX_ITER, Option
+from .ti_model import GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
 
 
 class TINewton(Estimator):
     """Tensor-invariant calibration, moment form, Newton with an exact line search.
 
-    Parameters
-    ----------
-    init : {'vmf', 'identity'}
-        Start point: the uniform-field least squares (VMF) or T = I, E = 0 nT.
-    gauge : {'bxy-split', 'exact'}
-        Directions TI cannot see, held at the start point (see ti_model.gauge_rows).
-    max_iter : int
-        Newton iterations before giving up (status not_converged).
-    gauss_newton_steps : int
-        First steps along the Gauss-Newton direction J^T J before the exact Hessian: its convex
-        model picks the basin of the lowest minimum more often (docs/design-notes.md).
-
     Stops when the Newton decrement is below 1e-12 of the cost (the cost's round-off at the
-    minimum: the working-precision minimum).
+    minimum: the working-precision minimum). The first gauss_newton_steps steps follow the
+    Gauss-Newton direction J^T J: its convex model picks the basin of the lowest minimum more
+    often (docs/design-notes.md).
     """
 
     name = "ti-newton"
@@ -44,17 +35,16 @@ class TINewton(Estimator):
     algorithm = "Gauss-Newton then Newton, exact quartic line search"
     library = "magbench (numpy/LAPACK)"
     uses = ()
+    options = (INIT, GAUGE, MAX_ITER.but(doc="Newton iterations before giving up (not_converged)"),
+               Option("gauss_newton_steps", int, 15, "first steps along the Gauss-Newton direction J^T J before "
+                      "the exact Hessian", ge=0))
 
     def __init__(self, init: str = "vmf", gauge: str = "bxy-split", max_iter: int = 300,
                  gauss_newton_steps: int = 15):
-        if init not in ("vmf", "identity"):
-            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
-        if gauge not in GAUGES:
-            raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
         self.init = init
         self.gauge = gauge
-        self.max_iter = int(max_iter)
-        self.gauss_newton_steps = int(gauss_newton_steps)
+        self.max_iter = max_iter
+        self.gauss_newton_steps = gauss_newton_steps
 
     def _fit(self, data, d13, d24):
         B = free_basis(d13, d24, self.gauge)

@@ -25,7 +25,8 @@ from scipy.optimize import least_squares
 
 from ..metrics import identifiability
 from .base import CalibrationResult, Estimator
-from .ti_model import GAUGES, N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
+from .options import FTOL, GTOL, MAX_NFEV, XTOL, Option
+from .ti_model import GAUGE, INIT, N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
 
 JAC_CHOICES = ("analytic", "2-point", "3-point")
 
@@ -62,13 +63,8 @@ def preconditioner(J0: np.ndarray, whiten: np.ndarray | None = None) -> np.ndarr
 class TIScipy(Estimator):
     """Tensor-invariant calibration: min sum_i (I1_i - c)^2 over T13, E13, T24, E24, c.
 
-    jac: 'analytic' (CasADi's exact Jacobian of the shared residual) or '2-point'/'3-point'
-    finite differences (also for the start Jacobian of the preconditioner); init: start
-    point, 'vmf' or 'identity'; gauge: which directions TI cannot identify are held at the start
-    point, 'bxy-split' or 'exact' (see ti_model); xtol, ftol, gtol: MINPACK's relative
-    tolerances; max_nfev: residual evaluations before giving up (status not_converged), None
-    for SciPy's default (100 n, n the number of free unknowns). LM runs in the preconditioned
-    unknowns u, w = P u (module docstring); x is reported in the internal units of ti_model.
+    LM runs in the preconditioned unknowns u, w = P u (module docstring); x is reported in the
+    internal units of ti_model.
     """
 
     name = "ti-scipy"
@@ -77,15 +73,14 @@ class TIScipy(Estimator):
     library = 'SciPy least_squares; Jacobian from CasADi (jac=analytic)'
     uses = ()
     n_unknowns = N_UNKNOWNS
+    options = (Option("jac", str, "analytic", "the Jacobian: CasADi's exact one of the shared residual, or "
+                      "finite differences (also for the start Jacobian of the preconditioner)", allowed=JAC_CHOICES),
+               INIT, GAUGE, XTOL, FTOL, GTOL, MAX_NFEV.but(doc="residual evaluations before giving up "
+                                                          "(not_converged); None: SciPy's default, 100 x the free "
+                                                          "unknowns"))
 
     def __init__(self, jac: str = "analytic", init: str = "vmf", gauge: str = "bxy-split",
                  xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12, max_nfev: int | None = None):
-        if jac not in JAC_CHOICES:
-            raise ValueError(f"jac must be one of {', '.join(JAC_CHOICES)}, got {jac!r}")
-        if init not in ("vmf", "identity"):
-            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
-        if gauge not in GAUGES:
-            raise ValueError(f"gauge must be one of {', '.join(GAUGES)}, got {gauge!r}")
         self.jac = jac
         self.init = init
         self.gauge = gauge

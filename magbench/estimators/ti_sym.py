@@ -30,8 +30,9 @@ import numpy as np
 from ..metrics import identifiability
 from . import newton, ti_moments
 from .base import CalibrationResult, Estimator
+from .options import FTOL, MAX_ITER, MAX_NFEV, XTOL, Option
 from .sensor_model import LeastSquares
-from .ti_model import (N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,
+from .ti_model import (INIT, N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,
                        to_physical)
 
 
@@ -82,12 +83,8 @@ SOLVERS = ("newton", "lm")
 class TISym(Estimator):
     """TI with the symmetry residual B_yx - B_xy = 0, noise-weighted; all 25 numbers identified.
 
-    init: 'vmf' or 'identity' start; solver: 'newton' (moment form, curved steps, exact Hessian
-    from the start; stops when the Newton decrement is below 1e-12 of the cost) or 'lm'
-    (MINPACK on the per-sample residuals); max_iter: Newton iterations; max_nfev: residual
-    evaluations for 'lm' (None: SciPy's default, 100 x 25), before giving up (not_converged);
-    xtol, ftol: MINPACK's relative tolerances ('lm' only). Why the exact Hessian from the start:
-    docs/design-notes.md (tuning seeds 1000-1199).
+    solver='newton' stops when the Newton decrement is below 1e-12 of the cost; it uses the
+    exact Hessian from the start (why: docs/design-notes.md).
     """
 
     name = "ti-sym"
@@ -96,17 +93,21 @@ class TISym(Estimator):
     library = 'magbench (numpy/LAPACK); SciPy/MINPACK for solver=lm'
     uses = ()
     n_unknowns = N_UNKNOWNS
+    options = (INIT,
+               Option("solver", str, "newton", "'newton': moment form, Newton along curved steps; 'lm': MINPACK "
+                      "on the per-sample residuals", allowed=SOLVERS),
+               MAX_ITER.but(doc="Newton iterations before giving up (not_converged; solver=newton)"),
+               MAX_NFEV.but(doc="residual evaluations before giving up (not_converged; solver=lm); None: SciPy's "
+                            "default, 100 x 25"),
+               XTOL.but(doc="MINPACK's relative tolerance on the step (solver=lm)"),
+               FTOL.but(doc="MINPACK's relative tolerance on the cost reduction (solver=lm)"))
 
     def __init__(self, init: str = "vmf", solver: str = "newton", max_iter: int = 300, max_nfev: int | None = None,
                  xtol: float = 1e-12, ftol: float = 1e-12):
-        if init not in ("vmf", "identity"):
-            raise ValueError(f"init must be 'vmf' or 'identity', got {init!r}")
-        if solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
         self.init = init
         self.solver = solver
-        self.max_iter = int(max_iter)
-        self.max_nfev = None if max_nfev is None else int(max_nfev)
+        self.max_iter = max_iter
+        self.max_nfev = max_nfev
         self.xtol = xtol
         self.ftol = ftol
 

@@ -33,6 +33,7 @@ class VMF(Estimator):
     uses = ("uniform field (assumed)",)
     n_unknowns = 12  # per pair; the two pairs are independent problems
     assumes_uniform_field = True
+    options = ()
 
     def __init__(self):
         pass
