@@ -182,7 +182,8 @@ def check_metadata(cls) -> None:
 def check_options(cls) -> None:
     """Options are explicit keyword arguments with defaults, stored under their own names (as
     get_params reads them back); a string option is a choice, and an unknown value raises
-    ValueError or TypeError from the constructor, not later in fit."""
+    ValueError or TypeError from the constructor, not later in fit (declared options: the base
+    class's check; undeclared ones: the estimator's own)."""
     who = cls.__name__
     params = list(inspect.signature(cls.__init__).parameters.values())[1:]
     for p in params:
@@ -201,6 +202,33 @@ def check_options(cls) -> None:
             bad = "no-such-value"
             _raises((ValueError, TypeError), "", lambda: cls(**{p.name: bad}),
                     f"{who}({p.name}={bad!r})")
+
+
+def check_declared_options(cls) -> None:
+    """The declared options (class attribute `options`, a tuple of Option) are the __init__
+    keyword options: the same names in the same order and the same defaults, each default
+    passing its own check, each with a meaning. A class without a declaration (options None)
+    is not checked here: its options are its own to check."""
+    from .estimators.options import Option
+
+    who = cls.__name__
+    if cls.options is None:
+        return
+    assert isinstance(cls.options, tuple) and all(isinstance(o, Option) for o in cls.options), \
+        f"{who}: options must be a tuple of magbench.estimators.options.Option (or None: not declared)"
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+    declared, signature = [o.name for o in cls.options], [p.name for p in params]
+    assert declared == signature, (f"{who}: declared options ({', '.join(declared) or 'none'}) are not the "
+                                   f"__init__ options ({', '.join(signature) or 'none'}): declare each, in order")
+    for o, p in zip(cls.options, params):
+        assert o.default == p.default and type(o.default) is type(p.default), \
+            f"{who}: option '{o.name}' is declared with default {o.default!r}, __init__ has {p.default!r}"
+        try:
+            ok = o.check(o.default) == o.default
+        except ValueError as exc:
+            raise AssertionError(f"{who}: option '{o.name}': its default fails its own check ({exc})") from None
+        assert ok, f"{who}: option '{o.name}': its default {o.default!r} does not check as itself"
+        assert o.doc, f"{who}: option '{o.name}': declare its meaning (doc)"
 
 
 def check_result_typed(est, data, res) -> None:
@@ -330,6 +358,7 @@ def check_estimator(cls_or_spec) -> None:
     cls, options = _target(cls_or_spec)
     check_metadata(cls)
     check_options(cls)
+    check_declared_options(cls)
     est = cls(**options)
     data = _sensor_data_for(est) if est.kind == "sensor" else conformance_data(est.assumes_uniform_field)
     res = _fresh(est, options).fit(data)
