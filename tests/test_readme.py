@@ -1,14 +1,32 @@
-"""The README's promises that code can check: its estimator table is the registry's."""
+"""The README's promises that code can check: its estimator and option tables are the registry's."""
 
-from magbench.estimators import REGISTRY, estimator_table, resolve
+from magbench.estimators import REGISTRY, estimator_table, option_table, resolve
 from magbench.testing import ROOT
 
 
-def test_readme_estimator_table_is_the_registry():
+def _generated(marker: str) -> str:
     text = (ROOT / "README.md").read_text()
-    start = text.index("<!-- estimator-table")
-    body = text[text.index("\n", start) + 1:text.index("<!-- /estimator-table -->")].strip()
-    assert body == estimator_table(), "README's estimator table is stale: paste estimator_table() in"
+    start = text.index(f"<!-- {marker}")
+    return text[text.index("\n", start) + 1:text.index(f"<!-- /{marker} -->")].strip()
+
+
+def test_readme_estimator_table_is_the_registry():
+    assert _generated("estimator-table") == estimator_table(), \
+        "README's estimator table is stale: paste estimator_table() in"
+
+
+def test_readme_option_table_is_the_declarations():
+    assert _generated("option-table") == option_table(), "README's option table is stale: paste option_table() in"
+
+
+def test_every_registered_estimator_declares_its_options_and_documents_them():
+    for name in REGISTRY:
+        cls = resolve(name)
+        assert cls.options is not None, name
+        doc = cls.__doc__
+        assert doc.count("Parameters\n----------") == 1, name  # rendered once, no hand-written copy
+        for o in cls.options:
+            assert f"\n{o.name} : {o.type_text()}" in doc, (name, o.name)
 
 
 def test_every_registered_estimator_declares_what_it_runs_and_uses():

@@ -13,6 +13,7 @@ import sys
 
 from ..errors import MagbenchInputError
 from .base import CalibrationResult, Estimator, EstimatorInputError
+from .options import Option
 
 REGISTRY: dict[str, str] = {
     "vmf": "magbench.estimators.vmf:VMF",
@@ -29,8 +30,8 @@ REGISTRY: dict[str, str] = {
     "gyro-fit": "magbench.estimators.gyro_fit:GyroFit",
 }
 
-__all__ = ["REGISTRY", "CalibrationResult", "Estimator", "EstimatorInputError", "estimator_table", "make_estimator",
-           "resolve"]
+__all__ = ["REGISTRY", "CalibrationResult", "Estimator", "EstimatorInputError", "Option", "estimator_table",
+           "make_estimator", "option_table", "resolve"]
 
 
 def resolve(name: str, where: str = "estimator") -> type:
@@ -78,4 +79,25 @@ def estimator_table(names=None) -> str:
         cls = resolve(name)
         rows.append(f"| `{name}` | {cls.kind} | {cls.model_summary} | {cls.algorithm} | {cls.library} | "
                     f"{cls.uses_text()} |")
+    return "\n".join(rows)
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def option_table(names=None) -> str:
+    """Markdown table of the estimators' options, one row each, from their declarations (type or
+    allowed values, default, unit, meaning); an estimator without options has one row saying so,
+    a plug-in without a declaration one saying 'not declared' (the README's table is this, for
+    the registry; tested)."""
+    rows = ["| estimator | option | type / allowed values | default | unit | meaning |",
+            "|---|---|---|---|---|---|"]
+    for name in names if names is not None else REGISTRY:
+        cls = resolve(name)
+        if not cls.options:
+            rows.append(f"| `{name}` | {'not declared' if cls.options is None else 'no options'} | | | | |")
+        for o in cls.options or ():
+            rows.append(f"| `{name}` | `{o.name}` | {_cell(o.type_text())} | `{o.default!r}` | {o.unit or '—'} | "
+                        f"{_cell(o.doc)} |")
     return "\n".join(rows)
