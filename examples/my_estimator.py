@@ -4,8 +4,9 @@
 
 (run from the repository root, or put this module anywhere on PYTHONPATH). It follows the
 contract of magbench.estimators.base: options as explicit keyword arguments with defaults,
-metadata as class attributes, fit(data) -> CalibrationResult. This one is VMF (eq. 15) with a
-robust loss, so that a few spikes in the readings do not pull the fit.
+each declared once (magbench.estimators.options.Option), metadata as class attributes,
+fit(data) -> CalibrationResult. This one is VMF (eq. 15) with a robust loss, so that a few
+spikes in the readings do not pull the fit.
 """
 
 import time
@@ -14,6 +15,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from magbench.estimators.base import CalibrationResult, Estimator
+from magbench.estimators.options import Option
 from magbench.estimators.vmf import pair_least_squares
 from magbench.tensor import RelativeCalibration
 
@@ -22,15 +24,7 @@ LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.le
 
 
 class RobustVMF(Estimator):
-    """B_m1 ~ T13 B_m3 + E13 (and 2-4) with a robust loss, started from plain VMF.
-
-    Parameters
-    ----------
-    loss : str
-        scipy's least_squares loss: 'soft_l1', 'huber', 'cauchy', 'arctan' or 'linear' (plain VMF).
-    f_scale_nT : float
-        Residual size (nT) beyond which the loss stops growing quadratically; > 0.
-    """
+    """B_m1 ~ T13 B_m3 + E13 (and 2-4) with a robust loss, started from plain VMF."""
 
     name = "robust-vmf"
     kind = "array"
@@ -40,12 +34,13 @@ class RobustVMF(Estimator):
     algorithm = "robust nonlinear least squares (trust region reflective)"
     library = "SciPy least_squares"
     uses = ("uniform field (assumed)",)
+    # One declaration per option, in the order of __init__: the base class checks the values
+    # when the estimator is made and writes the docstring's Parameters section from them.
+    options = (Option("loss", str, "soft_l1", "scipy's least_squares loss ('linear': plain VMF)", allowed=LOSSES),
+               Option("f_scale_nT", float, 1.0, "residual size beyond which the loss stops growing quadratically",
+                      unit="nT", gt=0))
 
     def __init__(self, loss: str = "soft_l1", f_scale_nT: float = 1.0):
-        if loss not in LOSSES:
-            raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
-        if not f_scale_nT > 0:
-            raise ValueError(f"f_scale_nT must be > 0 nT, got {f_scale_nT!r}")
         self.loss = loss
         self.f_scale_nT = f_scale_nT
 

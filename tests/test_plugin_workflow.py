@@ -16,7 +16,8 @@ def test_scaffold_installs_and_passes_its_own_tests_in_a_fresh_venv(tmp_path):
     ci = (pkg / "ci.sh").read_text()
     assert "pytest" in ci and "magbench compare my_estimator.estimator:MyEstimator --seeds 3" in ci
     subprocess.run(["bash", "-n", str(pkg / "ci.sh")], check=True)
-    assert "Parameters\n    ----------" in (pkg / "my_estimator" / "estimator.py").read_text()
+    source = (pkg / "my_estimator" / "estimator.py").read_text()
+    assert "options = (Option(" in source and "----------" not in source  # declared once, rendered by the base
 
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
@@ -33,6 +34,10 @@ def test_scaffold_installs_and_passes_its_own_tests_in_a_fresh_venv(tmp_path):
     assert prefix == str(venv) and module == str(pkg / "my_estimator" / "__init__.py")
     out = run("-m", "pytest", "-q", "-p", "no:cacheprovider", "tests", cwd=pkg)
     assert "2 passed" in out, out
+    out = run("-c", "from my_estimator import MyEstimator as E\nprint(E.__doc__)\ntry:\n    E(decimate=0)\n"
+              "except ValueError as exc:\n    print(exc)")
+    assert "Parameters\n----------\nsolver : {'lstsq', 'qr'}, default 'lstsq'" in out, out
+    assert "decimate must be an integer >= 1, got 0" in out, out
 
 
 def test_scaffold_refuses_a_non_empty_folder_and_a_bad_name(tmp_path, capsys):
