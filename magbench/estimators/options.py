@@ -159,5 +159,5 @@ GTOL = Option("gtol", float, 1e-12, "MINPACK's tolerance on the gradient (cosine
 TIME_OFFSET = Option("time_offset", bool, True, "fit the offset τ between the attitude stream and the readings "
                      "(the reading at t goes with the attitude at t + τ), where the stream is continuous; else "
                      "τ = 0")
-MAX_TIME_OFFSET_S = Option("max_time_offset_s", float, 0.2, "bound on |τ|: a fit beyond it is not converged",
-                           unit="s", gt=0)
+MAX_TIME_OFFSET_S = Option("max_time_offset_s", float, 0.2, "bound on |τ|: τ is searched within it", unit="s",
+                           gt=0)
