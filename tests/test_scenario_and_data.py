@@ -24,7 +24,7 @@ def write_yaml(tmp_path, raw, name="s.yaml"):
 
 @pytest.mark.parametrize("change, key, words", [
     ({"arrray": {"kind": "cross", "baseline": 0.5}}, "arrray", "did you mean 'array'"),
-    ({"array": {"kind": "cross", "baseline": -0.5}}, "array.baseline", "must be > 0"),
+    ({"array": {"kind": "cross", "baseline": -0.5}}, "array.baseline", "must be > 0 m, got -0.5"),
     ({"array": {"kind": "cross"}}, "array.baseline", "missing value"),
     ({"array": {"kind": "cross", "baseline": "half"}}, "array.baseline", "must be a number"),
     ({"field": {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5},
@@ -39,6 +39,8 @@ def write_yaml(tmp_path, raw, name="s.yaml"):
     ({"motion": {"protocol": "axis-turn"}}, "motion.protocol", "did you mean 'axis-turns'"),
     ({"motion": {"protocol": "axis-turns", "axes": ["-w"]}}, "motion.axes[0]", "must be one of x, y, z"),
     ({"trials": 0}, "trials", "must be >= 1"),
+    ({"field": {"geomagnetic": {"vector_enu": [0, 2e4, -4e4], "inclination": 60}}}, "field.geomagnetic.inclination",
+     "applies with total only"),
 ])
 def test_bad_scenarios_give_one_line_errors_naming_file_and_key(tmp_path, change, key, words):
     path = write_yaml(tmp_path, with_changes(SCENARIOS / "dipole.yaml", **change))
@@ -46,6 +48,46 @@ def test_bad_scenarios_give_one_line_errors_naming_file_and_key(tmp_path, change
         scenario.load(path)
     msg = str(err.value)
     assert "\n" not in msg and msg.startswith(f"{path}: {key}: ") and words in msg
+
+
+def test_every_sweep_point_is_checked_on_load(tmp_path):
+    path = write_yaml(tmp_path, with_changes(SCENARIOS / "dipole.yaml", sweep={"array.baseline": [0.5, -1]}))
+    with pytest.raises(ScenarioError) as err:
+        scenario.load(path)
+    assert str(err.value) == f"{path} [sweep array.baseline=-1]: array.baseline: must be > 0 m, got -1"
+
+
+def test_json_schema_lists_the_motion_protocols_and_each_keys_bounds():
+    defs = scenario.json_schema()["$defs"]
+    motion = defs["SimulatedScenario"]["properties"]["motion"]
+    assert sorted(motion["discriminator"]["mapping"]) == sorted(scenario.MOTION_PROTOCOLS)
+    sources = defs["FieldSection"]["properties"]["sources"]["items"]
+    assert sorted(sources["discriminator"]["mapping"]) == ["dipole", "linear"]
+    baseline = defs["CrossArray"]["properties"]["baseline"]
+    assert baseline["exclusiveMinimum"] == 0 and baseline["unit"] == "m" and "(m)" in baseline["description"]
+    pitch = defs["VehicleMotion"]["properties"]["pitch_deg"]
+    assert (pitch["minimum"], pitch["maximum"], pitch["default"], pitch["unit"]) == (0, 85, 0, "deg")
+    noise = defs["SensorErrors"]["properties"]["noise_rms"]
+    assert (noise["minimum"], noise["default"], noise["unit"]) == (0, 0.1, "nT")
+    assert defs["SensorErrors"]["properties"]["hard_iron"]["default"] == {"uniform": [-15, 15]}
+    assert defs["SimulatedScenario"]["properties"]["trials"]["minimum"] == 1
+    # One default per key: the result's defaults are the schema's.
+    sim = scenario.MotionSpec("random", samples=5)
+    assert sim.sample_rate_hz == defs["RandomMotion"]["properties"]["sample_rate_hz"]["default"] == 10
+    rec = scenario.RecordingSpec("f.mat", "broad")
+    assert (rec.holdout_every, rec.holdout_block_s) == tuple(
+        defs["Recording"]["properties"][k]["default"] for k in ("holdout_every", "holdout_block_s"))
+
+
+def test_committed_scenarios_are_valid_under_the_json_schema():
+    jsonschema = pytest.importorskip("jsonschema")
+    validator = jsonschema.Draft202012Validator(scenario.json_schema())
+    files = [p for p in SCENARIOS.glob("*.yaml") if p.name != "suite.yaml"]
+    assert len(files) > 10
+    for p in files:
+        assert not list(validator.iter_errors(yaml.safe_load(p.read_text()))), p.name
+    bad = with_changes(SCENARIOS / "dipole.yaml", array={"kind": "cross", "baseline": 0})
+    assert not validator.is_valid(bad)
 
 
 def test_yaml_syntax_error_names_line_and_column(tmp_path):
