@@ -7,11 +7,11 @@ max(abs, rel * |baseline|): larger for lower-is-better metrics, smaller for high
 ones, and different in either direction for the bound (a changed bound is changed physics).
 Timing is never gated: it depends on the machine.
 
-Tolerances: rel 5 % (at most 10 % for any metric: a 10 % regression must fail). For given
-seeds the accuracy columns are bit-identical on one platform (tests enforce it); another BLAS
-or CPU changes round-off, which moves a median by ~1e-5 relative even on ill-conditioned TI
-problems, far below 5 %. The absolute floors are round-off levels only (a value at ~0, where a
-relative test is meaningless), stated per metric in FLOORS.
+Which metrics are gated, their direction, tolerance and absolute floor come from
+magbench.registry (rel 5 % for errors and scores, 10 % for efficiencies and the success rate,
+1 % either way for the bounds; no gated metric may allow more than 10 %: a 10 % regression
+must fail). The floors are round-off levels only (a value at ~0, where a relative test is
+meaningless).
 """
 
 from __future__ import annotations
@@ -26,42 +26,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import registry
 from .errors import MagbenchInputError
 from .stats import efficiency
 
 FORMAT = "magbench-baseline-1"
-REL = 0.05
 REL_MAX = 0.10  # no gated metric may allow more than this relative worsening
-LOWER_IS_BETTER = ("err_T13", "err_E13", "err_T24", "err_E24", "ct_rms", "tensor_rmse", "tensor_rmse_model",
-                   # per-sensor runs (recordings: no truth; scored on held-out blocks)
-                   "mag_rms_fit", "mag_rms_holdout", "world_rms_fit", "world_rms_holdout", "field_rmse")
-# Efficiency mean(CRLB^2)/mean(err^2) over the seeds that did not fail: (error column, bound column).
-EFFICIENCIES = {"eff_T13": ("err_T13", "crlb_T13"), "eff_E13": ("err_E13", "crlb_E13"),
-                "eff_T24": ("err_T24", "crlb_T24"), "eff_E24": ("err_E24", "crlb_E24"),
-                "eff_tensor": ("tensor_rmse_model", "crlb_tensor")}
-HIGHER_IS_BETTER = ("success_rate", *EFFICIENCIES)
-BOUNDS = ("crlb_T13", "crlb_E13", "crlb_T24", "crlb_E24", "crlb_tensor")  # RMS over seeds; gated both ways
 BOUND_ROW = "CRLB (full model)"  # the pseudo-estimator under which the bounds are stored
-# Round-off floors, in each metric's unit: T errors dimensionless, E nT, C_T and tensors nT/m,
-# per-sensor scores nT. Far below any value the committed scenarios produce (smallest: ml-joint's
-# T errors ~5e-7, E errors ~0.01 nT).
-FLOORS = {"err_T13": 1e-12, "err_T24": 1e-12, "err_E13": 1e-9, "err_E24": 1e-9, "ct_rms": 1e-9,
-          "tensor_rmse": 1e-9, "tensor_rmse_model": 1e-9, "mag_rms_fit": 1e-6, "mag_rms_holdout": 1e-6,
-          "world_rms_fit": 1e-6, "world_rms_holdout": 1e-6, "field_rmse": 1e-9}
-DEFAULT_TOLERANCES = {
-    **{m: {"rel": REL, "abs": FLOORS[m]} for m in LOWER_IS_BETTER},
-    # eta ~ 1/err^2: 10 % in an efficiency is the 5 % of the errors it comes from.
-    **{m: {"rel": 0.10, "abs": 0.0} for m in EFFICIENCIES},
-    **{m: {"rel": 0.01, "abs": 0.0} for m in BOUNDS},  # deterministic given the seeds: 1 % is physics
-    "success_rate": {"rel": 0.10, "abs": 0.0},  # 3 seeds: losing one is -33 %
-}
 
 
 def direction(metric: str) -> str:
-    """'lower', 'higher' (is better) or 'both' (any change beyond the tolerance fails)."""
-    if metric in BOUNDS:
-        return "both"
-    return "higher" if metric in HIGHER_IS_BETTER else "lower"
+    """'lower', 'higher' (is better) or 'both' (any change beyond the tolerance fails), from
+    the registry; a metric it does not know (a baseline from another magbench) is lower-is-better."""
+    return registry.direction(metric) or "lower"
 
 
 def scenario_digest(raw: dict) -> str:
@@ -70,10 +47,8 @@ def scenario_digest(raw: dict) -> str:
 
 def _groups(trials: pd.DataFrame):
     """(label, rows) per estimator, and per sweep point where the run was a sweep: the columns
-    that are not runner columns are swept values."""
-    from .runner import swept_columns
-
-    swept = swept_columns(trials)
+    that are not registered columns are swept values."""
+    swept = registry.swept_columns(trials)
     for keys, g in trials.groupby(swept + ["estimator"], sort=False):
         keys = keys if isinstance(keys, tuple) else (keys,)
         where = ", ".join(f"{c}={v}" for c, v in zip(swept, keys[:-1]))
@@ -82,13 +57,17 @@ def _groups(trials: pd.DataFrame):
 
 def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
     """Per estimator (and sweep point): median over seeds of each accuracy metric, the success
-    rate and each CRLB efficiency; under BOUND_ROW (per sweep point) the bounds' RMS over seeds."""
+    rate and each CRLB efficiency; under BOUND_ROW (per sweep point) the bounds' RMS over seeds.
+    The metrics are the registry's gated ones of the trials' problem kind."""
+    kind = registry.run_kind(trials)
+    gated, bounds = [c.name for c in registry.gated(kind)], [c.name for c in registry.bounds(kind)]
+    effs = registry.efficiencies(kind)
     out = {}
     for est, g in _groups(trials):
         ok = g[g.status != "failed"]
-        m = {k: float(np.median(ok[k].dropna())) for k in LOWER_IS_BETTER if k in ok and ok[k].notna().any()}
+        m = {k: float(np.median(ok[k].dropna())) for k in gated if k in ok and ok[k].notna().any()}
         m["success_rate"] = float((g.status == "converged").mean())
-        for name, (err, bound) in EFFICIENCIES.items():
+        for name, (err, bound) in effs.items():
             if err in ok and bound in ok:
                 eta = efficiency(ok[err], ok[bound])[0]
                 if math.isfinite(eta):
@@ -97,7 +76,7 @@ def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
         where = str(est).partition(" @ ")[2]
         row = f"{BOUND_ROW} @ {where}" if where else BOUND_ROW
         one = g.drop_duplicates("seed")
-        bounds = {k: float(np.sqrt(np.mean(one[k].dropna() ** 2))) for k in BOUNDS if k in one and one[k].notna().any()}
+        bounds = {k: float(np.sqrt(np.mean(one[k].dropna() ** 2))) for k in bounds if k in one and one[k].notna().any()}
         if bounds and row not in out:
             out[row] = bounds
     return out
@@ -105,7 +84,7 @@ def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
 
 def make_baseline(entries: list[tuple[Path, object, pd.DataFrame, int]], out: Path) -> dict:
     """entries: (scenario file, Scenario, trials, seeds) -> the baseline document (also written)."""
-    doc = {"format": FORMAT, "tolerances": DEFAULT_TOLERANCES, "scenarios": {}}
+    doc = {"format": FORMAT, "tolerances": registry.tolerances(), "scenarios": {}}
     from . import __version__
 
     doc["magbench_version"] = __version__
@@ -143,9 +122,9 @@ def load_baseline(path: Path) -> dict:
         if not 0 <= tol["rel"] <= REL_MAX:
             raise MagbenchInputError(f"{path}: tolerances.{metric}.rel: must be within 0 and {REL_MAX:g} "
                                      f"(a larger slack lets a {REL_MAX:.0%} regression through), got {tol['rel']}")
-        if tol["abs"] > FLOORS.get(metric, 0.0):
+        if tol["abs"] > registry.floor(metric):
             raise MagbenchInputError(f"{path}: tolerances.{metric}.abs: {tol['abs']:g} is above the round-off "
-                                     f"floor {FLOORS.get(metric, 0.0):g} of gate.FLOORS")
+                                     f"floor {registry.floor(metric):g} of magbench.registry")
     return doc
 
 
@@ -163,13 +142,13 @@ class Comparison:
 def compare(doc: dict, name: str, trials: pd.DataFrame) -> list[Comparison]:
     """Compare one scenario's trials with its baseline entry."""
     base = doc["scenarios"][name]["metrics"]
-    tols = {**DEFAULT_TOLERANCES, **doc.get("tolerances", {})}
+    tols = {**registry.tolerances(), **doc.get("tolerances", {})}
     now = summarize(trials)
     out = []
     for est, metrics in base.items():
         cur = now.get(est, {})
         for metric, b in metrics.items():
-            tol = tols.get(metric, {"rel": REL, "abs": 0.0})
+            tol = tols.get(metric, {"rel": registry.REL, "abs": 0.0})
             c = cur.get(metric, math.nan)
             margin = max(tol["abs"], tol["rel"] * abs(b))
             side = direction(metric)

@@ -114,6 +114,8 @@ COLUMNS: tuple[Column, ...] = (
     Column("fit_s", "timing", unit="s"),
     # Array accuracy (metrics.evaluate): L2 (Frobenius) norms of estimate - truth; tensor RMSE:
     # RMS over samples of ||G_est - G_true||_F against the true point gradient at the centre.
+    # The floors are far below any value the committed scenarios produce (smallest: ml-joint's
+    # T errors ~5e-7, E errors ~0.01 nT).
     _metric("err_T13", _A, "", "‖T13 err‖", 1e-12, digits=4, table="errors", bound="crlb_T13"),
     _metric("err_E13", _A, "nT", "‖E13 err‖", 1e-9, table="errors", bound="crlb_E13", headline=1),
     _metric("err_T24", _A, "", "‖T24 err‖", 1e-12, digits=4, table="errors", bound="crlb_T24"),

@@ -6,7 +6,7 @@ import os
 import pandas as pd
 import yaml
 
-from magbench import gate
+from magbench import gate, registry
 from magbench.cli import main
 from magbench.estimators.vmf import VMF
 from magbench.tensor import RelativeCalibration
@@ -117,12 +117,12 @@ def test_committed_baseline_gates_within_ten_percent():
     """results/baseline.json: every gated metric's slack is at most 10 % of its value, apart
     from the stated round-off floors; the model tensor, the efficiencies and the bound are in."""
     doc = gate.load_baseline(ROOT / "results" / "baseline.json")  # also refuses rel > 10 %, abs > floor
-    tols = {**gate.DEFAULT_TOLERANCES, **doc["tolerances"]}
+    tols = {**registry.tolerances(), **doc["tolerances"]}
     seen = set()
     for sc in doc["scenarios"].values():
         for metrics in sc["metrics"].values():
             for metric, b in metrics.items():
                 seen.add(metric)
                 slack = max(tols[metric]["abs"], tols[metric]["rel"] * abs(b))
-                assert slack <= 0.10 * abs(b) or slack <= gate.FLOORS.get(metric, 0.0), (metric, b, slack)
+                assert slack <= 0.10 * abs(b) or slack <= registry.floor(metric), (metric, b, slack)
     assert {"tensor_rmse_model", "eff_E13", "eff_tensor", "crlb_E13", "crlb_tensor"} <= seen
