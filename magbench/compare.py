@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import __version__, gate, provenance, report, runner, stats
+from . import __version__, gate, provenance, registry, report, runner, stats
 from .errors import DataFileError, MagbenchInputError
 from .report_html import _shown
 from .scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
@@ -60,7 +60,7 @@ def cannot_run(cls: type, scn: Scenario) -> str | None:
     from .recordings import REQUIRE_ENV, resolve
     from .simulate import simulate
 
-    sensor = runner.is_sensor_scenario(scn)
+    sensor = runner.problem(scn).kind == "sensor"
     what = "a recording" if scn.recording is not None else f"{scn.n_sensors} sensor{'s' * (scn.n_sensors != 1)}"
     if cls.kind == "array" and sensor:
         return (f"{cls.__name__} calibrates the 4-sensor cross (kind 'array'); this scenario calibrates "
@@ -163,7 +163,7 @@ def paired_tests(trials: pd.DataFrame, new: str, builtins: list[str], headlines,
 
 
 def _headlines(trials: pd.DataFrame):
-    return report.SENSOR_HEADLINES if report.is_sensor_run(trials) else report.ARRAY_HEADLINES
+    return registry.headlines(registry.run_kind(trials))
 
 
 def medians_table(trials: pd.DataFrame, new: str, keys: list[str]) -> str:
@@ -243,7 +243,9 @@ def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | Non
         out.reused = True
         out.builtins = f"reused {_shown(results / scn.name)} (digest {gate.scenario_digest(scn.raw)}, magbench {__version__})"
         res = runner.run_sweep(scn, seeds=count, estimators=(spec,), jobs=jobs)
-        trials = pd.concat([res.trials, old.reindex(columns=res.trials.columns)], ignore_index=True)
+        # the built-ins' rows of a table written before the kind column get the run's kind
+        old = old.reindex(columns=res.trials.columns).assign(kind=res.kind)
+        trials = pd.concat([res.trials, old], ignore_index=True)
         estimates = res.estimates + old_estimates
     log(f"  {scn.name}: {count} seed(s); built-ins {out.builtins}")
     out.result = runner.RunResult(scn, trials, estimates, res.ct_series, 0, res.sweep_keys, res.truth_first_seed)
@@ -262,7 +264,7 @@ def _section(o: Outcome, new: str) -> list[str]:
     if o.tests:
         pooled = " Pairs are (sweep point, seed): the test is pooled over the sweep." if keys else ""
         lines += ["Paired tests, new against each built-in (lower is better):" + pooled, "", tests_table(o.tests), ""]
-    if not keys and not report.is_sensor_run(t) and "crlb_E13" in t and t.crlb_E13.notna().any():
+    if not keys and o.result.kind == "array" and "crlb_E13" in t and t.crlb_E13.notna().any():
         lines += ["Efficiency against the Cramér–Rao bound, mean(CRLB²) / mean(error²) ± its standard error:", "",
                   report.efficiency_table(t), ""]
     return lines

@@ -102,9 +102,9 @@ _SURVEY_WAYS = ("raw", "theory", "truth")  # C_T profiles of the survey line wit
 
 COLUMNS: tuple[Column, ...] = (
     Column("scenario", "identity"),
-    Column("kind", "identity"),  # the problem kind: KINDS
     Column("estimator", "identity"),
-    Column("seed", "identity"),
+    Column("seed", "identity"),  # a sweep's swept values follow it (runner.run_sweep)
+    Column("kind", "identity"),  # the problem kind: KINDS
     Column("status", "status"),  # converged | not_converged | failed
     Column("message", "status"),
     Column("n_samples", "count", unit="samples"),

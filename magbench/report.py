@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import stats
+from . import registry, stats
 
 # The reference paper's own numbers for its section-3 simulation (paper.md), one random draw.
 PAPER = {
     "ct": {"theory": (221.025, 0.719), "raw": (6850.800, 1701.194), "ti": (206.814, 0.383), "vmf": (17.875, 5.338)},
-    "errors": {"ti": (0.0008, 32.374, 0.0009, 22.0445), "vmf": (15.535, 40993.94, 12.002, 31582.08)},
+    "errors": {"ti": {"err_T13": 0.0008, "err_E13": 32.374, "err_T24": 0.0009, "err_E24": 22.0445},
+               "vmf": {"err_T13": 15.535, "err_E13": 40993.94, "err_T24": 12.002, "err_E24": 31582.08}},
 }
 
 
@@ -52,6 +53,13 @@ def _med(values: pd.Series, digits: int = 3) -> str:
     return f"{_fmt(med, digits)} [{_fmt(lo, digits)} – {_fmt(hi, digits)}]"
 
 
+def _shown(trials: pd.DataFrame, table: str, kind: str | None = None) -> list[registry.Column]:
+    """The registry's columns of one report table that the trials have; an optional one only
+    where some row has a value."""
+    return [c for c in registry.columns(kind, table=table)
+            if c.name in trials and (not c.optional or bool(trials[c.name].notna().any()))]
+
+
 def _table(header: list[str], rows: list[list[str]]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
@@ -60,7 +68,8 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
 
 def ct_table(trials: pd.DataFrame, paper: bool) -> str:
     one = trials.drop_duplicates("seed")
-    header = ["C_T (nT/m)", "mean", "RMS about mean"] + (["paper mean", "paper RMS"] if paper else [])
+    header = [f"C_T ({registry.column('ct_mean').unit})", "mean", "RMS about mean"] + (
+        ["paper mean", "paper RMS"] if paper else [])
 
     def row(name, mean, rms, key):
         r = [name, _med(mean), _med(rms)]
@@ -77,28 +86,33 @@ def ct_table(trials: pd.DataFrame, paper: bool) -> str:
 
 
 def error_table(trials: pd.DataFrame, paper: bool) -> str:
-    model = "tensor_rmse_model" in trials and bool(trials.tensor_rmse_model.notna().any())
-    header = ["estimator", "converged", "‖T13 err‖", "‖E13 err‖ nT", "‖T24 err‖", "‖E24 err‖ nT",
-              "tensor RMSE nT/m"] + (["model tensor RMSE nT/m"] if model else [])
+    """The paper's Table 4: per estimator the median of each of the registry's 'errors' columns,
+    then the floors, the CRLB and the paper's numbers as rows."""
+    cols = _shown(trials, "errors", "array")
+    names = [c.name for c in cols]
+    header = ["estimator", "converged", *(registry.heading(n) for n in names)]
     rows = []
     for est, g in trials.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
-        rows.append([est, f"{(g.status == 'converged').sum()}/{len(g)}", _med(ok.err_T13, 4), _med(ok.err_E13),
-                     _med(ok.err_T24, 4), _med(ok.err_E24), _med(ok.tensor_rmse)]
-                    + ([_med(ok.tensor_rmse_model)] if model else []))
+        rows.append([est, f"{(g.status == 'converged').sum()}/{len(g)}", *(_med(ok[c.name], c.digits) for c in cols)])
     one = trials.drop_duplicates("seed")
-    pad = [""] if model else []
-    rows.append(["true T/E (floor of T/E calibrations)", "", "0", "0", "0", "0", _med(one.tensor_rmse_true_params)] + pad)
+
+    def row(text, cells):
+        rows.append([text, "", *(cells.get(n, "") for n in names)])
+
+    # the true parameters: no parameter error, and the tensor RMSE their differences leave
+    row("true T/E (floor of T/E calibrations)", {**{f"err_{k}": "0" for k in ("T13", "E13", "T24", "E24")},
+                                                 "tensor_rmse": _med(one.tensor_rmse_true_params)})
     if "tensor_rmse_differences" in one and one.tensor_rmse_differences.notna().any():
-        rows.append(["true fields, no errors (floor of differences)", "", "", "", "", "",
-                     _med(one.tensor_rmse_differences)] + pad)
+        row("true fields, no errors (floor of differences)", {"tensor_rmse": _med(one.tensor_rmse_differences)})
     if "crlb_E13" in one and one.crlb_E13.notna().any():
-        rows.append(["CRLB (full model, root mean square over seeds)", "",
-                     *(_fmt(_rms(one[f"crlb_{k}"]), 4 if k[0] == "T" else 3) for k in ("T13", "E13", "T24", "E24")),
-                     "" if model else _fmt(_rms(one.crlb_tensor))] + ([_fmt(_rms(one.crlb_tensor))] if model else []))
+        cells = {c.name: _fmt(_rms(one[c.bound]), c.digits) for c in cols if c.bound and c.bound in one}
+        if "tensor_rmse_model" not in names:  # the model tensor's bound, under the tensor RMSE
+            cells["tensor_rmse"] = _fmt(_rms(one.crlb_tensor))
+        row("CRLB (full model, root mean square over seeds)", cells)
     if paper:
         for key, vals in PAPER["errors"].items():
-            rows.append([f"paper {key.upper()}", "", *(_fmt(v, 4) for v in vals), ""] + pad)
+            row(f"paper {key.upper()}", {k: _fmt(v, 4) for k, v in vals.items()})
     return _table(header, rows)
 
 
@@ -113,28 +127,24 @@ def efficiency_table(trials: pd.DataFrame) -> str:
     only for a biased estimator or one that knows more than the model, e.g. VMF's uniform
     field). The tensor bound is that of the model tensor, so only estimators that have one get
     a tensor efficiency."""
-    header = ["estimator", "T13", "E13", "T24", "E24", "model tensor", "seeds"]
+    pairs = list(registry.efficiencies("array").values())
+    header = ["estimator", *(registry.column(bound).label for _, bound in pairs), "seeds"]
     rows = []
     for est, g in trials.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
         cells = []
-        pairs = [("err_T13", "crlb_T13"), ("err_E13", "crlb_E13"), ("err_T24", "crlb_T24"), ("err_E24", "crlb_E24")]
-        if ok.tensor_rmse_model.notna().any():
-            pairs.append(("tensor_rmse_model", "crlb_tensor"))
         n = 0
         for err, bound in pairs:
-            eta, se, n_pair = stats.efficiency(ok[err], ok[bound])
+            eta, se, n_pair = stats.efficiency(ok[err], ok[bound]) if err in ok and bound in ok else (math.nan, math.nan, 0)
             n = max(n, n_pair)
             cells.append("—" if not n_pair else f"{eta:.3g} ± {se:.2g}" if math.isfinite(se) else f"{eta:.3g}")
-        cells += ["—"] * (5 - len(cells))
         rows.append([est, *cells, str(n)])
     return _table(header, rows)
 
 
-# Headline metrics of the paired comparisons: (column, label), lower is better.
-ARRAY_HEADLINES = (("err_E13", "‖E13 err‖ nT"), ("err_E24", "‖E24 err‖ nT"), ("tensor_rmse", "tensor RMSE nT/m"))
-SENSOR_HEADLINES = (("world_rms_holdout", "world RMS hold-out nT"), ("mag_rms_holdout", "‖B‖ RMS hold-out nT"),
-                    ("field_rmse", "field RMSE vs truth nT"))
+def headline_raw(kind: str) -> dict[str, str]:
+    """{headline metric: the column of the raw readings' score of it} (registry.headlines)."""
+    return {col: registry.column(col).raw for col, _ in registry.headlines(kind) if registry.column(col).raw}
 
 
 def paired_rows(trials: pd.DataFrame, headlines, raw: dict | None = None) -> list[dict]:
@@ -248,14 +258,16 @@ def estimates_table(result) -> str:
 
 
 def survey_table(trials: pd.DataFrame) -> str:
-    header = ["C_T profile", "peak position error (m)", "peak-to-background (robust σ)", "tensor RMSE on the line (nT/m)"]
+    """Per C_T profile without a calibration (truth, theory, raw) and per estimator: the median
+    of each of the registry's 'survey' columns ('—' where a profile has no such column)."""
+    cols = _shown(trials, "survey", "array")
+    header = ["C_T profile", *(registry.heading(c.name, units="brackets") for c in cols)]
     one = trials.drop_duplicates("seed")
-    rows = [[f"{w}", _med(one[f"survey_peak_err_m_{w}"]), _med(one[f"survey_pbr_{w}"]), "—" if w != "raw" else ""]
+    rows = [[w, *(_med(one[f"{c.name}_{w}"]) if f"{c.name}_{w}" in one else "—" for c in cols)]
             for w in ("truth", "theory", "raw")]
-    rows[2][3] = "—"
     for est, g in trials.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
-        rows.append([est, _med(ok.survey_peak_err_m), _med(ok.survey_pbr), _med(ok.survey_tensor_rmse)])
+        rows.append([est, *(_med(ok[c.name], c.digits) for c in cols)])
     return _table(header, rows)
 
 
@@ -274,44 +286,33 @@ def timing_table(trials: pd.DataFrame) -> str:
     return _table(header, rows)
 
 
-def is_sensor_run(trials: pd.DataFrame) -> bool:
-    """True for a per-sensor run (one-sensor recording or simulation), whose rows hold n_fit."""
-    return "n_fit" in trials and bool(trials.n_fit.notna().any())
-
-
-# Truth columns of a simulated per-sensor run: (column, header), shown where any row has them.
-SENSOR_TRUTH = (("field_rmse", "field RMSE vs truth"), ("err_offset", "‖o err‖"),
-                ("err_soft_iron", "soft-iron err %"), ("err_gyro_bias", "‖gyro bias err‖ rad/s"),
-                ("err_time_offset_ms", "|τ err| ms"))
-
-
-def _sensor_truth_columns(trials: pd.DataFrame) -> list[tuple[str, str]]:
+def _sensor_truth_columns(trials: pd.DataFrame) -> list[registry.Column]:
+    """The registry's 'sensor_truth' columns that have values, where the data are simulated."""
     if not bool(trials.field_rmse_raw.notna().any()):
         return []
-    return [(c, h) for c, h in SENSOR_TRUTH if c in trials and bool(trials[c].notna().any())]
+    return [c for c in _shown(trials, "sensor_truth", "sensor") if bool(trials[c.name].notna().any())]
 
 
 def sensor_table(trials: pd.DataFrame, keys: tuple[str, ...] = ()) -> str:
     """Truth-free scores (nT) of each per-sensor calibration, raw readings first; fit and
     hold-out side by side. Truth columns where the data are simulated."""
+    scores = _shown(trials, "sensor", "sensor")
     truth_cols = _sensor_truth_columns(trials)
-    truth = bool(truth_cols)
-    header = [*keys, "", "converged", "samples fit / hold-out", "‖B‖ RMS fit", "‖B‖ RMS hold-out",
-              "world RMS fit", "world RMS hold-out"] + [h for _, h in truth_cols]
+    cols = scores + truth_cols
+    header = [*keys, "", "converged", "samples fit / hold-out",
+              *(registry.heading(c.name, omit=("nT",)) for c in cols)]  # the text states nT
     rows = []
     groups = trials.groupby(list(keys), sort=False) if keys else [((), trials)]
     for vals, g in groups:
         vals = vals if isinstance(vals, tuple) else (vals,)
         one = g.drop_duplicates("seed")
         n = f"{int(one.n_fit.median())} / {int(one.n_holdout.median())}"
-        rows.append([*map(str, vals), "raw (uncalibrated)", "", n, _med(one.mag_rms_raw_fit), _med(one.mag_rms_raw_holdout),
-                     _med(one.world_rms_raw_fit), _med(one.world_rms_raw_holdout)]
-                    + ([_med(one.field_rmse_raw)] + [""] * (len(truth_cols) - 1) if truth else []))
+        rows.append([*map(str, vals), "raw (uncalibrated)", "", n,
+                     *(_med(one[c.raw], c.digits) if c.raw and c.raw in one else "" for c in cols)])
         for est, e in g.groupby("estimator", sort=False):
             ok = e[e.status != "failed"]
-            rows.append([*map(str, vals), est, f"{(e.status == 'converged').sum()}/{len(e)}", n, _med(ok.mag_rms_fit),
-                         _med(ok.mag_rms_holdout), _med(ok.world_rms_fit), _med(ok.world_rms_holdout)]
-                        + [_med(ok[c]) for c, _ in truth_cols])
+            rows.append([*map(str, vals), est, f"{(e.status == 'converged').sum()}/{len(e)}", n,
+                         *(_med(ok[c.name], c.digits) for c in cols)])
     return _table(header, rows)
 
 
@@ -322,7 +323,8 @@ def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = (), sensor: bo
     cols = ["time_offset_ms", "G_xx"]
     if not any(c in trials and bool(trials[c].notna().any()) for c in cols):
         return []
-    header = [*keys, "estimator", "τ ms", "SE(τ) ms", "G_xx", "G_xy", "G_xz", "G_yy", "G_yz", "max SE(G)"]
+    shown = _shown(trials, "streams")
+    header = [*keys, "estimator", *(registry.heading(c.name, omit=("nT/m",)) for c in shown)]  # the text states nT/m
     rows = []
     groups = trials.groupby(list(keys), sort=False) if keys else [((), trials)]
     for vals, g in groups:
@@ -331,8 +333,7 @@ def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = (), sensor: bo
             ok = e[e.status != "failed"]
             if not any(bool(ok[c].notna().any()) for c in cols):
                 continue
-            rows.append([*map(str, vals), est, _med(ok.time_offset_ms, 2), _med(ok.time_offset_se_ms, 2),
-                         *(_med(ok[f"G_{n}"], 0) for n in ("xx", "xy", "xz", "yy", "yz")), _med(ok.G_se_max, 0)])
+            rows.append([*map(str, vals), est, *(_med(ok[c.name], c.digits) for c in shown)])
     return ["", "## Stream time offset and field gradient", "",
             "τ: the offset between the attitude stream and the readings, fitted with the calibration (the reading "
             "at t goes with the attitude at t + τ; τ < 0: the readings lag). G: the world field's gradient, "
@@ -392,9 +393,7 @@ def sensor_render(result, seeds: int, figures: list[str] = (), provenance: dict 
               + _magnitude_bound_text(t)),
              "", sensor_table(t, result.sweep_keys), *streams_section(t, result.sweep_keys), *uses_section(t)]
     if not result.sweep_keys:
-        lines += paired_section(t, SENSOR_HEADLINES, raw={"world_rms_holdout": "world_rms_raw_holdout",
-                                                          "mag_rms_holdout": "mag_rms_raw_holdout",
-                                                          "field_rmse": "field_rmse_raw"})
+        lines += paired_section(t, registry.headlines("sensor"), raw=headline_raw("sensor"))
     notes = status_lines(t)
     if notes:
         lines += ["", "## Trials that did not converge", "", *notes]
@@ -416,7 +415,7 @@ def render(result, seeds: int, figures: list[str] = (), provenance: dict | None 
 
 
 def _render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
-    if is_sensor_run(result.trials):
+    if registry.run_kind(result.trials) == "sensor":
         return sensor_render(result, seeds, figures)
     scn = result.scenario
     paper = scn.raw.get("compare_with") == "paper" and not result.sweep_keys
@@ -438,7 +437,8 @@ def _render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
              "", "## C_T (paper Table 3)", "", ct_table(t, paper),
              "", "## Parameter and tensor errors (paper Table 4)", "", error_table(t, paper),
              "", "## Estimates (paper Table 4 layout)", "", estimates_table(result),
-             *streams_section(t, sensor=False), *uses_section(t), *paired_section(t, ARRAY_HEADLINES)]
+             *streams_section(t, sensor=False), *uses_section(t),
+             *paired_section(t, registry.headlines("array"), raw=headline_raw("array"))]
     if "crlb_E13" in t and t.crlb_E13.notna().any():
         lines += ["", "## Efficiency against the Cramér–Rao bound", "",
                   "mean(CRLB²) / mean(error²) over the seeds ± its standard error (delta method). The bound is that of the full measurement model "
@@ -486,8 +486,8 @@ def write(result, out_dir: str | Path, seeds: int, plots: bool = False, provenan
 
 # ----------------------------------------------------------------------------- sweeps and figures
 def sweep_table(trials: pd.DataFrame, keys: tuple[str, ...]) -> str:
-    header = [*keys, "C_T theory (nT/m)", "estimator", "converged", "median iterations", "C_T RMS (nT/m)",
-              "tensor RMSE (nT/m)", "‖E13 err‖ (nT)"]
+    header = [*keys, registry.heading("ct_theory_mean", "brackets"), "estimator", "converged", "median iterations",
+              *(registry.heading(c, "brackets") for c in ("ct_rms", "tensor_rmse", "err_E13"))]
     rows = []
     for vals, g in trials.groupby(list(keys) + ["estimator"], sort=False):
         ok = g[g.status != "failed"]
@@ -506,7 +506,7 @@ def figures(result, out_dir: Path) -> list[str]:
 
     t, written = result.trials, []
     s = result.ct_series
-    if is_sensor_run(t):
+    if registry.run_kind(result.trials) == "sensor":
         return _sensor_figures(result, out_dir, plt)
     if s:
         fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
@@ -526,7 +526,7 @@ def figures(result, out_dir: Path) -> list[str]:
         fig.savefig(out_dir / "ct_along_motion.png", dpi=110)
         plt.close(fig)
         written.append("ct_along_motion.png")
-    metrics = [("err_T13", "‖T13 err‖"), ("err_E13", "‖E13 err‖ (nT)"), ("tensor_rmse", "tensor RMSE (nT/m)")]
+    metrics = [(c, registry.heading(c, "brackets")) for c in ("err_T13", "err_E13", "tensor_rmse")]
     ok = t[t.status != "failed"]
     names = list(dict.fromkeys(ok.estimator))
     if names:
@@ -629,9 +629,7 @@ SUMMARY_END = "<!-- /summary -->"
 
 
 def _swept(trials: pd.DataFrame) -> list[str]:
-    from .runner import swept_columns
-
-    return swept_columns(trials)
+    return registry.swept_columns(trials)
 
 
 def summary(results_dir: str | Path) -> str:
@@ -644,13 +642,13 @@ def summary(results_dir: str | Path) -> str:
         t = pd.read_csv(csv)
         name, swept = csv.parent.name, _swept(t)
         parts += [f"### `{name}/`", ""]
-        if is_sensor_run(t):
+        if registry.run_kind(t) == "sensor":
             parts.append(_sensor_summary(t, swept))
         elif swept:
             parts.append(_sweep_summary(t, swept))
         else:
             parts.append(_array_summary(t))
-            claims = [r for r in paired_rows(t, ARRAY_HEADLINES) if r["significant"]]
+            claims = [r for r in paired_rows(t, registry.headlines("array"), headline_raw("array")) if r["significant"]]
             if claims:
                 parts += ["", *(f"- {r['better']} better than {r['worse']} on {r['metric']} "
                                 f"(Wilcoxon p = {r['p']:.2g}, {r['n']} seeds)" for r in claims)]
@@ -660,8 +658,9 @@ def summary(results_dir: str | Path) -> str:
 
 
 def _array_summary(t: pd.DataFrame) -> str:
-    header = ["estimator", "uses", "converged", "‖E13 err‖ nT", "‖E24 err‖ nT", "tensor RMSE nT/m",
-              "C_T RMS nT/m", "E13 efficiency"]
+    header = ["estimator", "uses", "converged", *(registry.heading(c) for c in ("err_E13", "err_E24", "tensor_rmse",
+                                                                             "ct_rms")),
+              f"{registry.column('crlb_E13').label} efficiency"]
     rows = []
     for est, g in t.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
@@ -682,7 +681,7 @@ def _array_summary(t: pd.DataFrame) -> str:
 def _sweep_summary(t: pd.DataFrame, swept: list[str]) -> str:
     key = swept[0]
     values = list(dict.fromkeys(t[key]))
-    header = ["tensor RMSE nT/m, median", *(f"{key} = {v}" for v in values)]
+    header = [f"{registry.heading('tensor_rmse')}, median", *(f"{key} = {v}" for v in values)]
     rows = []
     for est, g in t.groupby("estimator", sort=False):
         ok = g[g.status != "failed"]
@@ -695,18 +694,21 @@ def _sweep_summary(t: pd.DataFrame, swept: list[str]) -> str:
 
 
 def _sensor_summary(t: pd.DataFrame, swept: list[str]) -> str:
-    header = [*swept, "", "uses", "converged", "‖B‖ RMS hold-out nT", "world RMS hold-out nT", "field RMSE vs truth nT"]
+    """The sensor kind's headline metrics (in column order), raw readings first."""
+    heads = {col for col, _ in registry.headlines("sensor")}
+    cols = [c for c in registry.columns("sensor", "metric") if c.name in heads and c.name in t]
+    header = [*swept, "", "uses", "converged", *(registry.heading(c.name) for c in cols)]
     rows = []
     groups = t.groupby(swept, sort=False) if swept else [((), t)]
     for vals, g in groups:
         vals = vals if isinstance(vals, tuple) else (vals,)
         one = g.drop_duplicates("seed")
-        rows.append([*map(str, vals), "raw (uncalibrated)", "", "", _med(one.mag_rms_raw_holdout),
-                     _med(one.world_rms_raw_holdout), _med(one.field_rmse_raw)])
+        rows.append([*map(str, vals), "raw (uncalibrated)", "", "",
+                     *(_med(one[c.raw], c.digits) if c.raw and c.raw in one else "" for c in cols)])
         for est, e in g.groupby("estimator", sort=False):
             ok = e[e.status != "failed"]
             rows.append([*map(str, vals), est, _uses(est), f"{(e.status == 'converged').sum()}/{len(e)}",
-                         _med(ok.mag_rms_holdout), _med(ok.world_rms_holdout), _med(ok.field_rmse)])
+                         *(_med(ok[c.name], c.digits) for c in cols)])
     return _table(header, rows)
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import report
+from . import registry, report
 from .errors import MagbenchInputError
 
 PAGE = "index.html"  # a scenario's page, beside its tables.md
@@ -378,16 +378,17 @@ def write_scenario_page(folder: str | Path, scenario_file: str | Path | None = N
 
 # ----------------------------------------------------------------------------- index
 def headline(trials: pd.DataFrame) -> tuple[str, str | None, str | None]:
-    """(kind, metric column, metric label) of a run for the index: arrays with truth
-    ‖E13 err‖; per-sensor runs world RMS hold-out (else the next of report.SENSOR_HEADLINES
-    that the run has); sweeps no single number."""
-    sensor = report.is_sensor_run(trials)
+    """(kind, metric column, metric label) of a run for the index: the first of its problem
+    kind's headline metrics (registry.headlines) that the run has; arrays only the first
+    (‖E13 err‖, which needs the truth); sweeps no single number."""
+    kind = registry.run_kind(trials)
     if report._swept(trials):
         return ("sweep", None, None)
-    for col, label in (report.SENSOR_HEADLINES if sensor else report.ARRAY_HEADLINES[:1]):
+    heads = registry.headlines(kind)
+    for col, label in heads[:1] if kind == "array" else heads:
         if col in trials and trials[col].notna().any():
-            return ("sensor" if sensor else "array", col, label)
-    return ("sensor" if sensor else "array", None, None)
+            return (kind, col, label)
+    return (kind, None, None)
 
 
 def index_row(folder: Path, href: str) -> dict:

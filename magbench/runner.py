@@ -3,7 +3,9 @@
 Trial k uses seed `scenario.seed + k`, and every estimator sees the same data in a trial. An
 estimator that raises, returns non-finite numbers or stops early yields a row with its status
 and message; the other estimators and seeds still run. The runner knows nothing about any
-particular estimator: it goes through the registry and the common result type.
+particular estimator: it goes through the estimator registry and the common result type. Nor
+about a problem kind's trial: array_trial.py and sensor_trial.py run them behind one interface
+(Problem), and the table's columns are magbench.registry's.
 """
 
 from __future__ import annotations
@@ -16,67 +18,61 @@ import os
 import signal
 import threading
 import time
-import traceback
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
 
+from . import __version__, array_trial, registry, sensor_trial
 from .errors import MagbenchInputError
 from .estimators import make_estimator
-from .metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
-from .scenario import EstimatorSpec, Scenario
+from .scenario import EstimatorSpec, Scenario, sweep_points
 from .simulate import simulate
-
-ACCURACY_COLUMNS = ["err_T13", "err_E13", "err_T24", "err_E24", "ct_mean", "ct_rms", "tensor_rmse",
-                    "tensor_rmse_model"]
-REFERENCE_COLUMNS = ["ct_theory_mean", "ct_theory_rms", "ct_raw_mean", "ct_raw_rms", "tensor_rmse_true_params",
-                     "tensor_rmse_differences"]
-# Root-trace Cramér-Rao bounds of the full measurement model (crlb.py), in the units of err_* and
-# tensor_rmse; crlb_rank: rank of the reduced Fisher matrix (62 unknowns; the gauge with unknown
-# attitudes: 3 directions in a gradient field, 5 in a uniform one).
-CRLB_COLUMNS = ["crlb_T13", "crlb_E13", "crlb_T24", "crlb_E24", "crlb_tensor", "crlb_rank"]
-SURVEY_COLUMNS = ["survey_peak_err_m", "survey_pbr", "survey_tensor_rmse"]
-SURVEY_REFERENCE = [f"{c}_{w}" for w in ("raw", "theory", "truth") for c in ("survey_peak_err_m", "survey_pbr")]
-# Per-sensor calibrations (one-sensor recordings, real or simulated), nT. _fit: on the samples
-# the estimator saw; _holdout: on the held-out blocks of a recording; _raw: uncalibrated readings.
-# Against a simulation's truth: err_offset nT, err_soft_iron %, err_gyro_bias rad/s, err_time_offset_ms.
-# Estimated streams and world field (attitude-fit): time_offset_ms and its cluster-robust standard
-# error (ms), the world gradient G_xx ... G_yz and the largest standard error of the five (nT/m).
-SENSOR_COLUMNS = ["n_fit", "n_holdout", "mag_rms_fit", "mag_rms_holdout", "world_rms_fit", "world_rms_holdout",
-                  "field_rmse", "err_offset", "err_soft_iron", "err_gyro_bias", "err_time_offset_ms",
-                  "time_offset_ms", "time_offset_se_ms", "G_xx", "G_xy", "G_xz", "G_yy", "G_yz", "G_se_max"]
-SENSOR_REFERENCE = ["mag_rms_raw_fit", "mag_rms_raw_holdout", "world_rms_raw_fit", "world_rms_raw_holdout",
-                    "field_rmse_raw", "noise_floor", "dropped_rows", "crlb_offset_magnitude"]
-COLUMNS = ["scenario", "estimator", "seed", "status", "message", "n_samples", "iterations", "nfev",
-           "build_s", "fit_s", *ACCURACY_COLUMNS, "c", "jac_rank", "jac_cond", "n_free", *REFERENCE_COLUMNS,
-           *CRLB_COLUMNS, *SURVEY_COLUMNS, *SURVEY_REFERENCE, *SENSOR_COLUMNS, *SENSOR_REFERENCE]
+from .trial import label
 
 
-def swept_columns(trials: pd.DataFrame) -> list[str]:
-    """The columns of a trials table that hold swept values: those that are not runner columns."""
-    return [c for c in trials.columns if c not in COLUMNS]
+@dataclass(frozen=True)
+class Problem:
+    """A problem kind behind the runner's one interface. kind: its name (registry.KINDS, and
+    the Estimator.kind of the estimators it runs); trial: (scenario, specs, seed, keep_series)
+    -> (rows, estimates, series or None), one row per estimator."""
+
+    kind: str
+    trial: Callable
+
+    def columns(self) -> list[str]:
+        """The trials columns this kind's rows may hold a value in (registry)."""
+        return registry.names(self.kind)
 
 
-def label(spec: EstimatorSpec) -> str:
-    """'ti-scipy[jac=2-point]': the estimator's name with its options, as on the CLI."""
-    if not spec.options:
-        return spec.name
-    return f"{spec.name}[{','.join(f'{k}={v}' for k, v in sorted(spec.options.items()))}]"
+PROBLEMS = {p.kind: p for p in (Problem(array_trial.KIND, array_trial.run_array_trial),
+                                Problem(sensor_trial.KIND, sensor_trial.run_sensor_trial))}
+
+
+def problem(scn: Scenario) -> Problem:
+    """The scenario's problem kind: 'sensor' (per-sensor calibrations, run by sensor estimators)
+    for a recording or a simulated array other than the 4-sensor cross, else 'array'."""
+    return PROBLEMS["sensor" if scn.recording is not None or scn.n_sensors != 4 else "array"]
 
 
 @dataclass
 class RunResult:
     scenario: Scenario
-    trials: pd.DataFrame  # COLUMNS, one row per (estimator, seed)
+    trials: pd.DataFrame  # registry.names() (and swept values), one row per (estimator, seed)
     estimates: list[dict]  # {estimator, seed, params: {...}, c}
     ct_series: dict  # first seed: {'theory': (N,), 'raw': (N,), label: (N,)} in nT/m, for figures
     resumed: int = 0  # trials taken from the journal instead of being run
     sweep_keys: tuple[str, ...] = ()  # columns of trials that hold swept values
     truth_first_seed: object = None  # RelativeCalibration truth of the first seed, when known
+
+    @property
+    def kind(self) -> str:
+        """The problem kind of the run ('array' or 'sensor'), from its trials' kind column."""
+        return registry.run_kind(self.trials)
 
 
 def check_estimators(specs) -> None:
@@ -85,118 +81,26 @@ def check_estimators(specs) -> None:
         make_estimator(spec.name, spec.options, spec.where or label(spec))
 
 
-def is_sensor_scenario(scn: Scenario) -> bool:
-    """True when the scenario's trials are per-sensor calibrations (a recording, or a simulated
-    array other than the 4-sensor cross), run by sensor estimators; else array estimators."""
-    return scn.recording is not None or scn.n_sensors != 4
-
-
-def run_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_series: bool = False):
-    """All estimators on one seed's data -> (rows, estimates, C_T series or None)."""
-    from .tensor import array_tensor, c_t
-
-    if is_sensor_scenario(scn):
-        from .sensor_trial import run_sensor_trial
-
-        return run_sensor_trial(scn, specs, seed, keep_series)
-    data = simulate(scn, seed)
-    ref = reference_ct(data)
-    ref["tensor_rmse_true_params"] = truth_tensor_rmse(data)
-    ref["tensor_rmse_differences"] = difference_tensor_rmse(data)
-    ref.update(trial_crlb(scn, data))
-    series = None
-    if keep_series:
-        series = {"raw": c_t(array_tensor(data.measurements, data.positions))}
-        if data.truth is not None and data.truth.B_true is not None:
-            series["theory"] = c_t(array_tensor(data.truth.B_true, data.positions))
-    survey = None
-    if scn.survey is not None and data.truth is not None:
-        from .survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
-
-        sdata, s_line = simulate_survey(scn, data.truth, seed)
-        survey = (sdata, s_line)
-        raw_m, raw_ct = evaluate_survey(None, sdata, s_line, scn.survey)
-        profiles = {"raw": raw_ct, "theory": c_t(array_tensor(sdata.truth.B_true, sdata.positions)),
-                    "truth": c_t(sdata.truth.G_true)}
-        for w in ("raw", "theory", "truth"):
-            pm = profile_metrics(profiles[w], s_line, target_coordinate(scn.survey), scn.survey.background_beyond_m)
-            ref[f"survey_peak_err_m_{w}"], ref[f"survey_pbr_{w}"] = pm["peak_err_m"], pm["pbr"]
-        if keep_series:
-            series.update({f"survey:{k}": v for k, v in profiles.items()})
-            series["survey:s"] = s_line
-    rows, estimates = [], []
-    for spec in specs:
-        name = label(spec)
-        row = {"scenario": scn.name, "estimator": name, "seed": seed, "n_samples": data.n_samples, **ref}
-        try:
-            est = make_estimator(spec.name, spec.options, spec.where or name)
-            if est.kind != "array":
-                raise MagbenchInputError(f"{name}: calibrates each sensor on its own, not the array's T13/E13/T24/E24; "
-                                         "run it on a one-sensor scenario or a recording")
-            res = est.fit(data)
-            fields = result_fields(res, f"{scn.name}, seed {seed}, {name}", warn_unidentifiable=True)
-            finite, status = res.finite(), fields["status"]
-            row.update(fields, c=math.nan if res.c is None else res.c)
-            row.update(evaluate(res, data) if finite else {k: math.nan for k in ACCURACY_COLUMNS})
-            row.update(stream_fields(res.extra, data.truth))
-            estimates.append({"estimator": name, "seed": seed, "status": status, "params": res.params.as_dict(),
-                              "c": res.c})
-            if survey is not None and finite:
-                sm, sct = evaluate_survey(res, survey[0], survey[1], scn.survey)
-                row.update(sm)
-                if keep_series:
-                    series[f"survey:{name}"] = sct
-            if keep_series and finite:
-                series[name] = c_t(res.tensor(data))
-        except Exception as exc:  # one failing estimator must not end the run
-            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
-        rows.append(row)
+def run_trial(scn: Scenario, specs, seed: int, keep_series: bool = False):
+    """All estimators on one seed's data, by the scenario's problem kind -> (rows, estimates,
+    series or None); every row carries the kind."""
+    p = problem(scn)
+    rows, estimates, series = p.trial(scn, specs, seed, keep_series)
+    for row in rows:
+        row["kind"] = p.kind
     return rows, estimates, series
 
 
-def result_fields(res, where: str, warn_unidentifiable: bool = False) -> dict:
-    """The row columns every estimator's result gives: status (failed when an estimate is not
-    finite), message (with a NOT IDENTIFIABLE note when the Jacobian is rank deficient),
-    iterations, nfev, build_s, fit_s, jac_rank, jac_cond, n_free."""
-    finite = res.finite()
-    status, message = (res.status, res.message) if finite else ("failed", "non-finite parameters")
-    ident = {k: res.extra.get(k, math.nan) for k in ("jac_rank", "jac_cond", "n_free")}
-    if ident["jac_rank"] < ident["n_free"]:
-        message += (f"; NOT IDENTIFIABLE: Jacobian rank {ident['jac_rank']} of {ident['n_free']} "
-                    "(the motion does not excite every parameter)")
-        if warn_unidentifiable:
-            warnings.warn(f"{where}: parameters not identifiable from this motion "
-                          f"(Jacobian rank {ident['jac_rank']} of {ident['n_free']})", stacklevel=3)
-    return {**ident, "status": status, "message": message, "iterations": res.iterations, "nfev": res.nfev,
-            "build_s": res.build_s, "fit_s": res.fit_s}
-
-
-def failed_fields(exc: Exception, where: str) -> dict:
-    """The row columns of an estimator that raised: status failed, the exception's first line as
-    the message, NaN elsewhere; bad input (MagbenchInputError) also warns, naming `where`."""
-    if os.environ.get("MAGBENCH_DEBUG"):
-        traceback.print_exc()
-    if isinstance(exc, MagbenchInputError):
-        warnings.warn(f"{where}: {exc}", stacklevel=3)
-    return {"status": "failed", "message": f"{type(exc).__name__}: {exc}".splitlines()[0], "iterations": 0,
-            "nfev": 0, "build_s": math.nan, "fit_s": math.nan, "c": math.nan, "jac_rank": math.nan,
-            "jac_cond": math.nan, "n_free": math.nan, **{k: math.nan for k in ACCURACY_COLUMNS}}
-
-
-def trial_crlb(scn: Scenario, data) -> dict:
-    """The CRLB columns for one simulated trial (NaN where there is no bound: a recording, no
-    noise, or a model the bound does not cover)."""
-    nan = {c: math.nan for c in CRLB_COLUMNS}
-    if data.truth is None or data.truth.B_true is None or data.attitudes is None or not scn.sensor_errors.noise_rms_nT > 0:
-        return nan
-    from .crlb import scenario_crlb
-
-    try:
-        b = scenario_crlb(scn, data)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        warnings.warn(f"{scn.name}: no CRLB for this trial: {exc}", stacklevel=2)
-        return nan
-    return {**b.as_row(), "crlb_rank": b.rank}
+def trials_table(rows: list[dict], kind: str) -> pd.DataFrame:
+    """The rows of one run as a table with the registry's columns in their order. A row key the
+    registry does not know is an error (it would be dropped silently); a row without a kind
+    (a journal line written before the column) gets the run's."""
+    cols = registry.names()
+    unknown = sorted({k for r in rows for k in r} - set(cols))
+    if unknown:
+        raise RuntimeError(f"trial rows hold column(s) {', '.join(unknown)} that magbench.registry.COLUMNS "
+                           "does not register")
+    return pd.DataFrame([r if "kind" in r else {**r, "kind": kind} for r in rows], columns=cols)
 
 
 _STOP = threading.Event()
@@ -248,8 +152,6 @@ class Journal:
 
     @staticmethod
     def key(scn: Scenario, specs, seed: int) -> str:
-        from . import __version__
-
         doc = {"scenario": scn.raw, "estimators": [label(s) for s in specs], "seed": seed, "version": __version__}
         return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
@@ -326,6 +228,7 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     """
     specs = tuple(estimators if estimators is not None else scn.estimators)
     check_estimators(specs)
+    kind = problem(scn).kind
     n = seeds if seeds is not None else scn.trials
     jr = Journal(Path(journal) if journal is not None else None)
     keys = [Journal.key(scn, specs, scn.seed + k) for k in range(n)]
@@ -377,7 +280,7 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     rows, estimates, series = [], [], {}
     for k in range(n):  # seed order, whatever order the trials finished in
         _collect(results[k], rows, estimates, series)
-    trials = pd.DataFrame(rows, columns=COLUMNS)
+    trials = trials_table(rows, kind)
     truth = None
     try:  # the first seed's truth, for the report (cheap to recompute; not journalled)
         with warnings.catch_warnings():  # its warnings came with the trial already
@@ -418,14 +321,13 @@ def _run_dask(address: str, workers: int, batches: list, finished) -> None:
 def run_sweep(scn: Scenario, **kw) -> RunResult:
     """`run` at every point of the scenario's sweep (or once without one); the swept values
     become columns of the tidy trials table, right after 'seed'."""
-    from .scenario import sweep_points
-
     parts, estimates, series, resumed, truth = [], [], {}, 0, None
     for values, point in sweep_points(scn):
         r = run(point, **kw)
         truth = truth or r.truth_first_seed
+        after_seed = r.trials.columns.get_loc("seed") + 1
         for i, (key, v) in enumerate(values.items()):
-            r.trials.insert(3 + i, key, v)
+            r.trials.insert(after_seed + i, key, v)
         parts.append(r.trials)
         estimates += [{**e, **values} for e in r.estimates]
         series = series or r.ct_series

@@ -1,4 +1,5 @@
-"""One trial of per-sensor calibration: a one-sensor recording (real) or simulation.
+"""One trial of the 'sensor' problem kind: per-sensor calibration of a one-sensor recording
+(real) or simulation, or of each sensor of an array other than the 4-sensor cross.
 
 Real recordings have no truth, so every estimator is scored by what the physics demands of a
 good calibration, on the samples it was fitted to and on held-out blocks of the same recording
@@ -26,11 +27,16 @@ import math
 
 import numpy as np
 
+from . import registry
+from .crlb import magnitude_crlb
 from .errors import MagbenchInputError
 from .estimators import make_estimator
 from .kinematics import Streams
 from .metrics import align_to_world, field_rmse, magnitude_rms, soft_iron_error, stream_fields, world_rms
+from .simulate import simulate
+from .trial import failed_fields, label, result_fields
 
+KIND = "sensor"
 NAN = math.nan
 SERIES_POINTS = 2000  # |B| along the recording, decimated for the figure and the journal
 
@@ -147,8 +153,6 @@ def _truth_errors(res, truth, blind: bool) -> dict:
 def _magnitude_bound(data, noise_nT: float) -> float:
     """The hard-iron CRLB (nT, RMS over sensors) of the magnitude model (sphere-fit's, |B0|
     known) at a simulation's truth; NaN for recordings or noise-free data."""
-    from .crlb import magnitude_crlb
-
     t = data.truth
     if t is None or t.B_true is None or not noise_nT > 0:
         return NAN
@@ -162,9 +166,6 @@ def _series(data, B_all) -> np.ndarray:
 
 def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
     """All estimators on one trial of a one-sensor scenario -> (rows, estimates, series)."""
-    from .runner import ACCURACY_COLUMNS, failed_fields, label, result_fields
-    from .simulate import simulate
-
     data = simulate(scn, seed)
     rec = scn.recording
     if rec is not None:
@@ -198,14 +199,14 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
         row = dict(base, estimator=name)
         try:
             est = make_estimator(spec.name, spec.options, spec.where or name)
-            if est.kind != "sensor":
+            if est.kind != KIND:
                 raise MagbenchInputError(f"{name}: calibrates a 4-sensor cross (T13/E13/T24/E24); this scenario has "
                                          f"{data.n_sensors} sensor(s): use a per-sensor estimator (sphere-fit, "
                                          "attitude-fit, scalar-fit)")
             res = est.fit(fit)
             fields = result_fields(res, f"{scn.name}, seed {seed}, {name}")
             finite, status = res.finite(), fields["status"]
-            row.update(fields, c=NAN, **{k: NAN for k in ACCURACY_COLUMNS})
+            row.update(fields)
             row.update(stream_fields(res.extra))
             if finite:
                 B_all = res.calibrated(data)
@@ -215,6 +216,7 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
                 row.update(_truth_scores(B_all, data, blind))
                 if data.truth is not None:
                     row.update(_truth_errors(res, data.truth, blind))
+                row.update(registry.computed(KIND, res, data))
                 if keep_series and status != "failed":
                     series[name] = _series(data, B_all)
             estimates.append({"estimator": name, "seed": seed, "status": status,

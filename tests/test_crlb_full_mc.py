@@ -5,7 +5,7 @@ ml-joint maximises the likelihood of the model the bound is computed for (every 
 field to third order, unknown attitudes, |b0| known: the simulation's scalar channel), so to
 first order in sigma it is unbiased and efficient: at every seed E[err^2] = CRLB^2, where
 err^2 = ||estimate - truth||_F^2 sums the squares of the 9 (T) or 3 (E) components and CRLB^2
-= trace Cov of the same block (runner.trial_crlb, the columns the report divides by).
+= trace Cov of the same block (array_trial.trial_crlb, the columns the report divides by).
 
 Why N = 90. The fewer the samples, the larger the bound (it scales with 1/sqrt(N)) and so the
 more the estimator's nonlinearity (bias of O(sigma^2), curvature) and the third-order Taylor

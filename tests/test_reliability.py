@@ -10,10 +10,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from magbench import runner, scenario
+from magbench import registry, runner, scenario
 from magbench.testing import SCENARIOS
 
-ACC = runner.ACCURACY_COLUMNS + ["estimator", "seed", "status"]
+ACC = registry.names("array", "metric") + ["estimator", "seed", "status"]
 
 
 def magbench(*args, **kw):

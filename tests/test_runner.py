@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from magbench import runner, scenario
+from magbench import registry, runner, scenario
 from magbench.cli import main
 from magbench.estimators.base import Estimator
 from magbench.simulate import simulate
@@ -87,7 +87,7 @@ def test_plugin_from_the_command_line_and_outputs(tmp_path, capsys):
     assert rc == 0
     d = tmp_path / "geomagnetic"
     t = pd.read_csv(d / "trials.csv")
-    assert set(runner.COLUMNS) <= set(t.columns) and len(t) == 4
+    assert set(registry.names()) <= set(t.columns) and len(t) == 4
     plug = t[t.estimator == "examples.my_estimator:RobustVMF"]
     assert (plug.status == "converged").all() and (plug.err_T13 < 1e-4).all()
     est = json.loads((d / "estimates.json").read_text())
@@ -110,7 +110,7 @@ def test_accuracy_is_deterministic_across_runs_and_processes(geomagnetic):
     specs = SPECS[:2]
     a = runner.run(geomagnetic, seeds=2, estimators=specs).trials
     b = runner.run(geomagnetic, seeds=2, estimators=specs, jobs=2).trials
-    cols = runner.ACCURACY_COLUMNS + ["seed", "estimator", "status"]
+    cols = registry.names("array", "metric") + ["seed", "estimator", "status"]
     pd.testing.assert_frame_equal(a[cols], b[cols])
 
 
@@ -153,7 +153,7 @@ def test_recorded_scenario_gives_the_same_estimates_as_in_memory(tmp_path, dipol
     specs = scenario.parse_estimator_list("vmf,ti-casadi")
     mem = runner.run(dipole, seeds=1, estimators=specs).trials
     rec = runner.run(scenario.load(tmp_path / "r.yaml"), seeds=1, estimators=specs).trials
-    cols = runner.ACCURACY_COLUMNS
+    cols = registry.names("array", "metric")
     np.testing.assert_allclose(rec[cols].to_numpy(float), mem[cols].to_numpy(float), rtol=1e-9)
 
 

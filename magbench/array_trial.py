@@ -1,0 +1,94 @@
+"""One trial of the 'array' problem kind: the 4-sensor cross calibrated as a whole (T13, E13,
+T24, E24), scored against a simulation's truth (metrics.evaluate), with the CRLB of the full
+measurement model and, where the scenario has one, the survey line."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from . import registry
+from .crlb import scenario_crlb
+from .errors import MagbenchInputError
+from .estimators import make_estimator
+from .metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
+from .scenario import EstimatorSpec, Scenario
+from .simulate import simulate
+from .survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
+from .tensor import array_tensor, c_t
+from .trial import failed_fields, label, result_fields
+
+KIND = "array"
+
+
+def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_series: bool = False):
+    """All estimators on one seed's data -> (rows, estimates, C_T series or None)."""
+    data = simulate(scn, seed)
+    ref = reference_ct(data)
+    ref["tensor_rmse_true_params"] = truth_tensor_rmse(data)
+    ref["tensor_rmse_differences"] = difference_tensor_rmse(data)
+    ref.update(trial_crlb(scn, data))
+    series = None
+    if keep_series:
+        series = {"raw": c_t(array_tensor(data.measurements, data.positions))}
+        if data.truth is not None and data.truth.B_true is not None:
+            series["theory"] = c_t(array_tensor(data.truth.B_true, data.positions))
+    survey = None
+    if scn.survey is not None and data.truth is not None:
+        sdata, s_line = simulate_survey(scn, data.truth, seed)
+        survey = (sdata, s_line)
+        raw_m, raw_ct = evaluate_survey(None, sdata, s_line, scn.survey)
+        profiles = {"raw": raw_ct, "theory": c_t(array_tensor(sdata.truth.B_true, sdata.positions)),
+                    "truth": c_t(sdata.truth.G_true)}
+        for w in ("raw", "theory", "truth"):
+            pm = profile_metrics(profiles[w], s_line, target_coordinate(scn.survey), scn.survey.background_beyond_m)
+            ref[f"survey_peak_err_m_{w}"], ref[f"survey_pbr_{w}"] = pm["peak_err_m"], pm["pbr"]
+        if keep_series:
+            series.update({f"survey:{k}": v for k, v in profiles.items()})
+            series["survey:s"] = s_line
+    rows, estimates = [], []
+    for spec in specs:
+        name = label(spec)
+        row = {"scenario": scn.name, "estimator": name, "seed": seed, "n_samples": data.n_samples, **ref}
+        try:
+            est = make_estimator(spec.name, spec.options, spec.where or name)
+            if est.kind != KIND:
+                raise MagbenchInputError(f"{name}: calibrates each sensor on its own, not the array's T13/E13/T24/E24; "
+                                         "run it on a one-sensor scenario or a recording")
+            res = est.fit(data)
+            fields = result_fields(res, f"{scn.name}, seed {seed}, {name}", warn_unidentifiable=True)
+            finite, status = res.finite(), fields["status"]
+            row.update(fields, c=math.nan if res.c is None else res.c)
+            if finite:
+                row.update(evaluate(res, data))
+                row.update(registry.computed(KIND, res, data))
+            row.update(stream_fields(res.extra, data.truth))
+            estimates.append({"estimator": name, "seed": seed, "status": status, "params": res.params.as_dict(),
+                              "c": res.c})
+            if survey is not None and finite:
+                sm, sct = evaluate_survey(res, survey[0], survey[1], scn.survey)
+                row.update(sm)
+                if keep_series:
+                    series[f"survey:{name}"] = sct
+            if keep_series and finite:
+                series[name] = c_t(res.tensor(data))
+        except Exception as exc:  # one failing estimator must not end the run
+            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
+        rows.append(row)
+    return rows, estimates, series
+
+
+def trial_crlb(scn: Scenario, data) -> dict:
+    """The CRLB columns for one simulated trial (NaN where there is no bound: a recording, no
+    noise, or a model the bound does not cover)."""
+    nan = {c: math.nan for c in registry.names(KIND, "bound")}
+    if data.truth is None or data.truth.B_true is None or data.attitudes is None or not scn.sensor_errors.noise_rms_nT > 0:
+        return nan
+    try:
+        b = scenario_crlb(scn, data)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        warnings.warn(f"{scn.name}: no CRLB for this trial: {exc}", stacklevel=2)
+        return nan
+    return {**b.as_row(), "crlb_rank": b.rank}
