@@ -1,0 +1,204 @@
+"""One registry (magbench/registry.py): a metric added there, and nowhere else, is a trials.csv
+column, a gated metric with its direction and tolerance, and a column of the report's table; and
+the package's modules import each other without a cycle."""
+
+import ast
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import magbench
+from magbench import gate, registry, report, runner, scenario
+from magbench.testing import SCENARIOS
+
+# (scenario, estimators, report table the kind shows its metrics in)
+KIND_CASES = {"array": ("geomagnetic.yaml", "vmf", "errors"), "sensor": ("sensor-random.yaml", "sphere-fit", "sensor")}
+VALUE = 1.25  # the dummy metric's value on every trial, in ppm
+
+
+@pytest.mark.parametrize("kind", sorted(KIND_CASES))
+def test_a_registry_entry_alone_reaches_trials_gate_and_report(kind, monkeypatch, tmp_path):
+    file, estimators, table = KIND_CASES[kind]
+    dummy = registry.Column("dummy_err", "metric", (kind,), "ppm", "dummy err", direction="lower", rel=0.07,
+                            floor=1e-3, table=table, compute=lambda result, data: VALUE)
+    monkeypatch.setattr(registry, "COLUMNS", registry.COLUMNS + (dummy,))
+    scn = scenario.load(SCENARIOS / file)
+    res = runner.run(scn, seeds=2, estimators=scenario.parse_estimator_list(estimators))
+    folder = report.write(res, tmp_path, 2)
+
+    # trials.csv: the column, last (registry order), with the computed value; the rows' kind
+    t = pd.read_csv(folder / "trials.csv")
+    assert list(t.columns)[-1] == "dummy_err" and (t.dummy_err == VALUE).all()
+    assert (t.kind == kind).all() and res.kind == kind
+
+    # the gate: checked, lower is better, its tolerance in the baseline; 8 % worse regresses
+    assert gate.direction("dummy_err") == "lower"
+    assert gate.summarize(t)[estimators]["dummy_err"] == VALUE
+    doc = gate.make_baseline([(SCENARIOS / file, scn, t, 2)], tmp_path / "baseline.json")
+    assert doc["tolerances"]["dummy_err"] == {"rel": 0.07, "abs": 1e-3}
+    assert gate.load_baseline(tmp_path / "baseline.json")["scenarios"][scn.name]["metrics"][estimators]["dummy_err"] == VALUE
+    (row,) = [r for r in gate.compare(doc, scn.name, t.assign(dummy_err=1.08 * VALUE)) if r.metric == "dummy_err"]
+    assert row.regressed and math.isclose(row.allowed, VALUE * 1.07)
+    (row,) = [r for r in gate.compare(doc, scn.name, t.assign(dummy_err=1.06 * VALUE)) if r.metric == "dummy_err"]
+    assert not row.regressed
+
+    # the report: a column headed by its label and unit, the median in each estimator's row
+    lines = (folder / "tables.md").read_text().splitlines()
+    header = next(i for i, line in enumerate(lines) if "| dummy err ppm |" in line)
+    col = [c.strip() for c in lines[header].split("|")].index("dummy err ppm")
+    block = lines[header + 2:]
+    block = block[:next((i for i, line in enumerate(block) if not line.startswith("|")), len(block))]
+    body = [[c.strip() for c in line.split("|")] for line in block if line.startswith(f"| {estimators} |")]
+    assert len(body) == 1 and body[0][col] == "1.250", block
+
+
+def test_a_metric_of_the_other_kind_is_not_gated_on_this_one(monkeypatch):
+    """The gate checks a run's own kind's metrics: an array metric is not a sensor run's."""
+    dummy = registry.Column("dummy_err", "metric", ("array",), "ppm", "dummy err", direction="lower", rel=0.05,
+                            floor=0.0)
+    monkeypatch.setattr(registry, "COLUMNS", registry.COLUMNS + (dummy,))
+    t = pd.DataFrame({"scenario": "s", "estimator": "e", "seed": [1, 2], "kind": "sensor", "status": "converged",
+                      "mag_rms_fit": [1.0, 3.0], "dummy_err": [5.0, 5.0]})
+    assert gate.summarize(t)["e"] == {"mag_rms_fit": 2.0, "success_rate": 1.0}
+    assert gate.summarize(t.assign(kind="array"))["e"] == {"dummy_err": 5.0, "success_rate": 1.0}
+
+
+def test_the_registry_declares_every_column_a_trial_writes():
+    """Each kind's columns: identity, status and timing for all; the kinds' own metrics apart."""
+    array, sensor = set(registry.names("array")), set(registry.names("sensor"))
+    assert {"scenario", "estimator", "seed", "kind", "status", "fit_s"} <= array & sensor
+    assert {"err_E13", "crlb_E13", "survey_pbr"} <= array - sensor
+    assert {"n_fit", "world_rms_holdout", "noise_floor"} <= sensor - array
+    assert len(set(registry.names())) == len(registry.names())
+    for c in registry.COLUMNS:
+        assert c.direction is None or c.rel <= gate.REL_MAX, c.name
+        assert c.bound is None or registry.column(c.bound).role == "bound", c.name
+        assert c.raw is None or registry.column(c.raw).role == "reference", c.name
+
+
+def test_a_table_without_a_kind_column_is_told_by_its_columns():
+    """trials.csv files written before the kind column: a per-sensor run fills n_fit."""
+    assert registry.run_kind(pd.DataFrame({"estimator": ["e"], "n_fit": [10]})) == "sensor"
+    assert registry.run_kind(pd.DataFrame({"estimator": ["e"], "n_fit": [float("nan")]})) == "array"
+    with pytest.raises(ValueError, match="several problem kinds"):
+        registry.run_kind(pd.DataFrame({"kind": ["array", "sensor"]}))
+
+
+# ----------------------------------------------------------------------------- import cycles
+# Cycles that remain, as (importer, imported) edges: none. An entry here needs the reason the
+# cycle cannot be broken.
+ALLOWED_CYCLE_EDGES: set[tuple[str, str]] = set()
+
+
+def _modules(root: Path, package: str) -> dict[str, Path]:
+    out = {}
+    for p in sorted(root.rglob("*.py")):
+        parts = p.relative_to(root.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        if name.split(".")[0] == package:
+            out[name] = p
+    return out
+
+
+def import_edges(root: Path, package: str) -> dict[str, dict[str, list[int]]]:
+    """{importer: {imported: [line, ...]}} over every import statement of the package's modules,
+    at module level and inside functions (an import in a function is as much a dependency; it
+    only runs later). `from pkg import name` counts as an import of pkg.name where that is a
+    module, else of pkg; importing a.b.c also runs a/__init__ and a/b/__init__, which count too
+    (but not the importer's own packages, which are always initialised before it). importlib
+    calls (plug-in estimators by name) are not seen."""
+    mods = _modules(root, package)
+    edges: dict[str, dict[str, list[int]]] = {}
+
+    def owner(name: str) -> str | None:  # the module a dotted name lives in
+        while name and name not in mods:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    for mod, path in mods.items():
+        pkg = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        own = {".".join(mod.split(".")[:i]) for i in range(1, mod.count(".") + 1)}
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                    base = ".".join(up + ([base] if base else []))
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in node.names]
+            for target in targets:
+                target = owner(target)
+                if target is None:
+                    continue
+                chain = [".".join(target.split(".")[:i]) for i in range(1, target.count(".") + 2)]
+                for t in chain:
+                    if t != mod and t not in own:
+                        edges.setdefault(mod, {}).setdefault(t, []).append(node.lineno)
+    return edges
+
+
+def cycles(edges: dict[str, dict[str, list[int]]], allowed=frozenset()) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), after dropping the
+    allowed edges: each is at least one import cycle."""
+    graph = {a: [b for b in bs if (a, b) not in allowed] for a, bs in edges.items()}
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in list(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_package_has_no_import_cycle():
+    root = Path(magbench.__file__).parent
+    edges = import_edges(root, "magbench")
+    assert "magbench.sensor_trial" in edges and "magbench.runner" in edges  # the walk saw the package
+    found = cycles(edges, ALLOWED_CYCLE_EDGES)
+    detail = [f"{a} -> {b} (line {', '.join(map(str, edges[a][b]))})" for comp in found for a in comp
+              for b in edges.get(a, {}) if b in comp]
+    assert not found, "import cycles: " + "; ".join(detail)
+    stale = [e for e in ALLOWED_CYCLE_EDGES if e[1] not in edges.get(e[0], {})]
+    assert not stale, f"allowed cycle edges that no longer exist: {stale}"
+
+
+def test_the_cycle_check_sees_function_level_and_package_imports(tmp_path):
+    pkg = tmp_path / "pk"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from . import b\n")
+    (pkg / "b.py").write_text("def f():\n    from .a import x\n")  # function level
+    (pkg / "sub" / "__init__.py").write_text("from .m import y\n")
+    (pkg / "sub" / "m.py").write_text("")
+    (pkg / "c.py").write_text("import pk.sub.m\n")  # runs pk/sub/__init__ too
+    (pkg / "d.py").write_text("from .sub import m\n")
+    (pkg / "sub" / "n.py").write_text("def g():\n    from ..c import z\n")
+    edges = import_edges(pkg, "pk")
+    assert edges["pk.b"] == {"pk.a": [2]} and edges["pk.d"] == {"pk.sub": [1], "pk.sub.m": [1]}
+    assert set(edges["pk.c"]) == {"pk.sub", "pk.sub.m"}
+    assert cycles(edges) == [["pk.a", "pk.b"]]
+    assert cycles(edges, {("pk.b", "pk.a")}) == []
