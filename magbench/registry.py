@@ -25,8 +25,11 @@ import pandas as pd
 KINDS = ("array", "sensor")
 # The column tags each problem kind's rows may carry.
 KIND_TAGS = {"array": ("array", "survey"), "sensor": ("sensor",)}
-ROLES = ("identity", "status", "count", "solver", "timing", "metric", "estimate", "reference", "bound")
+ROLES = ("identity", "status", "count", "solver", "timing", "metric", "estimate", "reference", "bound", "summary")
 DIRECTIONS = ("lower", "higher", "both")
+# The report tables that take their columns from here (report.py): the paper's Table 4, the
+# survey line, the per-sensor scores and truth errors, the stream offset and field gradient.
+TABLES = ("errors", "survey", "sensor", "sensor_truth", "streams")
 
 # Gate tolerances. For given seeds the accuracy columns are bit-identical on one platform (tests
 # enforce it); another BLAS or CPU changes round-off, which moves a median by ~1e-5 relative even
@@ -44,12 +47,13 @@ class Column:
 
     role: identity | status | count | solver | timing | metric (an estimator's error or score)
     | estimate (a quantity it estimates) | reference (per trial, the same for every estimator:
-    theory, raw readings) | bound (Cramér-Rao). kinds: the problem kinds (and 'survey') whose
+    theory, raw readings) | bound (Cramér-Rao) | summary (SUMMARIES only). kinds: the problem kinds (and 'survey') whose
     rows hold a value. unit: '' when dimensionless. direction: 'lower' / 'higher' is better,
     'both' (a change either way beyond the tolerance fails: bounds), None: not gated. rel, floor:
     the gate's relative tolerance and absolute floor (round-off level only, in `unit`: where a
     value sits at ~0 a relative test is meaningless). label: table heading without the unit;
-    digits: significant digits in tables; table: the report table that shows it; raw: the
+    digits: the tables' number format (report._fmt); table: the report table (TABLES) that
+    shows it as a column; raw: the
     column holding the uncalibrated readings' score of the same quantity; bound: the CRLB
     column of the same quantity (the gate's and the tables' efficiency CRLB^2 / MSE); headline:
     rank among its kind's headline metrics (paired tests, the HTML index), None if not one;
@@ -74,8 +78,10 @@ class Column:
     compute: Callable | None = None
 
     def __post_init__(self):
-        if self.role not in ROLES and self.role != "summary":
+        if self.role not in ROLES:
             raise ValueError(f"{self.name}: role must be one of {ROLES}, got {self.role!r}")
+        if self.table is not None and self.table not in TABLES:
+            raise ValueError(f"{self.name}: table must be one of {TABLES} or None, got {self.table!r}")
         if self.direction is not None and self.direction not in DIRECTIONS:
             raise ValueError(f"{self.name}: direction must be one of {DIRECTIONS} or None, got {self.direction!r}")
         unknown = set(self.kinds) - {t for tags in KIND_TAGS.values() for t in tags}
@@ -94,6 +100,7 @@ def _ref(name, kinds, unit="", label="", **kw) -> Column:
 
 
 def _bound(name, unit, label, digits=3) -> Column:
+    """A CRLB column, gated either way; label: the quantity bounded (the efficiency table's heading)."""
     return Column(name, "bound", ("array",), unit, label, direction="both", rel=BOUND_REL, digits=digits)
 
 
@@ -120,8 +127,8 @@ COLUMNS: tuple[Column, ...] = (
     _metric("err_E13", _A, "nT", "‖E13 err‖", 1e-9, table="errors", bound="crlb_E13", headline=1),
     _metric("err_T24", _A, "", "‖T24 err‖", 1e-12, digits=4, table="errors", bound="crlb_T24"),
     _metric("err_E24", _A, "nT", "‖E24 err‖", 1e-9, table="errors", bound="crlb_E24", headline=2),
-    _metric("ct_mean", _A, "nT/m", "C_T mean", table="ct"),
-    _metric("ct_rms", _A, "nT/m", "C_T RMS", 1e-9, table="ct"),
+    _metric("ct_mean", _A, "nT/m", "C_T mean"),  # C_T: the paper's Table 3 (report.ct_table)
+    _metric("ct_rms", _A, "nT/m", "C_T RMS", 1e-9),
     _metric("tensor_rmse", _A, "nT/m", "tensor RMSE", 1e-9, table="errors", headline=3),
     # the estimator's own model of the tensor (ml-joint), where it has one
     _metric("tensor_rmse_model", _A, "nT/m", "model tensor RMSE", 1e-9, table="errors", bound="crlb_tensor",
