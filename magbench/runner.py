@@ -91,16 +91,21 @@ def run_trial(scn: Scenario, specs, seed: int, keep_series: bool = False):
     return rows, estimates, series
 
 
-def trials_table(rows: list[dict], kind: str) -> pd.DataFrame:
-    """The rows of one run as a table with the registry's columns in their order. A row key the
-    registry does not know is an error (it would be dropped silently); a row without a kind
-    (a journal line written before the column) gets the run's."""
-    cols = registry.names()
-    unknown = sorted({k for r in rows for k in r} - set(cols))
-    if unknown:
-        raise RuntimeError(f"trial rows hold column(s) {', '.join(unknown)} that magbench.registry.COLUMNS "
-                           "does not register")
-    return pd.DataFrame([r if "kind" in r else {**r, "kind": kind} for r in rows], columns=cols)
+def trials_table(rows: list[dict], p: Problem) -> pd.DataFrame:
+    """The rows of one run of problem kind p as a table with the registry's columns in their
+    order. A value in a column the registry does not give p's kind is an error (a column it does
+    not register would be dropped silently); a row without a kind (a journal line written before
+    the column) gets p's."""
+    own = set(p.columns())
+    stray = sorted({k for r in rows for k, v in r.items() if k not in own and not _missing(v)})
+    if stray:
+        raise RuntimeError(f"{p.kind} trial rows hold value(s) in column(s) {', '.join(stray)}, which "
+                           f"magbench.registry.COLUMNS does not register for the {p.kind} kind")
+    return pd.DataFrame([r if "kind" in r else {**r, "kind": p.kind} for r in rows], columns=registry.names())
+
+
+def _missing(v) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
 
 
 _STOP = threading.Event()
@@ -228,7 +233,7 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     """
     specs = tuple(estimators if estimators is not None else scn.estimators)
     check_estimators(specs)
-    kind = problem(scn).kind
+    prob = problem(scn)
     n = seeds if seeds is not None else scn.trials
     jr = Journal(Path(journal) if journal is not None else None)
     keys = [Journal.key(scn, specs, scn.seed + k) for k in range(n)]
@@ -280,7 +285,7 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     rows, estimates, series = [], [], {}
     for k in range(n):  # seed order, whatever order the trials finished in
         _collect(results[k], rows, estimates, series)
-    trials = trials_table(rows, kind)
+    trials = trials_table(rows, prob)
     truth = None
     try:  # the first seed's truth, for the report (cheap to recompute; not journalled)
         with warnings.catch_warnings():  # its warnings came with the trial already

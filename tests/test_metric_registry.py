@@ -78,6 +78,18 @@ def test_the_registry_declares_every_column_a_trial_writes():
         assert c.raw is None or registry.column(c.raw).role == "reference", c.name
 
 
+def test_a_trial_value_outside_its_kinds_columns_stops_the_run():
+    """A value the registry does not give the row's kind (or does not register) would be dropped
+    or mislaid: the runner refuses it; NaN in another kind's column is fine."""
+    array = runner.PROBLEMS["array"]
+    base = {"scenario": "s", "estimator": "e", "seed": 1, "status": "converged"}
+    t = runner.trials_table([{**base, "err_E13": 2.0, "n_fit": float("nan")}], array)
+    assert list(t.columns) == registry.names() and t.kind[0] == "array" and t.err_E13[0] == 2.0
+    for stray in ({"n_fit": 10}, {"dummy_err": 1.0}):
+        with pytest.raises(RuntimeError, match=f"{next(iter(stray))}.*array kind"):
+            runner.trials_table([{**base, **stray}], array)
+
+
 def test_a_table_without_a_kind_column_is_told_by_its_columns():
     """trials.csv files written before the kind column: a per-sensor run fills n_fit."""
     assert registry.run_kind(pd.DataFrame({"estimator": ["e"], "n_fit": [10]})) == "sensor"
