@@ -6,15 +6,15 @@ never asserted in a unit test. Target of issue 20: < 2 s in the browser.
 
 import shutil
 
-from magbench import report_html
+from magbench.report import html_pages
 from tests.test_html_report import _browse, make_big_sweep
 
 
 def test_write_large_sweep_page(benchmark, tmp_path):
     folder = make_big_sweep(tmp_path)
     benchmark.group = "HTML report, 300-point sweep"
-    benchmark.extra_info["label"] = "report_html.write_scenario_page"
-    page = benchmark.pedantic(report_html.write_scenario_page, args=(folder,), rounds=3, iterations=1)
+    benchmark.extra_info["label"] = "html_pages.write_scenario_page"
+    page = benchmark.pedantic(html_pages.write_scenario_page, args=(folder,), rounds=3, iterations=1)
     if shutil.which("chromium"):  # the page's own load time, from its load event (performance.now())
         dom, _, _ = _browse(page, tmp_path)
         benchmark.extra_info["browser_load_ms"] = float(dom.attrs["data-test-load-ms"])

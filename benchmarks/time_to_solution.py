@@ -111,7 +111,7 @@ def traced_scipy(trace: Trace):
 
 @contextlib.contextmanager
 def traced_newton(trace: Trace):
-    from magbench.estimators import newton
+    from magbench.solvers import newton
 
     original = newton.minimize
 
@@ -261,7 +261,7 @@ TRACERS = {"ti-scipy": traced_scipy, "ti-newton": traced_newton, "ti-casadi": tr
 
 def reference_cost(data, z: np.ndarray, d13: float, d24: float) -> float:
     """0.5 sum_i r_i^2 of the per-sample residuals at the internal vector z (ti_model)."""
-    from magbench.estimators.ti_model import data_matrix, sample_functions
+    from magbench.models.ti_model import data_matrix, sample_functions
 
     f_r, _ = sample_functions()
     r = np.asarray(f_r.map(data.n_samples)(z, data_matrix(data.measurements), [1 / d13, 1 / d24])).ravel()
@@ -270,7 +270,7 @@ def reference_cost(data, z: np.ndarray, d13: float, d24: float) -> float:
 
 def run_one(label: str, data, untraced: bool, callback_cost: float = 0.0) -> dict:
     from magbench.estimators import make_estimator
-    from magbench.scenario import parse_estimator_list
+    from magbench.io.scenario import parse_estimator_list
 
     (spec,) = parse_estimator_list(label)
     if spec.name not in TRACERS:
@@ -324,7 +324,7 @@ def best_so_far_steps(t: np.ndarray, f: np.ndarray) -> tuple[list[float], list[f
 
 
 def run_seed(scn, seed: int, labels: list[str], untraced: bool, callback_cost: float = 0.0) -> dict:
-    from magbench.simulate import simulate
+    from magbench.sim.simulate import simulate
 
     data = simulate(scn, seed)
     rows = []
@@ -419,10 +419,10 @@ def main(argv=None) -> None:
 
     import scipy
 
-    from magbench import scenario
+    from magbench.io import scenario
     from magbench.estimators import resolve
-    from magbench.scenario import parse_estimator_list
-    from magbench.testing import SCENARIOS
+    from magbench.io.scenario import parse_estimator_list
+    from magbench.bench.testing import SCENARIOS
 
     path = args.scenario or str(SCENARIOS / "dipole.yaml")
     scn = scenario.load(path)

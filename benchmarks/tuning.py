@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from magbench import scenario as scenario_mod
+from magbench.io import scenario as scenario_mod
 from magbench.estimators import REGISTRY, make_estimator, resolve
-from magbench.simulate import simulate
+from magbench.sim.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ("dipole", "dipole-random")
@@ -104,7 +104,7 @@ def patched(module, **values):
 @contextlib.contextmanager
 def newton_gn_first(steps: int):
     """newton.minimize with gauss_newton_steps=steps for callers that do not pass it (ti-sym)."""
-    from magbench.estimators import newton
+    from magbench.solvers import newton
 
     orig = newton.minimize
 
@@ -132,7 +132,8 @@ def fit(est, data) -> dict:
 
 
 def run_seed(scn, seed: int, parts: set, ml: bool, labels: dict) -> list[dict]:
-    from magbench.estimators import ml_joint, newton
+    from magbench.estimators import ml_joint
+    from magbench.solvers import newton
 
     data = simulate(scn, seed)
     rows = []

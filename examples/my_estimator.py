@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 from magbench.estimators.base import CalibrationResult, Estimator
 from magbench.estimators.options import Option
 from magbench.estimators.vmf import pair_least_squares
-from magbench.tensor import RelativeCalibration
+from magbench.models.tensor import RelativeCalibration
 
 
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.least_squares

@@ -47,7 +47,9 @@ def _jobs(text: str) -> int:
 
 
 def cmd_run(args) -> int:
-    from . import gate, provenance, report, runner, scenario, suite
+    from .bench import gate, provenance, runner, suite
+    from .report import markdown
+    from .io import scenario
 
     if suite.is_suite(args.scenario):
         return _run_suite(args)
@@ -77,22 +79,22 @@ def cmd_run(args) -> int:
         print(f"resumed {result.resumed} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
     run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=gate.scenario_digest(scn.raw),
                                  started=started, resumed=result.resumed)
-    out = report.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
-    tables, timing = report.render(result, seeds, provenance=run_doc)
+    out = markdown.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
+    tables, timing = markdown.render(result, seeds, provenance=run_doc)
     if not args.quiet:
         print(tables)
         print(timing)
     print(f"wrote {out}/trials.csv, estimates.json, tables.md, timing.md, run.json", file=sys.stderr)
     if args.html:
-        from . import report_html
+        from .report import html_pages
 
-        print(f"wrote {report_html.write_scenario_page(out, scenario_file=args.scenario)}", file=sys.stderr)
+        print(f"wrote {html_pages.write_scenario_page(out, scenario_file=args.scenario)}", file=sys.stderr)
     return 0
 
 
 def _run_suite(args) -> int:
     """`run SUITE.yaml`: each scenario of the suite with its seeds (--seeds overrides them all)."""
-    from . import suite
+    from .bench import suite
 
     for entry in suite.load_suite(args.scenario):
         seeds = args.seeds if args.seeds is not None else entry.seeds
@@ -104,7 +106,8 @@ def _run_suite(args) -> int:
 
 
 def _run_quietly(path, seeds, jobs):
-    from . import runner, scenario
+    from .bench import runner
+    from .io import scenario
 
     scn = scenario.load(path)
     n = seeds if seeds is not None else scn.trials
@@ -112,7 +115,7 @@ def _run_quietly(path, seeds, jobs):
 
 
 def cmd_baseline(args) -> int:
-    from . import gate
+    from .bench import gate
 
     entries = []
     for path in args.scenarios:
@@ -129,7 +132,8 @@ def cmd_check(args) -> int:
 
     import pandas as pd
 
-    from . import gate, scenario
+    from .bench import gate
+    from .io import scenario
 
     doc = gate.load_baseline(Path(args.baseline))
     base_dir = Path(args.baseline).resolve().parent
@@ -183,7 +187,8 @@ def cmd_check(args) -> int:
 
 
 def cmd_budget(args) -> int:
-    from . import budget, scenario
+    from .analysis import budget
+    from .io import scenario
 
     scn = scenario.load(args.scenario)
     if scn.motion.protocol == "recorded":
@@ -204,19 +209,19 @@ def cmd_budget(args) -> int:
 
 
 def cmd_summarize(args) -> int:
-    from . import report
+    from .report import markdown
 
     root = Path(args.results)
     if not root.is_dir():
         raise MagbenchInputError(f"{root}: not a folder of results")
-    block = report.summary(root)
+    block = markdown.summary(root)
     if args.readme is None:
         print(block)
         return 0
     readme = Path(args.readme)
     try:
         text = readme.read_text()
-        readme.write_text(report.replace_summary(text, block))
+        readme.write_text(markdown.replace_summary(text, block))
     except OSError as exc:
         raise MagbenchInputError(f"{readme}: cannot read or write ({exc.strerror})") from None
     except ValueError as exc:
@@ -226,23 +231,24 @@ def cmd_summarize(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from . import report_html
+    from .report import html_pages
 
-    written = report_html.write_report(Path(args.results), args.out)
+    written = html_pages.write_report(Path(args.results), args.out)
     print(f"wrote {written[0]}" + (f" and {len(written) - 1} scenario page(s) beside it" if len(written) > 1 else ""),
           file=sys.stderr)
     return 0
 
 
 def cmd_compare(args) -> int:
-    from . import compare, report_html, suite
-    from .testing import ROOT
+    from .bench import compare, suite
+    from .report import html_pages
+    from .bench.testing import ROOT
 
     path = compare.compare(args.spec, suite_path=args.suite or suite.DEFAULT, seeds=args.seeds, out=args.out,
                            results=args.results or ROOT / "results", jobs=args.jobs)
     print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
     try:
-        print(f"wrote {report_html.write_report(path.parent)[0]}", file=sys.stderr)
+        print(f"wrote {html_pages.write_report(path.parent)[0]}", file=sys.stderr)
     except Exception as exc:  # the Markdown comparison stands without the HTML report
         print(f"magbench: warning: no HTML report ({type(exc).__name__}: {exc}); {path} is complete", file=sys.stderr)
     return 0
@@ -259,8 +265,9 @@ def cmd_new_estimator(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from . import scenario, simulate
-    from .data import write_recorded
+    from .io import scenario
+    from .sim import simulate
+    from .io.data import write_recorded
 
     scn = scenario.load(args.scenario)
     if scn.motion.protocol == "recorded":
@@ -361,7 +368,7 @@ def main(argv=None) -> int:
     if getattr(args, "data_dir", None):
         import os
 
-        from .recordings import DATA_ENV
+        from .io.recordings import DATA_ENV
 
         if not Path(args.data_dir).is_dir():
             print(f"magbench: error: --data-dir: {args.data_dir} is not a folder", file=sys.stderr)

@@ -64,7 +64,7 @@ import numpy as np
 
 from magbench.estimators.base import CalibrationResult, Estimator
 from magbench.estimators.options import Option
-from magbench.tensor import RelativeCalibration
+from magbench.models.tensor import RelativeCalibration
 
 SOLVERS = ("lstsq", "qr")
 

@@ -1,7 +1,7 @@
 import pytest
 
-from magbench import scenario
-from magbench.testing import SCENARIOS
+from magbench.io import scenario
+from magbench.bench.testing import SCENARIOS
 
 
 @pytest.fixture(scope="session")
@@ -24,8 +24,8 @@ def real_data():
     import os
     from pathlib import Path
 
-    from magbench.recordings import DATA_ENV, DOWNLOAD, REQUIRE_ENV
-    from magbench.testing import ROOT
+    from magbench.io.recordings import DATA_ENV, DOWNLOAD, REQUIRE_ENV
+    from magbench.bench.testing import ROOT
 
     folder = Path(os.environ.get(DATA_ENV) or ROOT.parent / "shared" / "data")
     need = ["broad/01_undisturbed_slow_rotation_A.mat", "broad/06_undisturbed_fast_rotation_A.mat",

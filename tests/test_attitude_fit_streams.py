@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from magbench import scenario
-from magbench.data import ArrayData, Truth
+from magbench.io import scenario
+from magbench.io.data import ArrayData, Truth
 from magbench.estimators import make_estimator
-from magbench.kinematics import Streams
-from magbench.motion import vehicle
-from magbench.sensors import compose
-from magbench.simulate import simulate
-from magbench.testing import SCENARIOS
+from magbench.sim.kinematics import Streams
+from magbench.sim.motion import vehicle
+from magbench.sim.sensors import compose
+from magbench.sim.simulate import simulate
+from magbench.bench.testing import SCENARIOS
 
 
 def test_a_15_ms_attitude_delay_is_recovered_to_1_ms():
@@ -126,7 +126,7 @@ def test_the_residual_is_continuous_in_tau_next_to_gaps():
     sample time: a weight that moved with tau (a sample dropping out of the fit as its shifted
     time entered a gap) stopped LM after one iteration at the grid start on BROAD trial 33,
     fold 0 (tau -17.5 ms = 5 samples, G left at 0). The weights are fixed at the start."""
-    from magbench.estimators.attitude_model import I_TAU, N_UNKNOWNS, TimeShiftedProblem
+    from magbench.models.attitude_model import I_TAU, N_UNKNOWNS, TimeShiftedProblem
 
     data = _moving_sensor(4, G_TRUE, tau=0.0)
     block = (np.arange(data.n_samples) // 300) % 4  # 3 s blocks, every 4th held out

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from magbench import budget
+from magbench.analysis import budget
 from magbench.cli import main
-from magbench.testing import SCENARIOS
+from magbench.bench.testing import SCENARIOS
 
 
 def test_terms_alone_at_max_match_eq10():

@@ -8,12 +8,12 @@ import pandas as pd
 import pytest
 import yaml
 
-from magbench import compare, suite
+from magbench.bench import compare, suite
 from magbench.cli import main
 from magbench.errors import MagbenchInputError, ScenarioError
 from magbench.estimators import resolve
-from magbench.scenario import load
-from magbench.testing import ROOT, SCENARIOS
+from magbench.io.scenario import load
+from magbench.bench.testing import ROOT, SCENARIOS
 
 PLUGIN = "examples.my_estimator:RobustVMF"
 RESULTS = ROOT / "results"

@@ -1,15 +1,16 @@
-"""Cramér–Rao bounds (magbench/crlb.py): the gauge, exact scalings, and Monte Carlo where the
+"""Cramér–Rao bounds (magbench/analysis/crlb.py): the gauge, exact scalings, and Monte Carlo where the
 efficient estimator is known."""
 
 import numpy as np
 import pytest
 
-from magbench import crlb, scenario
-from magbench import full_model as fm
+from magbench.analysis import crlb
+from magbench.io import scenario
+from magbench.models import full_model as fm
 from magbench.estimators import make_estimator
-from magbench.fields import Field
-from magbench.simulate import simulate
-from magbench.testing import SCENARIOS
+from magbench.sim.fields import Field
+from magbench.sim.simulate import simulate
+from magbench.bench.testing import SCENARIOS
 
 
 def trial(name, seed=1):
@@ -103,12 +104,13 @@ def test_vmf_reaches_the_bound_of_its_own_model_in_a_uniform_field():
 
 
 def test_runner_reports_the_bound_and_the_efficiency(tmp_path):
-    from magbench import report, runner
+    from magbench.report import markdown
+    from magbench.bench import runner
 
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
     r = runner.run(scn, seeds=2, estimators=scenario.parse_estimator_list("ti-sym"))
     t = r.trials
     assert (t.crlb_rank == 68).all() and (t.crlb_E13 > 0).all()
     assert (t.err_E13 > t.crlb_E13).all()  # an estimator cannot beat the bound by a factor 50 (measured ~70x above)
-    tables, _ = report.render(r, 2)
+    tables, _ = markdown.render(r, 2)
     assert "## Efficiency against the Cramér–Rao bound" in tables and "| ti-sym |" in tables

@@ -1,4 +1,4 @@
-"""Monte Carlo check of the full-model Cramér–Rao bound (magbench/crlb.py) against ml-joint, its
+"""Monte Carlo check of the full-model Cramér–Rao bound (magbench/analysis/crlb.py) against ml-joint, its
 maximum-likelihood estimator, over 100 seeds of dipole.yaml with 30 samples per turn (N = 90).
 
 ml-joint maximises the likelihood of the model the bound is computed for (every A_k, o_k, the
@@ -27,8 +27,10 @@ import copy
 
 import numpy as np
 
-from magbench import runner, scenario, stats
-from magbench.testing import SCENARIOS
+from magbench.bench import runner
+from magbench.io import scenario
+from magbench.analysis import stats
+from magbench.bench.testing import SCENARIOS
 
 N_SEEDS = 100  # runner.run: seeds 1-100 (dipole.yaml's seed: 1)
 SAMPLES_PER_TURN = 30  # three turns: N = 90

@@ -1,5 +1,5 @@
 """One conformance suite for every registered estimator and the example plug-in: the public
-magbench.testing.check_estimator (as scikit-learn's), which a plug-in's own CI runs too. The
+magbench.bench.testing.check_estimator (as scikit-learn's), which a plug-in's own CI runs too. The
 data and tolerances are documented there; the tests below check that it catches what it must."""
 
 import numpy as np
@@ -9,7 +9,7 @@ from magbench.estimators import REGISTRY, make_estimator, option_table
 from magbench.estimators.base import Estimator
 from magbench.estimators.options import Option
 from magbench.estimators.vmf import VMF
-from magbench.testing import check_estimator
+from magbench.bench.testing import check_estimator
 
 PLUGIN = "examples.my_estimator:RobustVMF"
 ALL = [*REGISTRY, PLUGIN]
@@ -64,7 +64,7 @@ class Unstable(_Declared):
 
 class NoSampleCheck(_Declared):
     def check_data(self, data):
-        from magbench.array import pair_baselines
+        from magbench.sim.array import pair_baselines
 
         return pair_baselines(data.positions)
 
@@ -113,7 +113,7 @@ def test_check_estimator_imports_no_test_framework():
     import subprocess
     import sys
 
-    code = "import sys, magbench.testing; assert 'pytest' not in sys.modules, 'pytest imported'"
+    code = "import sys, magbench.bench.testing; assert 'pytest' not in sys.modules, 'pytest imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -5,12 +5,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench import full_model as fm
-from magbench import runner, scenario
+from magbench.models import full_model as fm
+from magbench.bench import runner
+from magbench.io import scenario
 from magbench.estimators import make_estimator
-from magbench.metrics import evaluate
-from magbench.simulate import simulate
-from magbench.testing import SCENARIOS, with_changes
+from magbench.analysis.metrics import evaluate
+from magbench.sim.simulate import simulate
+from magbench.bench.testing import SCENARIOS, with_changes
 
 
 def random_model(rng, order=3, n=7):
@@ -200,8 +201,8 @@ def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
     """crlb.reduced_identifiability (Gram eigenvalues) against the QR reduction's singular
     values on ml-joint's Jacobian, summed over two chunks of samples: dipole.yaml (full rank) and
     a uniform field (rank 68 of 71)."""
-    from magbench import crlb
-    from magbench.metrics import RANK_RTOL
+    from magbench.analysis import crlb
+    from magbench.analysis.metrics import RANK_RTOL
 
     rng = np.random.default_rng(3)
     for scn_name in ("dipole", "geomagnetic"):

@@ -6,11 +6,12 @@ import os
 import pandas as pd
 import yaml
 
-from magbench import gate, registry
+from magbench.bench import gate
+from magbench.analysis import registry
 from magbench.cli import main
 from magbench.estimators.vmf import VMF
-from magbench.tensor import RelativeCalibration
-from magbench.testing import ROOT, SCENARIOS
+from magbench.models.tensor import RelativeCalibration
+from magbench.bench.testing import ROOT, SCENARIOS
 
 
 def make(tmp_path):

@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from magbench import report, report_html
+from magbench.report import markdown, html_pages
 from magbench.cli import main
-from magbench.testing import ROOT
+from magbench.bench.testing import ROOT
 
 RESULTS = ROOT / "results"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -143,7 +143,7 @@ def big_sweep(tmp_path_factory) -> Path:
 
 
 def make_big_sweep(parent: Path) -> Path:
-    """A run folder of a 300-point sweep (tables from report.render, as `run` writes them) with
+    """A run folder of a 300-point sweep (tables from markdown.render, as `run` writes them) with
     an oversized, incompressible figure (also benchmarks/test_report_html.py's input)."""
     d = parent / "big-sweep"
     d.mkdir()
@@ -155,7 +155,7 @@ def make_big_sweep(parent: Path) -> Path:
     t = pd.DataFrame(rows)
     result = SimpleNamespace(scenario=SimpleNamespace(name="big-sweep", raw={}, seed=1), trials=t,
                              sweep_keys=("motion.samples",))
-    tables, timing = report.render(result, 2, figures=["sweep.png"])
+    tables, timing = markdown.render(result, 2, figures=["sweep.png"])
     (d / "tables.md").write_text(tables)
     (d / "timing.md").write_text(timing)
     t.to_csv(d / "trials.csv", index=False)
@@ -194,11 +194,11 @@ def test_report_of_the_committed_results(tree):
     assert [r[0] for r in index["rows"]] == [f.name for f in folders]  # readable without JS: name order
     names, uses = zip(*(h.split("uses: ", 1) for h in index["header"][3:-1]))  # "name<br>uses: ..."
     estimators = [n.strip() for n in names]
-    assert [u.strip() for u in uses] == [report._uses(e) for e in estimators]  # what each used
+    assert [u.strip() for u in uses] == [markdown._uses(e) for e in estimators]  # what each used
     for f, row in zip(folders, index["rows"]):
         t = pd.read_csv(f / "trials.csv")
         assert set(e for e, c in zip(estimators, row[3:-1]) if c != "·") == set(map(str, t.estimator))
-        kind, col, label = report_html.headline(t)
+        kind, col, label = html_pages.headline(t)
         if kind == "sweep":
             assert {c for c in row[3:-1] if c != "·"} == {"sweep"}
         else:
@@ -206,9 +206,9 @@ def test_report_of_the_committed_results(tree):
             for e, c in zip(estimators, row[3:-1]):
                 if c != "·":
                     g = t[(t.estimator == e) & (t.status != "failed")]
-                    assert c.split(" best")[0].split(" (")[0] == report._med(g[col]), (f.name, e)
+                    assert c.split(" best")[0].split(" (")[0] == markdown._med(g[col]), (f.name, e)
         # best marked only where the paired test says so
-        pairs = report.paired_rows(t, ((col, label),)) if col else []
+        pairs = markdown.paired_rows(t, ((col, label),)) if col else []
         want = pairs[0]["better"] if pairs and pairs[0]["significant"] else None
         got = [e for e, c in zip(estimators, row[3:-1]) if "best" in c.split()]
         assert got == ([want] if want else []), f.name
@@ -246,7 +246,7 @@ def test_report_of_one_run_folder_and_bad_input(tmp_path, capsys):
 def test_large_sweep_stays_small(big_sweep):
     """Size and structure only; the time to write and to load it is measured in
     benchmarks/test_report_html.py (no wall-clock asserts in tests: the machine is shared)."""
-    path = report_html.write_scenario_page(big_sweep)
+    path = html_pages.write_scenario_page(big_sweep)
     text = path.read_text()
     assert len(text.encode()) < 5e6 and (big_sweep / "sweep.png").stat().st_size > 5e6
     page = parse(text)
@@ -254,7 +254,7 @@ def test_large_sweep_stays_small(big_sweep):
     assert "<details><summary>table of 600 rows" in text
     (img,) = page.images
     png = _png_of(img["src"])
-    assert int.from_bytes(png[16:20], "big") <= report_html.MAX_FIGURE_WIDTH and "downsampled" in text
+    assert int.from_bytes(png[16:20], "big") <= html_pages.MAX_FIGURE_WIDTH and "downsampled" in text
 
 
 # ----------------------------------------------------------------------------- in a real browser
@@ -342,4 +342,4 @@ def test_index_and_scenario_pages_in_browser(tree, tmp_path):
 
 
 def test_large_sweep_in_browser(big_sweep, tmp_path):
-    _check_in_browser(report_html.write_scenario_page(big_sweep), tmp_path)
+    _check_in_browser(html_pages.write_scenario_page(big_sweep), tmp_path)

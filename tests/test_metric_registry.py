@@ -1,4 +1,4 @@
-"""One registry (magbench/registry.py): a metric added there, and nowhere else, is a trials.csv
+"""One registry (magbench/analysis/registry.py): a metric added there, and nowhere else, is a trials.csv
 column, a gated metric with its direction and tolerance, and a column of the report's table; and
 the package's modules import each other without a cycle."""
 
@@ -10,8 +10,11 @@ import pandas as pd
 import pytest
 
 import magbench
-from magbench import gate, registry, report, runner, scenario
-from magbench.testing import SCENARIOS
+from magbench.bench import gate, runner
+from magbench.analysis import registry
+from magbench.report import markdown
+from magbench.io import scenario
+from magbench.bench.testing import SCENARIOS
 
 # (scenario, estimators, report table the kind shows its metrics in)
 KIND_CASES = {"array": ("geomagnetic.yaml", "vmf", "errors"), "sensor": ("sensor-random.yaml", "sphere-fit", "sensor")}
@@ -26,7 +29,7 @@ def test_a_registry_entry_alone_reaches_trials_gate_and_report(kind, monkeypatch
     monkeypatch.setattr(registry, "COLUMNS", registry.COLUMNS + (dummy,))
     scn = scenario.load(SCENARIOS / file)
     res = runner.run(scn, seeds=2, estimators=scenario.parse_estimator_list(estimators))
-    folder = report.write(res, tmp_path, 2)
+    folder = markdown.write(res, tmp_path, 2)
 
     # trials.csv: the column, last (registry order), with the computed value; the rows' kind
     t = pd.read_csv(folder / "trials.csv")
@@ -189,7 +192,7 @@ def cycles(edges: dict[str, dict[str, list[int]]], allowed=frozenset()) -> list[
 def test_the_package_has_no_import_cycle():
     root = Path(magbench.__file__).parent
     edges = import_edges(root, "magbench")
-    assert "magbench.sensor_trial" in edges and "magbench.runner" in edges  # the walk saw the package
+    assert "magbench.bench.sensor_trial" in edges and "magbench.bench.runner" in edges  # the walk saw the package
     found = cycles(edges, ALLOWED_CYCLE_EDGES)
     detail = [f"{a} -> {b} (line {', '.join(map(str, edges[a][b]))})" for comp in found for a in comp
               for b in edges.get(a, {}) if b in comp]

@@ -4,10 +4,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from magbench.estimators import make_estimator, newton, ti_moments
-from magbench.estimators.ti_model import RESIDUAL_SCALE, data_matrix, free_basis, sample_functions, start_point
+from magbench.estimators import make_estimator
+from magbench.solvers import newton
+from magbench.models import ti_moments
+from magbench.models.ti_model import RESIDUAL_SCALE, data_matrix, free_basis, sample_functions, start_point
 from magbench.estimators.ti_sym import noise_weights, sym_data, sym_function
-from magbench.simulate import simulate
+from magbench.sim.simulate import simulate
 
 
 @pytest.fixture(scope="module")

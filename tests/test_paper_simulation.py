@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from magbench.simulate import simulate
-from magbench.tensor import array_tensor, c_t, ct_stats
+from magbench.sim.simulate import simulate
+from magbench.models.tensor import array_tensor, c_t, ct_stats
 
 
 def theory_ct(data):
@@ -52,7 +52,7 @@ def test_same_seed_same_data_different_seed_different_errors(dipole):
 def test_switching_one_error_term_off_leaves_the_others(dipole):
     from dataclasses import replace
 
-    from magbench.scenario import ErrorTermSpec
+    from magbench.io.scenario import ErrorTermSpec
 
     terms = dict(dipole.sensor_errors.terms, hard_iron=ErrorTermSpec("off"))
     scn = replace(dipole, sensor_errors=replace(dipole.sensor_errors, terms=terms))

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench import sensors
-from magbench.fields import Field, dipole_field_closed_form, geomagnetic_enu, igrf_enu
-from magbench.scenario import SourceSpec
-from magbench.tensor import full_tensor, invariants, c_t
+from magbench.sim import sensors
+from magbench.sim.fields import Field, dipole_field_closed_form, geomagnetic_enu, igrf_enu
+from magbench.io.scenario import SourceSpec
+from magbench.models.tensor import full_tensor, invariants, c_t
 
 B_T = np.array([27395.351, -2396.783, 47631.397])  # nT, the paper's section-1 field
 
@@ -152,7 +152,7 @@ def test_invariants_do_not_change_under_rotation():
 
 
 def test_pair_baselines_accepts_a_cross_and_refuses_anything_else():
-    from magbench.array import cross_positions, pair_baselines
+    from magbench.sim.array import cross_positions, pair_baselines
 
     p = cross_positions(0.5)
     assert pair_baselines(p) == (0.5, 0.5)

@@ -8,8 +8,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from magbench import runner, scenario
-from magbench.data import ArrayData, read_recorded, write_recorded
+from magbench.bench import runner
+from magbench.io import scenario
+from magbench.io.data import ArrayData, read_recorded, write_recorded
 from magbench.errors import ScenarioError
 
 SETTINGS = settings(max_examples=int(__import__("os").environ.get("MAGBENCH_HYPOTHESIS_EXAMPLES", 15)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

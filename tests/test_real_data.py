@@ -7,7 +7,8 @@ stated at each; the physics bounds are the raw scores and the readings' noise fl
 import numpy as np
 from scipy.io import loadmat
 
-from magbench import recordings, runner, scenario
+from magbench.io import recordings, scenario
+from magbench.bench import runner
 
 BROAD01 = "broad/01_undisturbed_slow_rotation_A.mat"
 
@@ -42,7 +43,7 @@ def test_broad_quaternions_are_sensor_to_world(real_data):
     from dataclasses import replace
 
     from magbench.estimators import make_estimator
-    from magbench.metrics import world_rms
+    from magbench.analysis.metrics import world_rms
 
     data = recordings.load("broad", real_data / BROAD01, stride=4)
     scores = []
@@ -122,7 +123,7 @@ def test_committed_real_data_scenarios_run(real_data, tmp_path):
     full runs are in results/)."""
     import yaml
 
-    from magbench.testing import SCENARIOS
+    from magbench.bench.testing import SCENARIOS
 
     for name in ("broad-rotation", "broad-magnet", "broad-stationary-magnet", "magnav-fluxgate"):
         raw = yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())

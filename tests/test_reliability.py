@@ -10,8 +10,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from magbench import registry, runner, scenario
-from magbench.testing import SCENARIOS
+from magbench.analysis import registry
+from magbench.bench import runner
+from magbench.io import scenario
+from magbench.bench.testing import SCENARIOS
 
 ACC = registry.names("array", "metric") + ["estimator", "seed", "status"]
 

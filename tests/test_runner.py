@@ -7,11 +7,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from magbench import registry, runner, scenario
+from magbench.analysis import registry
+from magbench.bench import runner
+from magbench.io import scenario
 from magbench.cli import main
 from magbench.estimators.base import Estimator
-from magbench.simulate import simulate
-from magbench.testing import SCENARIOS, with_changes
+from magbench.sim.simulate import simulate
+from magbench.bench.testing import SCENARIOS, with_changes
 
 SPECS = scenario.parse_estimator_list("vmf,ti-scipy,ti-casadi")
 
@@ -142,7 +144,7 @@ def test_worker_processes_start_with_one_blas_thread(geomagnetic):
 
 
 def test_recorded_scenario_gives_the_same_estimates_as_in_memory(tmp_path, dipole):
-    from magbench.data import write_recorded
+    from magbench.io.data import write_recorded
 
     write_recorded(simulate(dipole, dipole.seed), tmp_path)
     raw = with_changes(SCENARIOS / "dipole.yaml",
@@ -165,7 +167,7 @@ class ReturnsNaN(Estimator):
 
     def _fit(self, data, d13, d24):
         from magbench.estimators.base import CalibrationResult
-        from magbench.tensor import RelativeCalibration
+        from magbench.models.tensor import RelativeCalibration
 
         cal = RelativeCalibration(np.full((3, 3), np.nan), np.zeros(3), np.eye(3), np.zeros(3))
         return CalibrationResult(self.name, cal, True, "converged", "claims success")
@@ -180,7 +182,7 @@ def test_non_finite_and_not_converged_results_are_marked_not_averaged(geomagneti
     assert nan_rows.tensor_rmse.isna().all()
     stopped = t.loc["ti-casadi[max_iter=1]"]
     assert (stopped.status == "not_converged").all()
-    from magbench.report import render
+    from magbench.report.markdown import render
 
     tables, _ = render(res, 2)
     rows = [line for line in tables.splitlines() if line.startswith(f"| {__name__}:ReturnsNaN")]

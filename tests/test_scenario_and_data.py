@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import yaml
 
-from magbench import scenario
+from magbench.io import scenario
 from magbench.cli import main
-from magbench.data import read_recorded, write_recorded
+from magbench.io.data import read_recorded, write_recorded
 from magbench.errors import DataFileError, ScenarioError
-from magbench.simulate import simulate
+from magbench.sim.simulate import simulate
 
-from magbench.testing import SCENARIOS, with_changes
+from magbench.bench.testing import SCENARIOS, with_changes
 
 
 def write_yaml(tmp_path, raw, name="s.yaml"):
@@ -197,7 +197,7 @@ def test_simulated_then_recorded_gives_the_in_memory_estimates(tmp_path, name, e
 
 
 def test_scalar_reference_round_trips_through_csv(tmp_path):
-    from magbench.testing import SCENARIOS as S
+    from magbench.bench.testing import SCENARIOS as S
 
     data = simulate(scenario.load(S / "sensor-random.yaml"), 2)
     csv_path, _ = write_recorded(data, tmp_path)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench import crlb
-from magbench.data import ArrayData, Truth
-from magbench.estimators.sensor_model import (O_SCALE, UPPER, LeastSquares, distance_function, ellipsoid_specific_start,
+from magbench.analysis import crlb
+from magbench.io.data import ArrayData, Truth
+from magbench.models.sensor_model import (O_SCALE, UPPER, LeastSquares, distance_function, ellipsoid_specific_start,
                                               ellipsoid_start, magnitude_function, solve, upper_from_vector)
 from magbench.estimators.sphere_fit import SphereFit, out_of_bounds
 

@@ -2,9 +2,10 @@
 
 import pytest
 
-from magbench import runner, scenario
+from magbench.bench import runner
+from magbench.io import scenario
 from magbench.errors import ScenarioError
-from magbench.testing import SCENARIOS, with_changes
+from magbench.bench.testing import SCENARIOS, with_changes
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from magbench import scenario
+from magbench.io import scenario
 from magbench.cli import main
 from magbench.errors import ScenarioError
-from magbench.testing import SCENARIOS, with_changes
+from magbench.bench.testing import SCENARIOS, with_changes
 
 
 def write(tmp_path, raw, name="s.yaml"):

@@ -4,12 +4,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from magbench.array import pair_baselines
+from magbench.sim.array import pair_baselines
 from magbench.estimators import make_estimator
-from magbench.estimators.ti_model import (curvature_map, data_matrix, features, free_basis, gauge_rows,
+from magbench.models.ti_model import (curvature_map, data_matrix, features, free_basis, gauge_rows,
                                           sample_functions, sample_hessian, start_point, to_physical)
-from magbench.simulate import simulate
-from magbench.tensor import array_tensor, invariants
+from magbench.sim.simulate import simulate
+from magbench.models.tensor import array_tensor, invariants
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +87,7 @@ def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
 
 
 def test_moment_objective_equals_the_per_sample_objective(dipole):
-    from magbench.estimators import ti_moments
+    from magbench.models import ti_moments
 
     data = simulate(dipole, 4)
     z0 = start_point(data, "vmf", 0.5, 0.5)
@@ -108,7 +108,7 @@ def test_moment_objective_equals_the_per_sample_objective(dipole):
 
 
 def test_moments_are_chunk_independent(dipole, monkeypatch):
-    from magbench.estimators import ti_moments
+    from magbench.models import ti_moments
 
     data = simulate(dipole, 4)
     z0 = start_point(data, "vmf", 0.5, 0.5)

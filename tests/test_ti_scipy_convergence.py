@@ -8,7 +8,7 @@ import pytest
 
 from magbench.estimators.ti_newton import TINewton
 from magbench.estimators.ti_scipy import TIScipy, preconditioner
-from magbench.simulate import simulate
+from magbench.sim.simulate import simulate
 
 
 def test_max_nfev_defaults_to_scipys_budget():

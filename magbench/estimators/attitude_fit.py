@@ -21,12 +21,12 @@ import time
 
 import numpy as np
 
-from ..kinematics import Streams, is_continuous
-from ..stats import cluster_se
-from .attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
+from ..sim.kinematics import Streams, is_continuous
+from ..analysis.stats import cluster_se
+from ..models.attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
 from .base import SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
-from .sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
+from ..models.sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
 
 GRADIENTS = ("auto", "none", "linear")
 SE_BLOCK_S = 1.0  # s: the blocks of the cluster-robust standard errors

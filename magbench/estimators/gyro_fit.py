@@ -26,10 +26,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..metrics import identifiability
+from ..analysis.metrics import identifiability
 from .base import MAX_AXIS_RATIO, EstimatorInputError, SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, Option
-from .sensor_model import O_SCALE, reference_magnitude, solve, unit_gain
+from ..models.sensor_model import O_SCALE, reference_magnitude, solve, unit_gain
 
 G_SCALE = 1e-3  # rad/s per internal unit of the gyro bias: the solver sees b_g in mrad/s
 

@@ -1,6 +1,6 @@
 """ml-joint: maximum likelihood over the whole measurement model of the turned array.
 
-Unknowns (magbench/full_model.py): every sensor's A_k and o_k, the field at the array as a
+Unknowns (magbench/models/full_model.py): every sensor's A_k and o_k, the field at the array as a
 Taylor series to `field_order` (b0 with |b0| fixed, the gradient, and higher orders), and, per
 sample, the attitude (3 numbers, started at the recorded or nominal attitudes, or at attitudes
 from the readings). With Gaussian reading noise of equal variance on every axis the maximum
@@ -43,9 +43,9 @@ import time
 
 import numpy as np
 
-from .. import full_model as fm
-from ..kinematics import is_continuous, stream_offset
-from ..tensor import RelativeCalibration, array_tensor, invariants
+from ..models import full_model as fm
+from ..sim.kinematics import is_continuous, stream_offset
+from ..models.tensor import RelativeCalibration, array_tensor, invariants
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 from .options import FIELD_NT, FTOL, MAX_ITER, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 
@@ -107,7 +107,7 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
-    from .ti_model import SCALES, gauge_rows
+    from ..models.ti_model import SCALES, gauge_rows
     from .ti_newton import TINewton
 
     m, P = data.measurements, data.positions
@@ -398,7 +398,7 @@ class MLJoint(Estimator):
     def _identifiability(A, o, b0, coeffs, R, P, local) -> dict:
         """Rank and condition of the Jacobian with the attitudes eliminated (crlb's reduction),
         chunk by chunk."""
-        from ..crlb import reduced_identifiability
+        from ..analysis.crlb import reduced_identifiability
 
         def blocks():
             for s in range(0, len(R), CHUNK):

@@ -25,10 +25,10 @@ import time
 
 import numpy as np
 
-from ..metrics import RANK_RTOL
+from ..analysis.metrics import RANK_RTOL
 from .base import SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, Option
-from .sensor_model import (MAGNITUDE_MODELS, MAGNITUDE_PARAMETERS, O_SCALE, UPPER, LeastSquares, distance_function,
+from ..models.sensor_model import (MAGNITUDE_MODELS, MAGNITUDE_PARAMETERS, O_SCALE, UPPER, LeastSquares, distance_function,
                            ellipsoid_specific_start, magnitude_basis, reference_magnitude, solve, sphere_start,
                            unit_gain, upper_from_vector)
 

@@ -29,9 +29,9 @@ import casadi as ca
 import numpy as np
 
 from .base import Estimator
-from . import ti_moments
+from ..models import ti_moments
 from .options import MAX_ITER, Option
-from .ti_model import (GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis,
+from ..models.ti_model import (GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis,
                        sample_functions, start_point)
 
 HESSIANS = ("gauss-newton", "exact")

@@ -14,10 +14,11 @@ import time
 
 import numpy as np
 
-from . import newton, ti_moments
+from ..solvers import newton
+from ..models import ti_moments
 from .base import Estimator
 from .options import MAX_ITER, Option
-from .ti_model import GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
+from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
 
 
 class TINewton(Estimator):

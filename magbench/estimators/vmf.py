@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from ..tensor import RelativeCalibration
-from ..metrics import identifiability
+from ..models.tensor import RelativeCalibration
+from ..analysis.metrics import identifiability
 from .base import CalibrationResult, Estimator
 
 

@@ -8,7 +8,7 @@ ones, and different in either direction for the bound (a changed bound is change
 Timing is never gated: it depends on the machine.
 
 Which metrics are gated, their direction, tolerance and absolute floor come from
-magbench.registry (rel 5 % for errors and scores, 10 % for efficiencies and the success rate,
+magbench.analysis.registry (rel 5 % for errors and scores, 10 % for efficiencies and the success rate,
 1 % either way for the bounds; no gated metric may allow more than 10 %: a 10 % regression
 must fail). The floors are round-off levels only (a value at ~0, where a relative test is
 meaningless).
@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import registry
-from .errors import MagbenchInputError
-from .stats import efficiency
+from ..analysis import registry
+from ..errors import MagbenchInputError
+from ..analysis.stats import efficiency
 
 FORMAT = "magbench-baseline-1"
 REL_MAX = 0.10  # no gated metric may allow more than this relative worsening
@@ -85,7 +85,7 @@ def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
 def make_baseline(entries: list[tuple[Path, object, pd.DataFrame, int]], out: Path) -> dict:
     """entries: (scenario file, Scenario, trials, seeds) -> the baseline document (also written)."""
     doc = {"format": FORMAT, "tolerances": registry.tolerances(), "scenarios": {}}
-    from . import __version__
+    from .. import __version__
 
     doc["magbench_version"] = __version__
     for path, scn, trials, seeds in entries:
@@ -124,7 +124,7 @@ def load_baseline(path: Path) -> dict:
                                      f"(a larger slack lets a {REL_MAX:.0%} regression through), got {tol['rel']}")
         if tol["abs"] > registry.floor(metric):
             raise MagbenchInputError(f"{path}: tolerances.{metric}.abs: {tol['abs']:g} is above the round-off "
-                                     f"floor {registry.floor(metric):g} of magbench.registry")
+                                     f"floor {registry.floor(metric):g} of magbench.analysis.registry")
     return doc
 
 

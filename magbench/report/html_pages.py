@@ -3,12 +3,12 @@
 A page is what people open and share, a folder of Markdown and PNGs is not. Everything is
 inline (CSS, a few lines of sorting JavaScript, figures as base64 PNG): the file opens without a
 network and can be mailed. The tables are not recomputed here: they are parsed from the
-tables.md text that report.render wrote (`magbench run`), so the page and tables.md cannot
-disagree. A small parser for the Markdown subset report.py emits (headings, paragraphs, `- `
-lists, `![f](f)` figures and `report._table`'s pipe tables) is used rather than a Markdown
+tables.md text that markdown.render wrote (`magbench run`), so the page and tables.md cannot
+disagree. A small parser for the Markdown subset markdown.py emits (headings, paragraphs, `- `
+lists, `![f](f)` figures and `markdown._table`'s pipe tables) is used rather than a Markdown
 package: magbench is the only producer, and keeping cell text verbatim is what the
-page/table agreement test checks. The index's headline cells come from report._med (the same
-median and bootstrap interval as the tables) and the best of a row from report.paired_rows.
+page/table agreement test checks. The index's headline cells come from markdown._med (the same
+median and bootstrap interval as the tables) and the best of a row from markdown.paired_rows.
 """
 
 from __future__ import annotations
@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import registry, report
-from .errors import MagbenchInputError
+from ..analysis import registry
+from . import markdown
+from ..errors import MagbenchInputError
 
 PAGE = "index.html"  # a scenario's page, beside its tables.md
 MAX_FIGURE_WIDTH = 1400  # px: wider PNGs are downsampled for the page (the folder keeps the original)
@@ -56,7 +57,7 @@ _IMAGE = re.compile(r"^!\[([^\]]*)\]\(([^)\s]+)\)$")
 
 
 def split_row(line: str) -> list[str]:
-    """Cells of one `| a | b |` row as report._table writes it (' | ' between cells)."""
+    """Cells of one `| a | b |` row as markdown._table writes it (' | ' between cells)."""
     s = line.strip()
     inner = s[1:-1] if s.endswith("|") and len(s) > 1 else s[1:]
     if inner.startswith(" "):
@@ -71,7 +72,7 @@ def _is_rule(line: str) -> bool:
 
 
 def parse_markdown(text: str) -> list[Block]:
-    """Blocks of the Markdown report.render writes (not general Markdown)."""
+    """Blocks of the Markdown markdown.render writes (not general Markdown)."""
     blocks: list[Block] = []
     para: list[str] = []
 
@@ -268,7 +269,7 @@ def _shown(path: Path) -> str:
 def _digest_note(text: str, provenance: dict | None) -> str:
     import yaml
 
-    from .gate import scenario_digest
+    from ..bench.gate import scenario_digest
 
     if not provenance or not provenance.get("scenario_digest"):
         return "No run.json: whether this file is the one that was run cannot be checked."
@@ -287,7 +288,7 @@ def _digest_note(text: str, provenance: dict | None) -> str:
 def _env():
     from jinja2 import Environment, PackageLoader, select_autoescape
 
-    env = Environment(loader=PackageLoader("magbench", "templates"), autoescape=select_autoescape(["html", "j2"]),
+    env = Environment(loader=PackageLoader("magbench.report", "templates"), autoescape=select_autoescape(["html", "j2"]),
                       trim_blocks=True, lstrip_blocks=True)
     env.filters["md"] = inline
     env.globals.update(COLLAPSE_ROWS=COLLAPSE_ROWS, COLLAPSE_ITEMS=COLLAPSE_ITEMS)
@@ -382,7 +383,7 @@ def headline(trials: pd.DataFrame) -> tuple[str, str | None, str | None]:
     kind's headline metrics (registry.headlines) that the run has; arrays only the first
     (‖E13 err‖, which needs the truth); sweeps no single number."""
     kind = registry.run_kind(trials)
-    if report._swept(trials):
+    if markdown._swept(trials):
         return ("sweep", None, None)
     heads = registry.headlines(kind)
     for col, label in heads[:1] if kind == "array" else heads:
@@ -405,11 +406,11 @@ def index_row(folder: Path, href: str) -> dict:
             continue
         ok = g[g.status != "failed"][col]
         v = ok.dropna().to_numpy(dtype=float)
-        med, _, ci = report._med(ok).partition(" [")
+        med, _, ci = markdown._med(ok).partition(" [")
         cells[est] = {"text": med, "ci": f"[{ci}" if ci else "", "value": f"{float(np.median(v)):.6g}" if v.size else "",
                       "failed": int((g.status == "failed").sum())}
     if col is not None:
-        pairs = report.paired_rows(t, ((col, label),))
+        pairs = markdown.paired_rows(t, ((col, label),))
         if pairs and pairs[0]["significant"]:
             r = pairs[0]
             best = r["better"]
@@ -444,8 +445,8 @@ def write_report(results_dir: str | Path, out: str | Path | None = None) -> list
         except (KeyError, ValueError, TypeError) as exc:  # a trials.csv without the runner's columns
             raise MagbenchInputError(f"{f / 'trials.csv'}: not a trials table of `magbench run` ({exc!r})") from None
     estimators = list(dict.fromkeys(e for r in rows for e in r["cells"]))
-    uses = {e: report._uses(e) for e in estimators}  # what each used beyond the readings: beside the ranking
+    uses = {e: markdown._uses(e) for e in estimators}  # what each used beyond the readings: beside the ranking
     text = _env().get_template("index.html.j2").render(rows=rows, estimators=estimators, uses=uses, root=str(root),
-                                                       level=f"{report.stats.LEVEL:.0%}", alpha=report.stats.ALPHA)
+                                                       level=f"{markdown.stats.LEVEL:.0%}", alpha=markdown.stats.ALPHA)
     _write(index, text)
     return written

@@ -13,11 +13,11 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .data import ArrayData, Truth
+from ..io.data import ArrayData, Truth
 from .fields import Field
-from .metrics import tensor_rmse
+from ..analysis.metrics import tensor_rmse
 from .sensors import measure
-from .tensor import array_tensor, c_t
+from ..models.tensor import array_tensor, c_t
 
 _STREAM_SURVEY_NOISE = 4
 

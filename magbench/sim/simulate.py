@@ -10,11 +10,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from .data import ArrayData, Truth, read_recorded
+from ..io.data import ArrayData, Truth, read_recorded
 from .fields import Field
 from .kinematics import delayed
 from .motion import axis_turns, random_attitudes, vehicle
-from .scenario import Scenario, SensorErrorSpec
+from ..io.scenario import Scenario, SensorErrorSpec
 from .sensors import ERROR_TERMS, SensorErrors, measure
 
 _STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE, _STREAM_ATTITUDE, _STREAM_GYRO = 1, 2, 3, 4, 5
@@ -42,7 +42,7 @@ def draw_errors(spec: SensorErrorSpec, n_sensors: int, seed: int) -> SensorError
 def simulate(scn: Scenario, seed: int) -> ArrayData:
     """Simulate one trial of a scenario (or load its recording) with the given seed."""
     if scn.recording is not None:
-        from .recordings import resolve
+        from ..io.recordings import resolve
 
         where = f"{scn.source_file or '<scenario>'}: recording.file"
         return _load_recording(scn.recording, resolve(scn.recording.file, where), scn.name)
@@ -118,7 +118,7 @@ def _sampled_rate(att, t: np.ndarray) -> np.ndarray:
 @lru_cache(maxsize=4)
 def _load_recording(spec, path, name: str) -> ArrayData:
     """A real recording, read once per process (every trial of it is a hold-out fold)."""
-    from .recordings import load
+    from ..io.recordings import load
 
     return load(spec.format, path, movement_only=spec.movement_only, stride=spec.stride, window_s=spec.window_s,
                 scalar=spec.scalar, name=name)

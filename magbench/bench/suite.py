@@ -14,8 +14,8 @@ from pathlib import Path
 
 import yaml
 
-from .errors import ScenarioError
-from .scenario import Scenario, load
+from ..errors import ScenarioError
+from ..io.scenario import Scenario, load
 from .testing import SCENARIOS
 
 DEFAULT = SCENARIOS / "suite.yaml"

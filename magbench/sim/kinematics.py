@@ -84,7 +84,7 @@ def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: 
     error cluster-robust over blocks of block_s seconds (stats.cluster_se)."""
     from scipy.optimize import minimize_scalar
 
-    from .stats import cluster_se
+    from ..analysis.stats import cluster_se
 
     streams = Streams(t, recorded)
 

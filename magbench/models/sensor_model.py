@@ -162,7 +162,7 @@ def solve(problem: LeastSquares, x0: np.ndarray, *, max_nfev: int, basis: np.nda
     """MINPACK LM on a LeastSquares problem, moving x = x0 + basis z -> (x, info dict)."""
     from scipy.optimize import least_squares
 
-    from ..metrics import identifiability
+    from ..analysis.metrics import identifiability
 
     S = np.eye(len(x0)) if basis is None else basis
 

@@ -9,15 +9,15 @@ import warnings
 
 import numpy as np
 
-from . import registry
-from .crlb import scenario_crlb
-from .errors import MagbenchInputError
-from .estimators import make_estimator
-from .metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
-from .scenario import EstimatorSpec, Scenario
-from .simulate import simulate
-from .survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
-from .tensor import array_tensor, c_t
+from ..analysis import registry
+from ..analysis.crlb import scenario_crlb
+from ..errors import MagbenchInputError
+from ..estimators import make_estimator
+from ..analysis.metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
+from ..io.scenario import EstimatorSpec, Scenario
+from ..sim.simulate import simulate
+from ..sim.survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
+from ..models.tensor import array_tensor, c_t
 from .trial import failed_fields, label, result_fields
 
 KIND = "array"

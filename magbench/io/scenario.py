@@ -24,9 +24,9 @@ from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Di
                       PrivateAttr, StrictBool, StrictStr, Tag, TypeAdapter, ValidationError, WithJsonSchema,
                       create_model, model_validator)
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 from .recordings import FORMATS, MAGNAV_SCALARS
-from .sensors import ERROR_TERMS
+from ..sim.sensors import ERROR_TERMS
 
 MOTION_PROTOCOLS = ("axis-turns", "random", "vehicle", "recorded")
 MAX_ATTITUDE_DELAY_S = 1.0  # s, bound on motion.attitude_delay_s
@@ -189,7 +189,7 @@ class Geomagnetic(_Model):
                 raise _Bad("missing value" if "total" in given else
                            "applies with total only (igrf and vector_enu give the whole field)", k)
         if self.total is not None:
-            from .fields import geomagnetic_enu
+            from ..sim.fields import geomagnetic_enu
 
             self._enu = geomagnetic_enu(self.total, self.inclination, self.declination)
             self._how = f"{self.total:g} nT, inclination {self.inclination:g} deg, declination {self.declination:g} deg"
@@ -197,7 +197,7 @@ class Geomagnetic(_Model):
             self._enu = self.vector_enu
             self._how = f"vector ENU {self.vector_enu.tolist()} nT"
         else:
-            from .fields import igrf_enu
+            from ..sim.fields import igrf_enu
 
             ig = self.igrf
             try:
@@ -230,7 +230,7 @@ class CrossArray(_Model):
     center: Vector3 = _CENTER
 
     def sensor_positions(self) -> np.ndarray:
-        from .array import cross_positions
+        from ..sim.array import cross_positions
 
         return cross_positions(self.baseline)
 
@@ -416,7 +416,7 @@ def _relative(file: str) -> str:
 
 
 class Recording(_Model):
-    """A real single-sensor recording (magbench.recordings), cut into hold-out blocks."""
+    """A real single-sensor recording (magbench.io.recordings), cut into hold-out blocks."""
 
     file: Annotated[StrictStr, AfterValidator(_relative)] = _key(description="path relative to the data directory")
     format: Literal[FORMATS] = _key(description="broad: a BROAD trial (.mat); magnav-tl: MagNav test_data_TL.mat")
@@ -655,7 +655,7 @@ class MotionSpec:
 
 @dataclass(frozen=True)
 class RecordingSpec:
-    """A real single-sensor recording (see magbench.recordings).
+    """A real single-sensor recording (see magbench.io.recordings).
 
     file: path relative to the data directory (MAGBENCH_DATA); format: 'broad' or 'magnav-tl';
     window_s: (start, end) s from the first sample, the part of the recording used, or None;

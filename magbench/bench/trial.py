@@ -8,8 +8,8 @@ import os
 import traceback
 import warnings
 
-from .errors import MagbenchInputError
-from .scenario import EstimatorSpec
+from ..errors import MagbenchInputError
+from ..io.scenario import EstimatorSpec
 
 
 def label(spec: EstimatorSpec) -> str:

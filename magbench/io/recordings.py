@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .data import ArrayData
-from .errors import DataFileError
+from ..errors import DataFileError
 
 DATA_ENV = "MAGBENCH_DATA"
 REQUIRE_ENV = "MAGBENCH_REQUIRE_DATA"

@@ -16,10 +16,10 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from .scenario import ErrorTermSpec, Scenario
-from .sensors import ERROR_TERMS, compose
-from .simulate import simulate
-from .tensor import array_tensor, c_t
+from ..io.scenario import ErrorTermSpec, Scenario
+from ..sim.sensors import ERROR_TERMS, compose
+from ..sim.simulate import simulate
+from ..models.tensor import array_tensor, c_t
 
 _ARG = {"scale": "scale", "nonorthogonality": "nonorthogonality_deg", "offset": "offset_nT",
         "soft_iron": "soft_iron", "hard_iron": "hard_iron_nT", "misalignment": "misalignment_deg"}

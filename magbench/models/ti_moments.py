@@ -498,8 +498,8 @@ def result(name: str, z: np.ndarray, obj: MomentObjective, w: np.ndarray, status
     """The CalibrationResult of a TI estimator that solved in the free coordinates w of obj:
     z (25) internal; non-finite numbers mark it failed; identifiability from the exact
     per-sample J^T J of the moment form."""
-    from ..metrics import identifiability_gram
-    from .base import CalibrationResult
+    from ..analysis.metrics import identifiability_gram
+    from ..estimators.base import CalibrationResult
 
     cal, c = to_physical(z)
     finite = bool(np.all(np.isfinite(z)))

@@ -64,9 +64,9 @@ def now() -> str:
 def collect(*, seeds: list[int], digest: str, started: str, resumed: int = 0,
             argv: list[str] | None = None) -> dict:
     """The run.json document (finished now); resumed: trials taken from the journal, not run now."""
-    from . import __version__
+    from .. import __version__
 
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     return {
         "format": "magbench-run-1",
         "magbench": {"version": __version__, **_git(root)},

@@ -5,7 +5,7 @@ with body-to-world attitude R_i about the array centre c (world frame ENU):
 
     m_ki = A_k R_i^T B(c + R_i p_k) + o_k + n_ki,     n ~ N(0, sigma^2 I) per axis (nT)
 
-Unknowns (magbench/full_model.py). Global: every sensor's A_k (9) and o_k (3, nT); the field at
+Unknowns (magbench/models/full_model.py). Global: every sensor's A_k (9) and o_k (3, nT); the field at
 the array, as its Taylor expansion about the centre to field_order (default 3): the gradient G
 (symmetric, traceless: 5 numbers, nT/m) and the higher derivatives (7 and 9 numbers); |b0| is
 known (a scalar channel, or the geomagnetic model), so b0 moves only in its two tangent
@@ -39,9 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import full_model as fm
-from .data import ArrayData
-from .fields import Field
+from ..models import full_model as fm
+from ..io.data import ArrayData
+from ..sim.fields import Field
 
 RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled columns) are the gauge
 CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 71 doubles = 34 MB)
@@ -296,7 +296,7 @@ def magnitude_crlb(B_true: np.ndarray, A: np.ndarray, o: np.ndarray, sigma_nT: f
     To first order in sigma / F this is the bound of the model with each sample's true field
     direction unknown (the reading's component normal to the ellipsoid carries the information).
     """
-    from .estimators.sensor_model import UPPER
+    from ..models.sensor_model import UPPER
 
     B_true, A, o = np.asarray(B_true, dtype=float), np.asarray(A, dtype=float), np.asarray(o, dtype=float)
     if not sigma_nT > 0:

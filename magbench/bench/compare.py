@@ -5,8 +5,8 @@ it needs)? If so it runs on the scenario's first N seeds, and the built-ins' row
 seeds come from a committed results folder when its run.json says it was made from the same
 scenario (digest), by the same magbench version, with those seeds; otherwise the built-ins are
 recomputed, and the comparison says why. Per scenario the comparison gives the headline medians
-(report._med), paired tests new vs each built-in (report.paired_difference: the tables' rule),
-CRLB efficiency (report.efficiency_table) and what each estimator uses; then a summary over the
+(markdown._med), paired tests new vs each built-in (markdown.paired_difference: the tables' rule),
+CRLB efficiency (markdown.efficiency_table) and what each estimator uses; then a summary over the
 suite. Each scenario's combined run is written as `magbench run` writes one, so the HTML report
 and `magbench summarize` read it.
 """
@@ -25,10 +25,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import __version__, gate, provenance, registry, report, runner, stats
-from .errors import DataFileError, MagbenchInputError
-from .report_html import _shown
-from .scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
+from .. import __version__
+from . import gate, provenance, runner
+from ..analysis import registry, stats
+from ..report import markdown
+from ..errors import DataFileError, MagbenchInputError
+from ..report.html_pages import _shown
+from ..io.scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
 from .suite import Entry, load_suite
 
 VERDICTS = ("better", "worse", "indistinguishable", "no verdict")
@@ -57,8 +60,8 @@ def cannot_run(cls: type, scn: Scenario) -> str | None:
     estimators take the 4-sensor cross, sensor estimators everything else (runner's dispatch);
     data: a recording must be in the data directory, and a sensor estimator's needs_attitudes /
     needs_scalar must be met by the scenario's data (its first trial, each sweep point)."""
-    from .recordings import REQUIRE_ENV, resolve
-    from .simulate import simulate
+    from ..io.recordings import REQUIRE_ENV, resolve
+    from ..sim.simulate import simulate
 
     sensor = runner.problem(scn).kind == "sensor"
     what = "a recording" if scn.recording is not None else f"{scn.n_sensors} sensor{'s' * (scn.n_sensors != 1)}"
@@ -135,7 +138,7 @@ def _per_seed(trials: pd.DataFrame, estimator: str, col: str, keys: list[str]) -
 
 def paired_tests(trials: pd.DataFrame, new: str, builtins: list[str], headlines, keys: list[str]) -> list[dict]:
     """The new estimator against each built-in, per headline metric (lower is better): the
-    tables' paired test and materiality rule (report.paired_difference, taken from the lower
+    tables' paired test and materiality rule (markdown.paired_difference, taken from the lower
     median's side), pairs matched on seed (and sweep point: a sweep is tested pooled over its
     points). verdict: better / worse (significant and material), indistinguishable, or no
     verdict (fewer than stats.MIN_PAIRS pairs)."""
@@ -148,8 +151,8 @@ def paired_tests(trials: pd.DataFrame, new: str, builtins: list[str], headlines,
         for b in builtins:
             y = _per_seed(trials, b, col, keys)
             m_b = float(np.nanmedian(y.to_numpy(float))) if y.notna().any() else math.nan
-            new_lower = not m_new > m_b  # as report.paired_rows: the lower median is tested first
-            r = report.paired_difference(*((x_new, y) if new_lower else (y, x_new)))
+            new_lower = not m_new > m_b  # as markdown.paired_rows: the lower median is tested first
+            r = markdown.paired_difference(*((x_new, y) if new_lower else (y, x_new)))
             diff = r["diff"] if new_lower else -r["diff"]
             if r["significant"]:
                 verdict = "better" if new_lower else "worse"
@@ -168,7 +171,7 @@ def _headlines(trials: pd.DataFrame):
 
 def medians_table(trials: pd.DataFrame, new: str, keys: list[str]) -> str:
     """Per estimator (and sweep point): converged / trials and the headline medians with their
-    bootstrap intervals (report._med), and what the estimator uses."""
+    bootstrap intervals (markdown._med), and what the estimator uses."""
     heads = [(c, lab) for c, lab in _headlines(trials) if c in trials and trials[c].notna().any()]
     rows = []
     groups = trials.groupby(keys, sort=False) if keys else [((), trials)]
@@ -176,15 +179,15 @@ def medians_table(trials: pd.DataFrame, new: str, keys: list[str]) -> str:
         vals = vals if isinstance(vals, tuple) else (vals,)
         for est, e in g.groupby("estimator", sort=False):
             ok = e[e.status != "failed"]
-            rows.append([*map(str, vals), f"**{est}** (new)" if est == new else est, report._uses(est),
-                         f"{(e.status == 'converged').sum()}/{len(e)}", *(report._med(ok[c]) for c, _ in heads)])
-    return report._table([*keys, "estimator", "uses", "converged", *(lab for _, lab in heads)], rows)
+            rows.append([*map(str, vals), f"**{est}** (new)" if est == new else est, markdown._uses(est),
+                         f"{(e.status == 'converged').sum()}/{len(e)}", *(markdown._med(ok[c]) for c, _ in heads)])
+    return markdown._table([*keys, "estimator", "uses", "converged", *(lab for _, lab in heads)], rows)
 
 
 def tests_table(tests: list[dict]) -> str:
-    body = [[t["metric"], t["builtin"], report._fmt(t["diff"]), report._fmt(t["ratio"]), str(t["n"]),
+    body = [[t["metric"], t["builtin"], markdown._fmt(t["diff"]), markdown._fmt(t["ratio"]), str(t["n"]),
              "—" if not math.isfinite(t["p"]) else f"{t['p']:.2g}", t["verdict"]] for t in tests]
-    return report._table(["metric", "built-in", "median paired difference (new − built-in)", "median new / built-in",
+    return markdown._table(["metric", "built-in", "median paired difference (new − built-in)", "median new / built-in",
                           "pairs", "p (Wilcoxon)", "new is"], body)
 
 
@@ -205,7 +208,7 @@ def summary_lines(outcomes: list[Outcome]) -> list[str]:
             rows.append([o.entry.scenario.name, metric, *(", ".join(t["builtin"] for t in mine if t["verdict"] == v)
                                                           or "—" for v in VERDICTS)])
     if rows:
-        lines.append(report._table(["scenario", "metric", "new better than", "new worse than", "indistinguishable from",
+        lines.append(markdown._table(["scenario", "metric", "new better than", "new worse than", "indistinguishable from",
                                     "no verdict against"], rows))
     return lines
 
@@ -266,7 +269,7 @@ def _section(o: Outcome, new: str) -> list[str]:
         lines += ["Paired tests, new against each built-in (lower is better):" + pooled, "", tests_table(o.tests), ""]
     if not keys and o.result.kind == "array" and "crlb_E13" in t and t.crlb_E13.notna().any():
         lines += ["Efficiency against the Cramér–Rao bound, mean(CRLB²) / mean(error²) ± its standard error:", "",
-                  report.efficiency_table(t), ""]
+                  markdown.efficiency_table(t), ""]
     return lines
 
 
@@ -276,7 +279,7 @@ def render(outcomes: list[Outcome], new: str, cls: type, suite_path: Path, n: in
             f"{cls.__name__} ({cls.kind}): {cls.model_summary}; {cls.algorithm}; solved by {cls.library}; "
             f"uses beyond the readings: {cls.uses_text()}.", "",
             f"Suite `{_shown(suite_path)}`, " + (f"the first {n} seed(s) of each scenario (at most its suite seeds)" if n else "each scenario's suite seeds")
-            + f"; magbench {__version__}. {report.MEDIAN_NOTE}. Paired tests: two-sided Wilcoxon signed-rank over "
+            + f"; magbench {__version__}. {markdown.MEDIAN_NOTE}. Paired tests: two-sided Wilcoxon signed-rank over "
             f"the seeds both ran (a failed seed is left out); 'better' or 'worse' only where p < {stats.ALPHA:g} and "
             f"the median paired difference is at least {stats.MATERIAL:.0%} of the lower median, as in every "
             f"tables.md; no verdict with fewer than {stats.MIN_PAIRS} pairs. The HTML report of the combined runs: "
@@ -297,7 +300,7 @@ def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None,
             results: str | Path, jobs: int = 0, log=lambda line: print(line, file=sys.stderr)) -> Path:
     """Run the comparison and write OUT/comparison.md and OUT/<scenario>/ (the combined runs);
     returns the comparison's path."""
-    from .estimators import resolve
+    from ..estimators import resolve
 
     specs = parse_estimator_list(spec_text, "SPEC")
     if len(specs) != 1:
@@ -320,7 +323,7 @@ def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None,
         scn = o.entry.scenario
         doc = provenance.collect(seeds=o.seeds, digest=gate.scenario_digest(scn.raw), started=started)
         doc["compare"] = {"estimator": runner.label(spec), "built_ins": o.builtins}
-        report.write(o.result, out_dir, len(o.seeds), provenance=doc)
+        markdown.write(o.result, out_dir, len(o.seeds), provenance=doc)
     path = out_dir / "comparison.md"
     path.write_text(render(outcomes, runner.label(spec), cls, Path(suite_path), seeds))
     return path

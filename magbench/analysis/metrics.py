@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from .data import ArrayData
-from .tensor import array_tensor, c_t, ct_stats
+from ..io.data import ArrayData
+from ..models.tensor import array_tensor, c_t, ct_stats
 
 NAN = math.nan
 

@@ -233,7 +233,7 @@ def column(name: str) -> Column:
     """The entry of a registered column (KeyError otherwise)."""
     c = get(name)
     if c is None:
-        raise KeyError(f"{name}: not a registered trials column (magbench.registry.COLUMNS)")
+        raise KeyError(f"{name}: not a registered trials column (magbench.analysis.registry.COLUMNS)")
     return c
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import registry, stats
+from ..analysis import registry, stats
 
 # The reference paper's own numbers for its section-3 simulation (paper.md), one random draw.
 PAPER = {
@@ -212,7 +212,7 @@ def paired_section(trials: pd.DataFrame, headlines, raw: dict | None = None) -> 
 def _estimator_class(label: str):
     """The class behind a trials label ('ti-scipy[jac=2-point]' -> TIScipy), or None when it
     cannot be imported here (a plug-in run elsewhere)."""
-    from .estimators import resolve
+    from ..estimators import resolve
 
     try:
         return resolve(str(label).split("[")[0])
@@ -222,7 +222,7 @@ def _estimator_class(label: str):
 
 def _options(label: str) -> dict:
     """The options of a trials label ('attitude-fit[gradient=none]' -> {'gradient': 'none'})."""
-    from .scenario import parse_estimator_list
+    from ..io.scenario import parse_estimator_list
 
     try:
         return parse_estimator_list(str(label))[0].options
@@ -417,7 +417,7 @@ def render(result, seeds: int, figures: list[str] = (), provenance: dict | None 
     """(tables.md text, timing.md text); provenance: the run.json document, cited in one line."""
     tables, timing = _render(result, seeds, figures)
     if provenance is not None:
-        from .provenance import cite
+        from ..bench.provenance import cite
 
         head, _, rest = tables.partition("\n\n")
         tables = f"{head}\n\n{cite(provenance)}\n\n{rest}"
@@ -453,7 +453,7 @@ def _render(result, seeds: int, figures: list[str] = ()) -> tuple[str, str]:
         lines += ["", "## Efficiency against the Cramér–Rao bound", "",
                   "mean(CRLB²) / mean(error²) over the seeds ± its standard error (delta method). The bound is that of the full measurement model "
                   "(every sensor's A and o, the field at the array to third order, the attitudes unknown, |B0| "
-                  "known; `magbench/crlb.py`): 1 means no unbiased estimator could do better with these data. "
+                  "known; `magbench/analysis/crlb.py`): 1 means no unbiased estimator could do better with these data. "
                   "The tensor bound is the model tensor's: only estimators with a model tensor have that column.", "",
                   efficiency_table(t)]
     if scn.survey is not None:
@@ -569,7 +569,7 @@ def figures(result, out_dir: Path) -> list[str]:
         for name, ct in s.items():
             if name.startswith("survey:") and name[7:] not in ("s", "raw", "theory", "truth"):
                 bottom.plot(x, ct, lw=1, label=name[7:])
-        from .survey import target_coordinate
+        from ..sim.survey import target_coordinate
 
         for ax in (top, bottom):
             ax.axvline(target_coordinate(result.scenario.survey), color="tab:red", ls=":", label="target")

@@ -5,7 +5,7 @@ estimator that raises, returns non-finite numbers or stops early yields a row wi
 and message; the other estimators and seeds still run. The runner knows nothing about any
 particular estimator: it goes through the estimator registry and the common result type. Nor
 about a problem kind's trial: array_trial.py and sensor_trial.py run them behind one interface
-(Problem), and the table's columns are magbench.registry's.
+(Problem), and the table's columns are magbench.analysis.registry's.
 """
 
 from __future__ import annotations
@@ -28,11 +28,13 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
-from . import __version__, array_trial, registry, sensor_trial
-from .errors import MagbenchInputError
-from .estimators import make_estimator
-from .scenario import EstimatorSpec, Scenario, sweep_points
-from .simulate import simulate
+from .. import __version__
+from . import array_trial, sensor_trial
+from ..analysis import registry
+from ..errors import MagbenchInputError
+from ..estimators import make_estimator
+from ..io.scenario import EstimatorSpec, Scenario, sweep_points
+from ..sim.simulate import simulate
 from .trial import label
 
 
@@ -101,7 +103,7 @@ def trials_table(rows: list[dict], p: Problem) -> pd.DataFrame:
     stray = sorted({k for r in rows for k, v in r.items() if k not in own and not _missing(v)})
     if stray:
         raise RuntimeError(f"{p.kind} trial rows hold value(s) in column(s) {', '.join(stray)}, which "
-                           f"magbench.registry.COLUMNS does not register for the {p.kind} kind")
+                           f"magbench.analysis.registry.COLUMNS does not register for the {p.kind} kind")
     return pd.DataFrame([r if "kind" in r else {**r, "kind": p.kind} for r in rows], columns=registry.names())
 
 

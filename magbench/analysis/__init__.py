@@ -1,0 +1,1 @@
+"""Scoring: the metric registry, metrics, Cramer-Rao bounds, error budgets and statistics."""

@@ -1,0 +1,1 @@
+"""Running the benchmark: runner, trials, gate, suites, comparisons, provenance and conformance checks."""

@@ -1,0 +1,1 @@
+"""Inputs: the scenario schema, recorded-data files and third-party recordings."""

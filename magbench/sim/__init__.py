@@ -1,0 +1,1 @@
+"""Simulation: magnetic field sources, sensor error models, array geometry, motion, the simulator and surveys."""

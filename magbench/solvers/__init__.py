@@ -1,0 +1,1 @@
+"""General numerical solvers used by estimators (the moment-form Newton)."""
