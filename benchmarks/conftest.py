@@ -1,8 +1,8 @@
 import pytest
 
+from magbench.bench.testing import SCENARIOS
 from magbench.io import scenario
 from magbench.sim.simulate import simulate
-from magbench.bench.testing import SCENARIOS
 
 
 @pytest.fixture(scope="session")

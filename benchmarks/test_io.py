@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench.sim.array import cross_positions
 from magbench.io.data import column_names, read_recorded
+from magbench.sim.array import cross_positions
 
 N = 1_000_000
 

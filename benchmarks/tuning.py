@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from magbench.io import scenario as scenario_mod
 from magbench.estimators import REGISTRY, make_estimator, resolve
+from magbench.io import scenario as scenario_mod
 from magbench.sim.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -2,6 +2,10 @@
 
 Bad input (a scenario, a data file, an option) prints one line on stderr and exits with 2;
 --debug shows the traceback instead.
+
+Each command imports the modules it needs inside its function: `magbench --help` and the
+light commands start in ~10 ms instead of the ~0.6 s that importing the whole package
+(numpy, scipy, pandas, matplotlib, casadi) takes.
 """
 
 from __future__ import annotations
@@ -47,9 +51,10 @@ def _jobs(text: str) -> int:
 
 
 def cmd_run(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from .bench import gate, provenance, runner, suite
-    from .report import markdown
     from .io import scenario
+    from .report import markdown
 
     if suite.is_suite(args.scenario):
         return _run_suite(args)
@@ -86,6 +91,7 @@ def cmd_run(args) -> int:
         print(timing)
     print(f"wrote {out}/trials.csv, estimates.json, tables.md, timing.md, run.json", file=sys.stderr)
     if args.html:
+        # lazy: CLI start-up time (see the module docstring)
         from .report import html_pages
 
         print(f"wrote {html_pages.write_scenario_page(out, scenario_file=args.scenario)}", file=sys.stderr)
@@ -94,6 +100,7 @@ def cmd_run(args) -> int:
 
 def _run_suite(args) -> int:
     """`run SUITE.yaml`: each scenario of the suite with its seeds (--seeds overrides them all)."""
+    # lazy: CLI start-up time (see the module docstring)
     from .bench import suite
 
     for entry in suite.load_suite(args.scenario):
@@ -106,6 +113,7 @@ def _run_suite(args) -> int:
 
 
 def _run_quietly(path, seeds, jobs):
+    # lazy: CLI start-up time (see the module docstring)
     from .bench import runner
     from .io import scenario
 
@@ -115,6 +123,7 @@ def _run_quietly(path, seeds, jobs):
 
 
 def cmd_baseline(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from .bench import gate
 
     entries = []
@@ -132,6 +141,7 @@ def cmd_check(args) -> int:
 
     import pandas as pd
 
+    # lazy: CLI start-up time (see the module docstring)
     from .bench import gate
     from .io import scenario
 
@@ -187,6 +197,7 @@ def cmd_check(args) -> int:
 
 
 def cmd_budget(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from .analysis import budget
     from .io import scenario
 
@@ -209,6 +220,7 @@ def cmd_budget(args) -> int:
 
 
 def cmd_summarize(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from .report import markdown
 
     root = Path(args.results)
@@ -231,6 +243,7 @@ def cmd_summarize(args) -> int:
 
 
 def cmd_report(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from .report import html_pages
 
     written = html_pages.write_report(Path(args.results), args.out)
@@ -240,9 +253,10 @@ def cmd_report(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from .bench import compare, suite
-    from .report import html_pages
     from .bench.testing import ROOT
+    from .report import html_pages
 
     path = compare.compare(args.spec, suite_path=args.suite or suite.DEFAULT, seeds=args.seeds, out=args.out,
                            results=args.results or ROOT / "results", jobs=args.jobs)
@@ -255,6 +269,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_new_estimator(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from . import scaffold
 
     written = scaffold.write(args.name, args.dir)
@@ -265,9 +280,10 @@ def cmd_new_estimator(args) -> int:
 
 
 def cmd_simulate(args) -> int:
+    # lazy: CLI start-up time (see the module docstring)
     from .io import scenario
-    from .sim import simulate
     from .io.data import write_recorded
+    from .sim import simulate
 
     scn = scenario.load(args.scenario)
     if scn.motion.protocol == "recorded":
@@ -368,6 +384,7 @@ def main(argv=None) -> int:
     if getattr(args, "data_dir", None):
         import os
 
+        # lazy: CLI start-up time (see the module docstring)
         from .io.recordings import DATA_ENV
 
         if not Path(args.data_dir).is_dir():

@@ -1,7 +1,7 @@
 import pytest
 
-from magbench.io import scenario
 from magbench.bench.testing import SCENARIOS
+from magbench.io import scenario
 
 
 @pytest.fixture(scope="session")

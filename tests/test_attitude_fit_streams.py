@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
+from magbench.bench.testing import SCENARIOS
+from magbench.estimators import make_estimator
 from magbench.io import scenario
 from magbench.io.data import ArrayData, Truth
-from magbench.estimators import make_estimator
 from magbench.sim.kinematics import Streams
 from magbench.sim.motion import vehicle
 from magbench.sim.sensors import compose
 from magbench.sim.simulate import simulate
-from magbench.bench.testing import SCENARIOS
 
 
 def test_a_15_ms_attitude_delay_is_recovered_to_1_ms():

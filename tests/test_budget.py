@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from magbench.analysis import budget
-from magbench.cli import main
 from magbench.bench.testing import SCENARIOS
+from magbench.cli import main
 
 
 def test_terms_alone_at_max_match_eq10():

@@ -9,11 +9,11 @@ import pytest
 import yaml
 
 from magbench.bench import compare, suite
+from magbench.bench.testing import ROOT, SCENARIOS
 from magbench.cli import main
 from magbench.errors import MagbenchInputError, ScenarioError
 from magbench.estimators import resolve
 from magbench.io.scenario import load
-from magbench.bench.testing import ROOT, SCENARIOS
 
 PLUGIN = "examples.my_estimator:RobustVMF"
 RESULTS = ROOT / "results"

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from magbench.analysis import crlb
+from magbench.bench.testing import SCENARIOS
+from magbench.estimators import make_estimator
 from magbench.io import scenario
 from magbench.models import full_model as fm
-from magbench.estimators import make_estimator
 from magbench.sim.fields import Field
 from magbench.sim.simulate import simulate
-from magbench.bench.testing import SCENARIOS
 
 
 def trial(name, seed=1):

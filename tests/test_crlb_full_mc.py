@@ -27,10 +27,10 @@ import copy
 
 import numpy as np
 
-from magbench.bench import runner
-from magbench.io import scenario
 from magbench.analysis import stats
+from magbench.bench import runner
 from magbench.bench.testing import SCENARIOS
+from magbench.io import scenario
 
 N_SEEDS = 100  # runner.run: seeds 1-100 (dipole.yaml's seed: 1)
 SAMPLES_PER_TURN = 30  # three turns: N = 90

@@ -2,10 +2,10 @@
 
 import numpy as np
 
+from magbench.bench.testing import SCENARIOS
 from magbench.io import scenario
 from magbench.io.data import read_recorded, write_recorded
 from magbench.sim.simulate import simulate
-from magbench.bench.testing import SCENARIOS
 
 
 def test_fast_reader_is_bit_identical_to_the_row_by_row_reader(tmp_path):

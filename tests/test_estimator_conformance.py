@@ -5,11 +5,11 @@ data and tolerances are documented there; the tests below check that it catches 
 import numpy as np
 import pytest
 
+from magbench.bench.testing import check_estimator
 from magbench.estimators import REGISTRY, make_estimator, option_table
 from magbench.estimators.base import Estimator
 from magbench.estimators.options import Option
 from magbench.estimators.vmf import VMF
-from magbench.bench.testing import check_estimator
 
 PLUGIN = "examples.my_estimator:RobustVMF"
 ALL = [*REGISTRY, PLUGIN]

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench.models import full_model as fm
-from magbench.bench import runner
-from magbench.io import scenario
-from magbench.estimators import make_estimator
 from magbench.analysis.metrics import evaluate
-from magbench.sim.simulate import simulate
+from magbench.bench import runner
 from magbench.bench.testing import SCENARIOS, with_changes
+from magbench.estimators import make_estimator
+from magbench.io import scenario
+from magbench.models import full_model as fm
+from magbench.sim.simulate import simulate
 
 
 def random_model(rng, order=3, n=7):

@@ -6,12 +6,12 @@ import os
 import pandas as pd
 import yaml
 
-from magbench.bench import gate
 from magbench.analysis import registry
+from magbench.bench import gate
+from magbench.bench.testing import ROOT, SCENARIOS
 from magbench.cli import main
 from magbench.estimators.vmf import VMF
 from magbench.models.tensor import RelativeCalibration
-from magbench.bench.testing import ROOT, SCENARIOS
 
 
 def make(tmp_path):

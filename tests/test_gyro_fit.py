@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench.io.data import ArrayData, Truth
+from magbench.bench.testing import with_gyro
 from magbench.estimators import EstimatorInputError
 from magbench.estimators.gyro_fit import WINDOW_ANGLE_DEG, GyroFit, Kinematics, auto_window, window_angles
+from magbench.io.data import ArrayData, Truth
 from magbench.models.sensor_model import world_field
-from magbench.bench.testing import with_gyro
 
 F_NT = 50000.0  # field magnitude, nT
 RATE_HZ = 100.0

@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from magbench.report import markdown, html_pages
-from magbench.cli import main
 from magbench.bench.testing import ROOT
+from magbench.cli import main
+from magbench.report import markdown, html_pages
 
 RESULTS = ROOT / "results"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

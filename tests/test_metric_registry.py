@@ -10,11 +10,11 @@ import pandas as pd
 import pytest
 
 import magbench
-from magbench.bench import gate, runner
 from magbench.analysis import registry
-from magbench.report import markdown
-from magbench.io import scenario
+from magbench.bench import gate, runner
 from magbench.bench.testing import SCENARIOS
+from magbench.io import scenario
+from magbench.report import markdown
 
 # (scenario, estimators, report table the kind shows its metrics in)
 KIND_CASES = {"array": ("geomagnetic.yaml", "vmf", "errors"), "sensor": ("sensor-random.yaml", "sphere-fit", "sensor")}

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench.io import scenario
+from magbench.analysis.metrics import evaluate
+from magbench.bench.testing import SCENARIOS
 from magbench.errors import MagbenchInputError
 from magbench.estimators import EstimatorInputError, make_estimator
 from magbench.estimators.ml_joint import MLJoint
-from magbench.analysis.metrics import evaluate
+from magbench.io import scenario
 from magbench.sim.simulate import simulate
-from magbench.bench.testing import SCENARIOS
 
 SEEDS = (1, 2, 3, 4, 5, 6)  # of dipole.yaml: ~1 s a seed (two fits)
 

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from magbench.estimators import make_estimator
-from magbench.solvers import newton
+from magbench.estimators.ti_sym import noise_weights, sym_data, sym_function
 from magbench.models import ti_moments
 from magbench.models.ti_model import RESIDUAL_SCALE, data_matrix, free_basis, sample_functions, start_point
-from magbench.estimators.ti_sym import noise_weights, sym_data, sym_function
 from magbench.sim.simulate import simulate
+from magbench.solvers import newton
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from magbench.sim.simulate import simulate
 from magbench.models.tensor import array_tensor, c_t, ct_stats
+from magbench.sim.simulate import simulate
 
 
 def theory_ct(data):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench.sim import sensors
-from magbench.sim.fields import Field, dipole_field_closed_form, geomagnetic_enu, igrf_enu
 from magbench.io.scenario import SourceSpec
 from magbench.models.tensor import full_tensor, invariants, c_t
+from magbench.sim import sensors
+from magbench.sim.fields import Field, dipole_field_closed_form, geomagnetic_enu, igrf_enu
 
 B_T = np.array([27395.351, -2396.783, 47631.397])  # nT, the paper's section-1 field
 

@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from magbench.bench import runner
+from magbench.errors import ScenarioError
 from magbench.io import scenario
 from magbench.io.data import ArrayData, read_recorded, write_recorded
-from magbench.errors import ScenarioError
 
 SETTINGS = settings(max_examples=int(__import__("os").environ.get("MAGBENCH_HYPOTHESIS_EXAMPLES", 15)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 SPECS = scenario.parse_estimator_list("vmf,ti-scipy[max_nfev=200],ti-casadi[max_iter=100]")

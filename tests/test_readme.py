@@ -1,7 +1,7 @@
 """The README's promises that code can check: its estimator and option tables are the registry's."""
 
-from magbench.estimators import REGISTRY, estimator_table, option_table, resolve
 from magbench.bench.testing import ROOT
+from magbench.estimators import REGISTRY, estimator_table, option_table, resolve
 
 
 def _generated(marker: str) -> str:

@@ -7,8 +7,8 @@ stated at each; the physics bounds are the raw scores and the readings' noise fl
 import numpy as np
 from scipy.io import loadmat
 
-from magbench.io import recordings, scenario
 from magbench.bench import runner
+from magbench.io import recordings, scenario
 
 BROAD01 = "broad/01_undisturbed_slow_rotation_A.mat"
 

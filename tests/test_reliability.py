@@ -12,8 +12,8 @@ import pytest
 
 from magbench.analysis import registry
 from magbench.bench import runner
-from magbench.io import scenario
 from magbench.bench.testing import SCENARIOS
+from magbench.io import scenario
 
 ACC = registry.names("array", "metric") + ["estimator", "seed", "status"]
 

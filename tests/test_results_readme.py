@@ -3,8 +3,8 @@ from them, and every decimal number in its prose is copied from a committed resu
 
 import re
 
-from magbench.report import markdown
 from magbench.bench.testing import ROOT
+from magbench.report import markdown
 
 RESULTS = ROOT / "results"
 

@@ -9,11 +9,11 @@ import pytest
 
 from magbench.analysis import registry
 from magbench.bench import runner
-from magbench.io import scenario
+from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.estimators.base import Estimator
+from magbench.io import scenario
 from magbench.sim.simulate import simulate
-from magbench.bench.testing import SCENARIOS, with_changes
 
 SPECS = scenario.parse_estimator_list("vmf,ti-scipy,ti-casadi")
 

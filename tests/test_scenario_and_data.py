@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import yaml
 
-from magbench.io import scenario
 from magbench.cli import main
-from magbench.io.data import read_recorded, write_recorded
 from magbench.errors import DataFileError, ScenarioError
+from magbench.io import scenario
+from magbench.io.data import read_recorded, write_recorded
 from magbench.sim.simulate import simulate
 
 from magbench.bench.testing import SCENARIOS, with_changes

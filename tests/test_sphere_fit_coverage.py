@@ -11,10 +11,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from magbench.analysis import crlb
+from magbench.estimators.sphere_fit import SphereFit, out_of_bounds
 from magbench.io.data import ArrayData, Truth
 from magbench.models.sensor_model import (O_SCALE, UPPER, LeastSquares, distance_function, ellipsoid_specific_start,
                                               ellipsoid_start, magnitude_function, solve, upper_from_vector)
-from magbench.estimators.sphere_fit import SphereFit, out_of_bounds
 
 F_NT = 50_000.0  # nT
 INCLINATION_DEG = 60.0

@@ -3,9 +3,9 @@
 import pytest
 
 from magbench.bench import runner
-from magbench.io import scenario
-from magbench.errors import ScenarioError
 from magbench.bench.testing import SCENARIOS, with_changes
+from magbench.errors import ScenarioError
+from magbench.io import scenario
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from magbench.io import scenario
+from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.errors import ScenarioError
-from magbench.bench.testing import SCENARIOS, with_changes
+from magbench.io import scenario
 
 
 def write(tmp_path, raw, name="s.yaml"):

@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 
 from ..io.scenario import ErrorTermSpec, Scenario
+from ..models.tensor import array_tensor, c_t
 from ..sim.sensors import ERROR_TERMS, compose
 from ..sim.simulate import simulate
-from ..models.tensor import array_tensor, c_t
 
 _ARG = {"scale": "scale", "nonorthogonality": "nonorthogonality_deg", "offset": "offset_nT",
         "soft_iron": "soft_iron", "hard_iron": "hard_iron_nT", "misalignment": "misalignment_deg"}

@@ -39,9 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..models import full_model as fm
 from ..io.data import ArrayData
+from ..models import full_model as fm
+from ..models.sensor_model import UPPER
 from ..sim.fields import Field
+from .metrics import identifiability_gram
 
 RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled columns) are the gauge
 CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 71 doubles = 34 MB)
@@ -83,8 +85,6 @@ def reduced_identifiability(blocks) -> dict:
     instead of the QR of the n m x 71 projected Jacobian (27 ms); the projection itself costs
     ~10 ms. The Gram resolves singular values down to ~1e-8 of the largest, RANK_RTOL is 1e-6
     (metrics.identifiability_gram); a test checks rank and condition against the QR."""
-    from .metrics import identifiability_gram
-
     gram, colsq = None, None
     for Jg, Jl in blocks:
         ng = Jg.shape[2]
@@ -296,8 +296,6 @@ def magnitude_crlb(B_true: np.ndarray, A: np.ndarray, o: np.ndarray, sigma_nT: f
     To first order in sigma / F this is the bound of the model with each sample's true field
     direction unknown (the reading's component normal to the ellipsoid carries the information).
     """
-    from ..models.sensor_model import UPPER
-
     B_true, A, o = np.asarray(B_true, dtype=float), np.asarray(A, dtype=float), np.asarray(o, dtype=float)
     if not sigma_nT > 0:
         raise ValueError("the CRLB needs reading noise sigma > 0")

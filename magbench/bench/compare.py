@@ -25,13 +25,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import __version__
 from . import gate, provenance, runner
+from .. import __version__
 from ..analysis import registry, stats
-from ..report import markdown
 from ..errors import DataFileError, MagbenchInputError
-from ..report.html_pages import _shown
+from ..estimators import resolve
+from ..io import recordings
 from ..io.scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
+from ..report import markdown
+from ..report.html_pages import _shown
+from ..sim.simulate import simulate
 from .suite import Entry, load_suite
 
 VERDICTS = ("better", "worse", "indistinguishable", "no verdict")
@@ -60,9 +63,6 @@ def cannot_run(cls: type, scn: Scenario) -> str | None:
     estimators take the 4-sensor cross, sensor estimators everything else (runner's dispatch);
     data: a recording must be in the data directory, and a sensor estimator's needs_attitudes /
     needs_scalar must be met by the scenario's data (its first trial, each sweep point)."""
-    from ..io.recordings import REQUIRE_ENV, resolve
-    from ..sim.simulate import simulate
-
     sensor = runner.problem(scn).kind == "sensor"
     what = "a recording" if scn.recording is not None else f"{scn.n_sensors} sensor{'s' * (scn.n_sensors != 1)}"
     if cls.kind == "array" and sensor:
@@ -75,10 +75,10 @@ def cannot_run(cls: type, scn: Scenario) -> str | None:
     try:
         for p in points:
             if p.recording is not None:
-                resolve(p.recording.file, f"{scn.source_file}: recording.file")
+                recordings.resolve(p.recording.file, f"{scn.source_file}: recording.file")
     except DataFileError as exc:
-        if os.environ.get(REQUIRE_ENV) == "1":
-            raise MagbenchInputError(f"{REQUIRE_ENV}=1 and {exc}") from None
+        if os.environ.get(recordings.REQUIRE_ENV) == "1":
+            raise MagbenchInputError(f"{recordings.REQUIRE_ENV}=1 and {exc}") from None
         return f"data not found (set MAGBENCH_DATA): {p.recording.file}"
     needs = [(flag, attr, text) for flag, attr, text in (("needs_attitudes", "attitudes", "recorded attitudes"),
                                                          ("needs_scalar", "scalar", "a scalar reference"))
@@ -300,8 +300,6 @@ def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None,
             results: str | Path, jobs: int = 0, log=lambda line: print(line, file=sys.stderr)) -> Path:
     """Run the comparison and write OUT/comparison.md and OUT/<scenario>/ (the combined runs);
     returns the comparison's path."""
-    from ..estimators import resolve
-
     specs = parse_estimator_list(spec_text, "SPEC")
     if len(specs) != 1:
         raise MagbenchInputError(f"SPEC: one estimator to compare, got {len(specs)} in '{spec_text}'")

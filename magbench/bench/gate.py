@@ -26,9 +26,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .. import __version__
 from ..analysis import registry
-from ..errors import MagbenchInputError
 from ..analysis.stats import efficiency
+from ..errors import MagbenchInputError
 
 FORMAT = "magbench-baseline-1"
 REL_MAX = 0.10  # no gated metric may allow more than this relative worsening
@@ -85,8 +86,6 @@ def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
 def make_baseline(entries: list[tuple[Path, object, pd.DataFrame, int]], out: Path) -> dict:
     """entries: (scenario file, Scenario, trials, seeds) -> the baseline document (also written)."""
     doc = {"format": FORMAT, "tolerances": registry.tolerances(), "scenarios": {}}
-    from .. import __version__
-
     doc["magbench_version"] = __version__
     for path, scn, trials, seeds in entries:
         doc["scenarios"][scn.name] = {

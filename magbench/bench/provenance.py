@@ -16,6 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .. import __version__
+
 PACKAGES = ("numpy", "scipy", "casadi", "pandas", "magpylib", "matplotlib")
 
 
@@ -64,8 +66,6 @@ def now() -> str:
 def collect(*, seeds: list[int], digest: str, started: str, resumed: int = 0,
             argv: list[str] | None = None) -> dict:
     """The run.json document (finished now); resumed: trials taken from the journal, not run now."""
-    from .. import __version__
-
     root = Path(__file__).resolve().parents[2]
     return {
         "format": "magbench-run-1",

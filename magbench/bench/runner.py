@@ -28,8 +28,8 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
-from .. import __version__
 from . import array_trial, sensor_trial
+from .. import __version__
 from ..analysis import registry
 from ..errors import MagbenchInputError
 from ..estimators import make_estimator

@@ -30,6 +30,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..analysis.metrics import evaluate, field_rmse
+from ..estimators import CalibrationResult, Estimator, EstimatorInputError, resolve
+from ..estimators.base import STATUSES, SensorEstimator
+from ..estimators.options import Option
+from ..io import scenario
+from ..io.scenario import SourceSpec, parse_estimator_list
+from ..models.tensor import array_tensor
+from ..sim.fields import Field
+from ..sim.simulate import simulate
+
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
 METADATA = ("name", "kind", "n_unknowns", "uses", "model_summary", "algorithm", "library")
@@ -46,9 +56,6 @@ def with_changes(scn_path: Path, **changes) -> dict:
 def dipole_gradient_nT_per_m() -> np.ndarray:
     """The paper's dipole background at the array centre as a traceless symmetric G (nT/m,
     ~221 nT/m): a field B0 + G r is exactly first order."""
-    from ..sim.fields import Field
-    from ..io.scenario import SourceSpec
-
     src = SourceSpec("dipole", position=np.array([4.4, 1.5, 2.2]), moment=np.array([106.0, 128.0, 163.0]))
     G = Field(np.zeros(3), [src]).gradient(np.zeros(3))
     G = (G + G.T) / 2
@@ -58,9 +65,6 @@ def dipole_gradient_nT_per_m() -> np.ndarray:
 def conformance_data(uniform: bool, samples: int = 400, seed: int = 3):
     """Noise-free 4-sensor cross data: a uniform field (uniform=True) or a first-order gradient
     field with perfect reference sensors Mag1, Mag2 and the paper's Table 2 errors on Mag3, Mag4."""
-    from ..io import scenario
-    from ..sim.simulate import simulate
-
     field = {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5}}
     errors = {"noise_rms": 0.0}
     if not uniform:
@@ -81,9 +85,6 @@ def conformance_data(uniform: bool, samples: int = 400, seed: int = 3):
 def sensor_data(samples: int = 400, seed: int = 3, motion: dict | None = None):
     """Noise-free one-sensor data in a uniform 55 000 nT field, with attitudes and an ideal
     scalar reference."""
-    from ..io import scenario
-    from ..sim.simulate import simulate
-
     raw = {"name": "conformance-sensor", "field": {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5}},
            "array": {"kind": "custom", "positions": [[0, 0, 0]]},
            "sensor_errors": {"noise_rms": 0.0, "scale": {"uniform": [-0.5, 0.5]}, "hard_iron": {"uniform": [-15, 15]},
@@ -122,9 +123,6 @@ def _sensor_data_for(est, **kwargs):
 def _target(cls_or_spec) -> tuple[type, dict]:
     """(estimator class, options) from a class, an instance (its options), or a spec string such
     as 'vmf', 'ti-scipy[jac=2-point]' or 'package.module:Class[opt=1]'."""
-    from ..estimators import Estimator, resolve
-    from ..io.scenario import parse_estimator_list
-
     if isinstance(cls_or_spec, Estimator):
         return type(cls_or_spec), cls_or_spec.get_params()
     if inspect.isclass(cls_or_spec):
@@ -174,8 +172,6 @@ def check_metadata(cls) -> None:
                                             if cls.kind == "sensor" else ())):
         assert isinstance(getattr(cls, flag), bool), f"{who}: {flag} must be True or False"
     if cls.kind == "sensor":
-        from ..estimators.base import SensorEstimator
-
         assert issubclass(cls, SensorEstimator), f"{who}: kind 'sensor' estimators subclass SensorEstimator"
 
 
@@ -209,8 +205,6 @@ def check_declared_options(cls) -> None:
     keyword options: the same names in the same order and the same defaults, each default
     passing its own check, each with a meaning. A class without a declaration (options None)
     is not checked here: its options are its own to check."""
-    from ..estimators.options import Option
-
     who = cls.__name__
     if cls.options is None:
         return
@@ -233,9 +227,6 @@ def check_declared_options(cls) -> None:
 
 def check_result_typed(est, data, res) -> None:
     """The common result type, with its fields of the right types and shapes."""
-    from ..estimators import CalibrationResult
-    from ..estimators.base import STATUSES
-
     who = _who(est)
     assert isinstance(res, CalibrationResult), f"{who}: fit must return a CalibrationResult, got {type(res).__name__}"
     assert res.status in STATUSES, f"{who}: status must be one of {STATUSES}, got {res.status!r}"
@@ -260,9 +251,6 @@ def check_result_typed(est, data, res) -> None:
 
 def check_truth_recovered(est, data, res) -> None:
     """Noise-free data on which the estimator's assumptions hold: the truth comes back."""
-    from ..analysis.metrics import evaluate, field_rmse
-    from ..models.tensor import array_tensor
-
     who = _who(est)
     assert res.success, f"{who}: did not converge on noise-free, well-excited data: {res.message}"
     if est.kind == "sensor":
@@ -312,8 +300,6 @@ def check_same_result(est, options: dict, data, res) -> None:
 
 def check_too_few_samples(est, options: dict) -> None:
     """N <= n_unknowns samples: a clear EstimatorInputError, not a solver failure."""
-    from ..estimators import EstimatorInputError
-
     data = (_sensor_data_for(est, samples=est.n_unknowns) if est.kind == "sensor"
             else conformance_data(est.assumes_uniform_field, samples=est.n_unknowns))
     _raises(EstimatorInputError, rf"needs more samples than its {est.n_unknowns} unknowns",
@@ -323,8 +309,6 @@ def check_too_few_samples(est, options: dict) -> None:
 def check_missing_inputs(est, options: dict, data) -> None:
     """Sensor estimators: data without the attitudes, scalar or gyro rates they need is a clear
     error; one that needs neither attitudes nor a scalar still runs without them."""
-    from ..estimators import EstimatorInputError
-
     who = _who(est)
     if est.needs_attitudes:
         _raises(EstimatorInputError, "needs recorded attitudes",

@@ -21,12 +21,12 @@ import time
 
 import numpy as np
 
-from ..sim.kinematics import Streams, is_continuous
 from ..analysis.stats import cluster_se
 from ..models.attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
+from ..models.sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
+from ..sim.kinematics import Streams, is_continuous
 from .base import SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
-from ..models.sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
 
 GRADIENTS = ("auto", "none", "linear")
 SE_BLOCK_S = 1.0  # s: the blocks of the cluster-robust standard errors

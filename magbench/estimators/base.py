@@ -38,10 +38,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..sim.array import pair_baselines
-from ..io.data import ArrayData
 from ..errors import MagbenchInputError
+from ..io.data import ArrayData
 from ..models.tensor import RelativeCalibration, array_tensor
+from ..sim.array import pair_baselines
 from .options import Option, with_parameters
 
 STATUSES = ("converged", "not_converged", "failed")

@@ -27,9 +27,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..analysis.metrics import identifiability
+from ..models.sensor_model import O_SCALE, reference_magnitude, solve, unit_gain
 from .base import MAX_AXIS_RATIO, EstimatorInputError, SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, Option
-from ..models.sensor_model import O_SCALE, reference_magnitude, solve, unit_gain
 
 G_SCALE = 1e-3  # rad/s per internal unit of the gyro bias: the solver sees b_g in mrad/s
 

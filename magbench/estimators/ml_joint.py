@@ -43,11 +43,14 @@ import time
 
 import numpy as np
 
+from ..analysis.crlb import reduced_identifiability
 from ..models import full_model as fm
-from ..sim.kinematics import is_continuous, stream_offset
 from ..models.tensor import RelativeCalibration, array_tensor, invariants
+from ..models.ti_model import SCALES, gauge_rows
+from ..sim.kinematics import is_continuous, stream_offset
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 from .options import FIELD_NT, FTOL, MAX_ITER, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
+from .ti_newton import TINewton
 
 ATTITUDES = ("estimate", "fixed")
 STARTS = ("auto", "attitudes", "readings")
@@ -106,9 +109,6 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
     from scipy.linalg import null_space
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
-
-    from ..models.ti_model import SCALES, gauge_rows
-    from .ti_newton import TINewton
 
     m, P = data.measurements, data.positions
     cal = TINewton().fit(data).params
@@ -398,8 +398,6 @@ class MLJoint(Estimator):
     def _identifiability(A, o, b0, coeffs, R, P, local) -> dict:
         """Rank and condition of the Jacobian with the attitudes eliminated (crlb's reduction),
         chunk by chunk."""
-        from ..analysis.crlb import reduced_identifiability
-
         def blocks():
             for s in range(0, len(R), CHUNK):
                 _, Jg, Jl = fm.evaluate(A, o, b0, coeffs, R[s:s + CHUNK], P, local=local)

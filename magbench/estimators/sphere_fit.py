@@ -26,11 +26,11 @@ import time
 import numpy as np
 
 from ..analysis.metrics import RANK_RTOL
-from .base import SensorCalibration, SensorEstimator
-from .options import FIELD_NT, MAX_NFEV, Option
 from ..models.sensor_model import (MAGNITUDE_MODELS, MAGNITUDE_PARAMETERS, O_SCALE, UPPER, LeastSquares, distance_function,
                            ellipsoid_specific_start, magnitude_basis, reference_magnitude, solve, sphere_start,
                            unit_gain, upper_from_vector)
+from .base import SensorCalibration, SensorEstimator
+from .options import FIELD_NT, MAX_NFEV, Option
 
 # Physical bounds of a calibration. Scale errors of %, non-orthogonality of tenths of a degree
 # and soft iron of tens of % leave M's singular values within 2x of each other (the ellipsoids

@@ -28,11 +28,11 @@ import time
 import casadi as ca
 import numpy as np
 
-from .base import Estimator
 from ..models import ti_moments
-from .options import MAX_ITER, Option
 from ..models.ti_model import (GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis,
                        sample_functions, start_point)
+from .base import Estimator
+from .options import MAX_ITER, Option
 
 HESSIANS = ("gauss-newton", "exact")
 FORMULATIONS = ("moments", "samples")

@@ -22,11 +22,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..analysis.metrics import identifiability
+from ..models.sensor_model import LeastSquares
 from ..models.tensor import RelativeCalibration
+from ..models.ti_model import INIT, E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical
 from .base import CalibrationResult, Estimator
 from .options import MAX_NFEV
-from ..models.sensor_model import LeastSquares
-from ..models.ti_model import INIT, E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical
 from .ti_sym import sym_data
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]

@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 
-from ..solvers import newton
 from ..models import ti_moments
+from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
+from ..solvers import newton
 from .base import Estimator
 from .options import MAX_ITER, Option
-from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
 
 
 class TINewton(Estimator):

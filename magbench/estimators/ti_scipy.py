@@ -24,9 +24,9 @@ from scipy.linalg import null_space, solve_triangular
 from scipy.optimize import least_squares
 
 from ..analysis.metrics import identifiability
+from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
 from .base import CalibrationResult, Estimator
 from .options import FTOL, GTOL, MAX_NFEV, XTOL, Option
-from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
 
 JAC_CHOICES = ("analytic", "2-point", "3-point")
 

@@ -28,13 +28,13 @@ import casadi as ca
 import numpy as np
 
 from ..analysis.metrics import identifiability
-from ..solvers import newton
 from ..models import ti_moments
-from .base import CalibrationResult, Estimator
-from .options import FTOL, MAX_ITER, MAX_NFEV, XTOL, Option
 from ..models.sensor_model import LeastSquares
 from ..models.ti_model import (INIT, N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,
                        to_physical)
+from ..solvers import newton
+from .base import CalibrationResult, Estimator
+from .options import FTOL, MAX_ITER, MAX_NFEV, XTOL, Option
 
 
 @lru_cache(maxsize=None)

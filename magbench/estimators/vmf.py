@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from ..models.tensor import RelativeCalibration
 from ..analysis.metrics import identifiability
+from ..models.tensor import RelativeCalibration
 from .base import CalibrationResult, Estimator
 
 

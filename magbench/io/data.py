@@ -29,6 +29,7 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from ..errors import DataFileError
+from ..models.tensor import RelativeCalibration
 
 TRUTH_FORMAT = "magbench-truth-1"
 
@@ -55,8 +56,6 @@ class Truth:
 
     def relative(self):
         """The paper's eq. (13)-(15) truth: T13 = A1 A3^-1, E13 = o1 - T13 o3, same for 2-4."""
-        from ..models.tensor import RelativeCalibration
-
         if self.A.shape[0] != 4:
             raise ValueError("T13/E13/T24/E24 are defined for a 4-sensor cross")
         T13 = self.A[0] @ np.linalg.inv(self.A[2])

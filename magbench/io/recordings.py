@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .data import ArrayData
 from ..errors import DataFileError
+from .data import ArrayData
 
 DATA_ENV = "MAGBENCH_DATA"
 REQUIRE_ENV = "MAGBENCH_REQUIRE_DATA"

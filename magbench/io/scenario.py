@@ -25,8 +25,10 @@ from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Di
                       create_model, model_validator)
 
 from ..errors import ScenarioError
-from .recordings import FORMATS, MAGNAV_SCALARS
+from ..sim.array import cross_positions
+from ..sim.fields import geomagnetic_enu, igrf_enu
 from ..sim.sensors import ERROR_TERMS
+from .recordings import FORMATS, MAGNAV_SCALARS
 
 MOTION_PROTOCOLS = ("axis-turns", "random", "vehicle", "recorded")
 MAX_ATTITUDE_DELAY_S = 1.0  # s, bound on motion.attitude_delay_s
@@ -189,16 +191,12 @@ class Geomagnetic(_Model):
                 raise _Bad("missing value" if "total" in given else
                            "applies with total only (igrf and vector_enu give the whole field)", k)
         if self.total is not None:
-            from ..sim.fields import geomagnetic_enu
-
             self._enu = geomagnetic_enu(self.total, self.inclination, self.declination)
             self._how = f"{self.total:g} nT, inclination {self.inclination:g} deg, declination {self.declination:g} deg"
         elif self.vector_enu is not None:
             self._enu = self.vector_enu
             self._how = f"vector ENU {self.vector_enu.tolist()} nT"
         else:
-            from ..sim.fields import igrf_enu
-
             ig = self.igrf
             try:
                 self._enu = igrf_enu(ig.lat, ig.lon, ig.alt_m, ig.date)
@@ -230,8 +228,6 @@ class CrossArray(_Model):
     center: Vector3 = _CENTER
 
     def sensor_positions(self) -> np.ndarray:
-        from ..sim.array import cross_positions
-
         return cross_positions(self.baseline)
 
 

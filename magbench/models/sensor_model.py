@@ -25,6 +25,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from ..analysis.metrics import identifiability
+
 O_SCALE = 1000.0  # nT per internal unit of the offset o: the solver sees o in µT
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]  # entries of the upper-triangular M
@@ -161,8 +163,6 @@ def solve(problem: LeastSquares, x0: np.ndarray, *, max_nfev: int, basis: np.nda
           xtol: float = 1e-10, ftol: float = 1e-10):
     """MINPACK LM on a LeastSquares problem, moving x = x0 + basis z -> (x, info dict)."""
     from scipy.optimize import least_squares
-
-    from ..analysis.metrics import identifiability
 
     S = np.eye(len(x0)) if basis is None else basis
 

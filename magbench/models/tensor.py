@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..sim.array import pair_baselines
+
 BXY_CHOICES = ("mean", "x-pair", "y-pair")
 
 
@@ -81,8 +83,6 @@ def full_tensor(dBdx: np.ndarray, dBdy: np.ndarray, bxy: str = "mean") -> np.nda
 def array_tensor(measurements: np.ndarray, positions_m: np.ndarray,
                  cal: RelativeCalibration | None = None, bxy: str = "mean") -> np.ndarray:
     """The calibrated tensor G (N, 3, 3) nT/m of a cross array; cal=None gives the raw tensor."""
-    from ..sim.array import pair_baselines
-
     d13, d24 = pair_baselines(positions_m)
     return full_tensor(*gradient_columns(measurements, cal or RelativeCalibration.identity(), d13, d24), bxy)
 

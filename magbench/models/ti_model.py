@@ -24,8 +24,9 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .tensor import RelativeCalibration, gradient_columns
 from ..estimators.options import Option
+from ..estimators.vmf import pair_least_squares
+from .tensor import RelativeCalibration, gradient_columns
 
 N_UNKNOWNS = 25
 E_SCALE = 100.0  # nT per internal unit
@@ -187,8 +188,6 @@ def start_point(data, init: str, d13: float, d24: float, slopes: bool = False):
     slopes: also return dI1/dg (N, 6) nT/m per sample at the start calibration (the noise
     weights of ti-sym need it: one pass over the readings instead of two)."""
     if init == "vmf":
-        from ..estimators.vmf import pair_least_squares
-
         m = data.measurements
         (T13, E13, _), (T24, E24, _) = pair_least_squares(m[:, 0], m[:, 2]), pair_least_squares(m[:, 1], m[:, 3])
         cal = RelativeCalibration(T13, E13, T24, E24)

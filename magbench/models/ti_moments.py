@@ -27,6 +27,8 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
+from ..analysis.metrics import identifiability_gram
+from ..estimators.base import CalibrationResult
 from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, to_physical
 
 N_FEATURES = 13
@@ -498,9 +500,6 @@ def result(name: str, z: np.ndarray, obj: MomentObjective, w: np.ndarray, status
     """The CalibrationResult of a TI estimator that solved in the free coordinates w of obj:
     z (25) internal; non-finite numbers mark it failed; identifiability from the exact
     per-sample J^T J of the moment form."""
-    from ..analysis.metrics import identifiability_gram
-    from ..estimators.base import CalibrationResult
-
     cal, c = to_physical(z)
     finite = bool(np.all(np.isfinite(z)))
     if not finite:

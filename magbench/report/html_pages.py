@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..analysis import registry
 from . import markdown
+from ..analysis import registry
+from ..bench.gate import scenario_digest
 from ..errors import MagbenchInputError
 
 PAGE = "index.html"  # a scenario's page, beside its tables.md
@@ -268,8 +269,6 @@ def _shown(path: Path) -> str:
 
 def _digest_note(text: str, provenance: dict | None) -> str:
     import yaml
-
-    from ..bench.gate import scenario_digest
 
     if not provenance or not provenance.get("scenario_digest"):
         return "No run.json: whether this file is the one that was run cannot be checked."

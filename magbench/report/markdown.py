@@ -15,6 +15,10 @@ import numpy as np
 import pandas as pd
 
 from ..analysis import registry, stats
+from ..bench.provenance import cite
+from ..estimators import resolve
+from ..io.scenario import parse_estimator_list
+from ..sim.survey import target_coordinate
 
 # The reference paper's own numbers for its section-3 simulation (paper.md), one random draw.
 PAPER = {
@@ -212,8 +216,6 @@ def paired_section(trials: pd.DataFrame, headlines, raw: dict | None = None) -> 
 def _estimator_class(label: str):
     """The class behind a trials label ('ti-scipy[jac=2-point]' -> TIScipy), or None when it
     cannot be imported here (a plug-in run elsewhere)."""
-    from ..estimators import resolve
-
     try:
         return resolve(str(label).split("[")[0])
     except Exception:
@@ -222,8 +224,6 @@ def _estimator_class(label: str):
 
 def _options(label: str) -> dict:
     """The options of a trials label ('attitude-fit[gradient=none]' -> {'gradient': 'none'})."""
-    from ..io.scenario import parse_estimator_list
-
     try:
         return parse_estimator_list(str(label))[0].options
     except Exception:
@@ -417,8 +417,6 @@ def render(result, seeds: int, figures: list[str] = (), provenance: dict | None 
     """(tables.md text, timing.md text); provenance: the run.json document, cited in one line."""
     tables, timing = _render(result, seeds, figures)
     if provenance is not None:
-        from ..bench.provenance import cite
-
         head, _, rest = tables.partition("\n\n")
         tables = f"{head}\n\n{cite(provenance)}\n\n{rest}"
     return tables, timing
@@ -569,7 +567,6 @@ def figures(result, out_dir: Path) -> list[str]:
         for name, ct in s.items():
             if name.startswith("survey:") and name[7:] not in ("s", "raw", "theory", "truth"):
                 bottom.plot(x, ct, lw=1, label=name[7:])
-        from ..sim.survey import target_coordinate
 
         for ax in (top, bottom):
             ax.axvline(target_coordinate(result.scenario.survey), color="tab:red", ls=":", label="target")

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from ..analysis.stats import cluster_se
+
 GAP = 2.0  # an interval longer than GAP median sample intervals is a gap in the stream
 CONTINUOUS_STEP_RAD = 0.1  # rad: a stream turning more between samples is too coarse to shift in time
 
@@ -83,8 +85,6 @@ def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: 
     over |tau| <= bound_s, then a bounded scalar minimisation in the best cell; the standard
     error cluster-robust over blocks of block_s seconds (stats.cluster_se)."""
     from scipy.optimize import minimize_scalar
-
-    from ..analysis.stats import cluster_se
 
     streams = Streams(t, recorded)
 

@@ -11,10 +11,11 @@ from functools import lru_cache
 import numpy as np
 
 from ..io.data import ArrayData, Truth, read_recorded
-from .fields import Field
-from .kinematics import delayed
-from .motion import axis_turns, random_attitudes, vehicle
+from ..io.recordings import load, resolve
 from ..io.scenario import Scenario, SensorErrorSpec
+from .fields import Field
+from .kinematics import Streams, delayed
+from .motion import axis_turns, random_attitudes, vehicle
 from .sensors import ERROR_TERMS, SensorErrors, measure
 
 _STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE, _STREAM_ATTITUDE, _STREAM_GYRO = 1, 2, 3, 4, 5
@@ -42,8 +43,6 @@ def draw_errors(spec: SensorErrorSpec, n_sensors: int, seed: int) -> SensorError
 def simulate(scn: Scenario, seed: int) -> ArrayData:
     """Simulate one trial of a scenario (or load its recording) with the given seed."""
     if scn.recording is not None:
-        from ..io.recordings import resolve
-
         where = f"{scn.source_file or '<scenario>'}: recording.file"
         return _load_recording(scn.recording, resolve(scn.recording.file, where), scn.name)
     if scn.motion.protocol == "recorded":
@@ -110,15 +109,11 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
 def _sampled_rate(att, t: np.ndarray) -> np.ndarray:
     """Body rate (N, 3) rad/s of a sampled attitude stream: sample k the mean rate over
     [t_k, t_k+1], rotvec(R_k^T R_k+1) / dt; the last sample repeats the last interval's."""
-    from .kinematics import Streams
-
     return Streams(t, att).at(0.0).omega
 
 
 @lru_cache(maxsize=4)
 def _load_recording(spec, path, name: str) -> ArrayData:
     """A real recording, read once per process (every trial of it is a hold-out fold)."""
-    from ..io.recordings import load
-
     return load(spec.format, path, movement_only=spec.movement_only, stride=spec.stride, window_s=spec.window_s,
                 scalar=spec.scalar, name=name)

@@ -13,11 +13,11 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..io.data import ArrayData, Truth
-from .fields import Field
 from ..analysis.metrics import tensor_rmse
-from .sensors import measure
+from ..io.data import ArrayData, Truth
 from ..models.tensor import array_tensor, c_t
+from .fields import Field
+from .sensors import measure
 
 _STREAM_SURVEY_NOISE = 4
 

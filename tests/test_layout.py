@@ -1,0 +1,92 @@
+"""The package layout (issue 18): modules by role, estimators/ holds estimators only, and an
+import of one of magbench's own modules inside a function says why it is not at module level.
+(Import cycles: tests/test_metric_registry.py.)"""
+
+import ast
+import inspect
+from pathlib import Path
+
+import pytest
+
+import magbench
+from magbench.estimators import REGISTRY, Estimator
+
+ROOT = Path(magbench.__file__).parent
+ROLES = {"sim", "io", "models", "solvers", "estimators", "analysis", "bench", "report"}
+# modules at the top: the CLI, the plug-in scaffold, the exception hierarchy every layer raises,
+# and the README's `magbench.testing.check_estimator` (a re-export of bench/testing.py)
+TOP = {"__init__.py", "cli.py", "scaffold.py", "errors.py", "testing.py"}
+
+
+def _own(node, package_dir: Path) -> bool:
+    """An import statement of one of magbench's modules (relative, or absolute magbench.*)."""
+    if isinstance(node, ast.ImportFrom):
+        return node.level > 0 or (node.module or "").split(".")[0] == "magbench"
+    if isinstance(node, ast.Import):
+        return any(a.name.split(".")[0] == "magbench" for a in node.names)
+    return False
+
+
+def uncommented_function_imports(path: Path) -> list[int]:
+    """Lines of imports of magbench modules inside a function without a comment: on the
+    statement's own lines, or on the line above the first of a run of import statements."""
+    lines = path.read_text().splitlines()
+    bad = []
+    for fn in ast.walk(ast.parse("\n".join(lines), str(path))):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for owner in ast.walk(fn):
+            for field in ("body", "orelse", "finalbody", "handlers"):
+                body = getattr(owner, field, None)
+                if not isinstance(body, list):
+                    continue
+                reason = False  # a comment above the current run of imports
+                for st in body:
+                    if not isinstance(st, (ast.Import, ast.ImportFrom)):
+                        reason = False
+                        continue
+                    above = lines[st.lineno - 2].strip() if st.lineno > 1 else ""
+                    reason = reason or above.startswith("#")
+                    own_lines = lines[st.lineno - 1:st.end_lineno]
+                    if _own(st, path.parent) and not (reason or any("#" in ln for ln in own_lines)):
+                        bad.append(st.lineno)
+    return sorted(set(bad))
+
+
+def test_function_level_imports_of_magbench_modules_say_why():
+    bad = {str(p.relative_to(ROOT.parent)): lines for p in sorted(ROOT.rglob("*.py"))
+           if (lines := uncommented_function_imports(p))}
+    assert not bad, ("imports of magbench modules inside functions without a comment saying why "
+                     f"(lift them to module level, or give the reason on the line above): {bad}")
+
+
+def test_the_check_sees_an_uncommented_function_level_import(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("import os\n\n\ndef f():\n    from .x import y\n    return y\n\n\n"
+                 "def g():\n    # lazy: start-up time\n    from .x import y\n    from magbench import z\n    return y, z\n\n\n"
+                 "def h():\n    import json\n    from magbench.io import data  # a cycle\n    return json, data\n")
+    assert uncommented_function_imports(f) == [5]
+
+
+def test_modules_live_in_a_role_package():
+    top = {p.name for p in ROOT.glob("*.py")}
+    assert top <= TOP, f"modules at the top of magbench/ outside {sorted(TOP)}: {sorted(top - TOP)}"
+    packages = {p.parent.name for p in ROOT.glob("*/__init__.py")}
+    assert packages == ROLES, f"role packages: {sorted(packages)} != {sorted(ROLES)}"
+    for pkg in ROLES:
+        assert not [p for p in (ROOT / pkg).iterdir() if p.is_dir() and (p / "__init__.py").exists()], pkg
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "estimators").glob("*.py")), ids=lambda p: p.name)
+def test_estimators_holds_estimators_only(path):
+    """estimators/: base.py (the contract), options.py (the option declarations) and one file per
+    estimator, which defines a registered Estimator class; models, solvers and helpers live elsewhere."""
+    if path.name in ("__init__.py", "base.py", "options.py"):
+        return
+    module = f"magbench.estimators.{path.stem}"
+    registered = {target.partition(":")[0] for target in REGISTRY.values()}
+    assert module in registered, f"{path.name} is in estimators/ but registers no estimator"
+    mod = __import__(module, fromlist=["_"])
+    own = [c for _, c in inspect.getmembers(mod, inspect.isclass)
+           if issubclass(c, Estimator) and c.__module__ == module]
+    assert own, f"{path.name} defines no Estimator class"
