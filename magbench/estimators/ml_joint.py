@@ -21,7 +21,7 @@ iteration forms the normal equations from the Jacobian's nonzero blocks (full_mo
 normal_equations, in chunks of CHUNK samples: a 71 x 71 global block, per sample a 3 x 3
 attitude block and their coupling), eliminates the attitude blocks by their Schur complements
 (3 x 3 inverses, O(N)), solves the 71 x 71 damped reduced system and back-substitutes the
-attitudes; the step gets a geodesic acceleration (its second-order correction along the step,
+attitudes (solvers/block_lm.py); the iteration loop and its damping rule are here; the step gets a geodesic acceleration (its second-order correction along the step,
 from two more model evaluations: 7 iterations instead of 8-22 here). Nothing is dense in N; only
 the model's second derivative along the step is differenced.
 
@@ -48,6 +48,7 @@ from ..models import full_model as fm
 from ..models.tensor import RelativeCalibration, array_tensor, invariants
 from ..models.ti_model import SCALES, gauge_rows
 from ..sim.kinematics import is_continuous, stream_offset
+from ..solvers.block_lm import DampedSystem
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 from .options import FIELD_NT, FTOL, MAX_ITER, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 from .ti_newton import TINewton
@@ -129,53 +130,6 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
     R = Rotation.concatenate([Rotation.align_vectors(vectors[0], v, weights=[np.inf, 1.0])[0] for v in vectors])
     R = (R[0].inv() * R).as_matrix()
     return R, np.mean(R @ G @ np.swapaxes(R, 1, 2), axis=0)
-
-
-class _DampedSystem:
-    """The normal equations of one linearisation, (J^T J + lam D) d = J^T w, with the attitude
-    blocks eliminated per sample by their Schur complements (Marquardt scaling: D the diagonal
-    of J^T J), for any lam and right-hand side."""
-
-    def __init__(self, Hgg, Hll, Hlg):
-        self.Hgg, self.Hll, self.Hlg = Hgg, Hll, Hlg
-        self.Dg = np.diag(Hgg).copy()
-        self.Dg[self.Dg == 0] = 1.0
-        if Hll is not None:
-            self.Dl = np.einsum("naa->na", Hll).copy()
-            self.Dl[self.Dl == 0] = 1.0
-
-    def dnorm2(self, dg, dl) -> float:
-        """d^T D d."""
-        return float((dg * dg) @ self.Dg) + (float(np.sum(dl * dl * self.Dl)) if dl is not None else 0.0)
-
-    def predicted(self, lam: float, dg, dl, gg, gl) -> float:
-        """The cost decrease (nT^2) the linear model predicts for the step d solving the system
-        with right-hand side g: 0.5 d^T (g + lam D d)."""
-        return 0.5 * (float(dg @ gg) + (float(np.sum(dl * gl)) if dl is not None else 0.0) + lam * self.dnorm2(dg, dl))
-
-    def solver(self, lam: float):
-        """(gg, gl) -> (dg, dl) for this lam; the factorisation is shared by every right-hand side."""
-        d = np.sqrt(self.Dg)
-        if self.Hll is None:
-            S = (self.Hgg + lam * np.diag(self.Dg)) / np.outer(d, d)
-            return lambda gg, gl: (np.linalg.solve(S, gg / d) / d, None)
-        inv = np.linalg.inv(self.Hll + lam * np.einsum("na,ab->nab", self.Dl, np.eye(3)))
-        Hlg = self.Hlg
-        ng = Hlg.shape[2]
-        # S = Hgg + lam Dg - sum_i Hlg_i^T inv_i Hlg_i, by blocks of CHUNK samples: inv_i Hlg_i
-        # for all samples at once was a 3N x ng array (170 MB at N = 10^5) written and read
-        # again for every lam, at 3x the per-sample cost of N = 1080; one block is bit-identical.
-        S = self.Hgg + lam * np.diag(self.Dg)
-        for s in range(0, len(Hlg), CHUNK):
-            H = Hlg[s:s + CHUNK]
-            S -= H.reshape(-1, ng).T @ (inv[s:s + CHUNK] @ H).reshape(-1, ng)
-        S /= np.outer(d, d)
-
-        def solve(gg, gl):
-            b = gg - Hlg.reshape(-1, ng).T @ (inv @ gl[:, :, None]).reshape(-1)
-            dg = np.linalg.solve(S, b / d) / d
-            return dg, (inv @ (gl - Hlg @ dg)[:, :, None])[:, :, 0]
-        return solve
 
 
 class MLJoint(Estimator):
@@ -376,7 +330,7 @@ class MLJoint(Estimator):
             return gw, glw
 
         Hll, Hlg, gl = loc if local else (None, None, None)
-        return _DampedSystem(H, Hll, Hlg), g, gl, jt
+        return DampedSystem(H, Hll, Hlg, chunk=CHUNK), g, gl, jt
 
     @staticmethod
     def _update(A, o, b0, coeffs, R, dg, dl, scale: float = 1.0):
