@@ -90,3 +90,17 @@ def test_estimators_holds_estimators_only(path):
     own = [c for _, c in inspect.getmembers(mod, inspect.isclass)
            if issubclass(c, Estimator) and c.__module__ == module]
     assert own, f"{path.name} defines no Estimator class"
+
+
+def test_package_data_names_packages_with_the_files():
+    """pyproject's package-data: each key a package of magbench, each glob matching files (the
+    HTML report's templates must ship in the wheel)."""
+    import tomllib  # stdlib; only this test needs it
+
+    data = tomllib.loads((ROOT.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    assert "magbench.report" in data
+    for package, globs in data.items():
+        folder = ROOT.parent.joinpath(*package.split("."))
+        assert (folder / "__init__.py").exists(), f"package-data: {package} is not a package"
+        for g in globs:
+            assert list(folder.glob(g)), f"package-data: {package}: {g} matches no file"
