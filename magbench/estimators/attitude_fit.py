@@ -97,10 +97,12 @@ class AttitudeFit(SensorEstimator):
         streams = Streams(data.t, data.attitudes, data.trajectory)
         p_mean = data.trajectory.mean(axis=0) if with_G else np.zeros(3)
         tau0 = tau_grid_start(B_m, data.t, streams, self.max_time_offset_s) if with_tau else 0.0
-        # samples whose shifted time lies within a sample interval of a gap are left out
-        dt = float(np.median(np.diff(data.t)))
-        near_gap = np.any([streams.at(tau0 + h, data.t).in_gap for h in (-dt, 0.0, dt)], axis=0)
-        problem = TimeShiftedProblem(B_m, data.t, streams, p_mean, F, weight=(~near_gap).astype(float))
+        weight = None  # without tau every sample is read at its own time: none is left out
+        if with_tau:  # samples whose shifted time lies within a sample interval of a gap are left out
+            dt = float(np.median(np.diff(data.t)))
+            near_gap = np.any([streams.at(tau0 + h, data.t).in_gap for h in (-dt, 0.0, dt)], axis=0)
+            weight = (~near_gap).astype(float)
+        problem = TimeShiftedProblem(B_m, data.t, streams, p_mean, F, weight=weight)
         build_s = time.perf_counter() - t0
         A0, o0, b0 = attitude_start(B_m, streams.at(tau0, data.t).attitudes.as_matrix(), F)
         x0 = np.zeros(N_UNKNOWNS)
