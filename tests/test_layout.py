@@ -104,3 +104,15 @@ def test_package_data_names_packages_with_the_files():
         assert (folder / "__init__.py").exists(), f"package-data: {package} is not a package"
         for g in globs:
             assert list(folder.glob(g)), f"package-data: {package}: {g} matches no file"
+
+
+def test_no_tuning_narratives_or_dates_in_the_package():
+    """Measurements that justify a default live in docs/design-notes.md, not in the code: no
+    seed ranges ('seeds 1-20'), no 'Measured on/for' stories, no dates in package sources."""
+    import re
+
+    pattern = re.compile(r"seeds? \d+ ?[-–] ?\d+|20\d\d-\d\d-\d\d|[Mm]easured (on|for|weakest)")
+    hits = [f"{p.relative_to(ROOT.parent)}:{i}: {line.strip()}"
+            for p in sorted(ROOT.rglob("*.py")) for i, line in enumerate(p.read_text().splitlines(), 1)
+            if pattern.search(line)]
+    assert not hits, hits

@@ -68,9 +68,7 @@ def truth_tensor_rmse(data: ArrayData) -> float:
 
 
 # Singular values below RANK_RTOL x the largest count as zero. Exact null directions sit at
-# round-off, but noise lifts them: measured on dipole.yaml with one turn about -x, the smallest
-# relative singular value is 1e-9 (VMF design) and 6e-9 to 1e-8 (TI Jacobian, internal scaling);
-# with the paper's three turns it is >= 5.5e-6, with random attitudes ~1e-3.
+# round-off, but noise lifts them (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
 RANK_RTOL = 1e-6
 
 

@@ -36,17 +36,13 @@ G_SCALE = 1e-3  # rad/s per internal unit of the gyro bias: the solver sees b_g 
 PARAMETERS = [f"M[{i},{j}]" for i in range(3) for j in range(3)] + ["o_x", "o_y", "o_z", "b_gx", "b_gy", "b_gz"]
 
 # The default window L: the shortest whose median rotation (over the pairs k, k + L, from the raw
-# rates) reaches this angle (deg). Measured on vehicle motion (yaw 2-10 turns a minute, pitch
-# ±45°, roll ±5°, 100 Hz, 1 mrad/s gyro noise, 20 nT reading noise): the errors of M, o and b_g
-# fall as L grows until the median window angle is ~5°, stay flat to ~60° and rise beyond
-# (docs/design-notes.md). 20° sits inside that plateau.
+# rates) reaches this angle (deg), inside the plateau where the errors of M, o and b_g do not
+# depend on L (docs/design-notes.md, 'gyro-fit').
 WINDOW_ANGLE_DEG = 20.0
 
 # Jacobian directions (column-equilibrated, on the model's noise-free readings) weaker than this
-# fraction of the strongest count as undetermined by the motion (dimensionless). Measured weakest
-# fractions, vehicle motion as above: 0.10 (pitch ±45°), 0.015 (pitch and roll ±5°), 0.004
-# (pitch ±2°, roll ±1°: M off by 0.3 %, o by 140 nT); yaw only: its seven undetermined
-# directions at 1e-13 with a noise-free gyro, lifted by 1 mrad/s gyro noise to <= 0.007.
+# fraction of the strongest count as undetermined by the motion (dimensionless; measurements:
+# docs/design-notes.md, 'Measurements behind the code's defaults').
 WEAK_RTOL = 1e-2
 
 # The linear start leaves design directions weaker than this (relative, column-equilibrated)

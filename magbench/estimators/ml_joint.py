@@ -59,17 +59,14 @@ CHUNK = 2048  # samples per block of the Jacobian: ~5 MB blocks stay in cache (2
 KEEP_BYTES = 512 * 2**20  # the blocks of all samples are kept for J^T w up to this size (~2e5 samples)
 # Marquardt damping: start at LAM0 times the diagonal; after an accepted step divide by LAM_DOWN
 # if the linear model predicted the decrease well (gain ratio > RHO_GOOD) and the first lam
-# tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step. On
-# dipole.yaml / dipole-random.yaml seeds 1-20, without acceleration: 8-22 / 8-15 iterations
-# (medians 14 / 8) and 19 / 10 cost evaluations (median; at most 32), against 17-30 / 17-23
-# iterations for the plain lam / 3 rule; the same residual to 1e-9 nT on all 40 fits.
+# tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step
+# (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
 LAM0, LAM_DOWN, LAM_UP = 1e-3, 100.0, 4.0
 RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
 # Geodesic acceleration (Transtrum & Sethna, arXiv:1201.5885): the second-order correction a of
 # the LM step v, (J^T J + lam D) a = -J^T m''(v, v), with m'' from central differences of the
 # model at +-ACCEL_H v; the step becomes v + a/2 if |a| <= ACCEL_ALPHA |v| / 2 (D-norms), else
-# stays v. On dipole.yaml / dipole-random.yaml seeds 1-20: 7 iterations on all 40 (8-22 / 8-15
-# without), no rejected step, the same residual to 3e-13 nT; two more model evaluations a step.
+# stays v; two more model evaluations a step (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
 ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
 
 

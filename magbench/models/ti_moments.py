@@ -126,8 +126,8 @@ def moments(measurements: np.ndarray, z0: np.ndarray, weights: np.ndarray | None
             W += float(ub @ ub)
             v_sum += V @ (ub * ub)
             V *= ub  # columns u (v - s): the rank-k update below then carries u^2
-        # numpy computes V V^T as a symmetric rank-k update (exactly symmetric); 1.5x faster
-        # here than scipy's dsyrk on the same array (measured 172 against 266 µs at N = 1080).
+        # numpy computes V V^T as a symmetric rank-k update (exactly symmetric), faster here
+        # than scipy's dsyrk on the same array (docs/design-notes.md).
         S += V @ V.T
     dv = v_sum / W
     return TIMoments(S - W * np.outer(dv, dv), shift + dv, n, sigma, W, P)
@@ -328,9 +328,8 @@ class MomentObjective:
     W = diag(S_c, 1, P): each evaluation is a handful of matrix products, because at this size
     numpy's per-call overhead, not arithmetic, is what an evaluation costs. Along a step d, G
     changes by G_d and kappa(w + t d) = kappa + t J d + t^2 pack(0.5 G_d^T C G_d); along a
-    curved step w + t d + t^2 h, a quartic in t likewise. Measured for ti-sym's 25 unknowns
-    (best of 30 x 200 calls): (f, g, H) 28 µs, the line quartic 8 µs more, the
-    geodesic acceleration and the degree-8 curve 30 µs more, whatever N is.
+    curved step w + t d + t^2 h, a quartic in t likewise; the cost of an evaluation does not
+    depend on N (docs/design-notes.md).
     scale: any positive number (the minimiser is the same); the TI estimators use
     RESIDUAL_SCALE^2 so that f equals their sample-form cost.
     """

@@ -7,11 +7,8 @@ cost a few matrix-vector products. Each iteration takes a direction from a Chole
 enough to be positive definite where it is not: TI's valley is curved and the Hessian is
 indefinite on the way along it) and moves to the minimum of that quartic over t > 0.
 
-Measured on dipole.yaml seed 1 (21 unknowns, the three-turn protocol): 17 iterations with 15
-Gauss-Newton steps first (ti-casadi's default), 36 with the exact Hessian throughout, against 54
-for Levenberg-Marquardt on the same exact Hessian, 61 for IPOPT with J^T J and more than 200 for
-Gauss-Newton LM (the TI residuals are not small next to their curvature, so Gauss-Newton needs
-the line search and the exact Hessian at the end).
+The TI residuals are not small next to their curvature, so Gauss-Newton needs the line search
+and the exact Hessian at the end (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
 
 Curved steps (accelerate=True, ti-sym): a straight step leaves a curved valley along its
 tangent, and the line search then cuts it short; ti-sym's 25 unknowns took 50-200 such steps
@@ -24,11 +21,7 @@ second-order term stays below AVMAX of its first-order one, judged at the t of t
 and the Gauss-Newton iterations, which then crept along straight lines). Such a step lands off
 the valley floor, where the exact Hessian is often indefinite; once one curved step has been
 taken, those iterations step along Gauss-Newton instead of the shifted Hessian (before it, the
-shifted Hessian picks the basin: Gauss-Newton steps from the start end at a higher minimum on 14
-of 60 dipole seeds). Measured on dipole.yaml seeds 1-200: median 18 iterations (90 % <= 24, max
-35) against 28 (38, 52) with the test judged at t = 1 and 67 (106, 208) along straight lines;
-against the test at t = 1, the minimum reached is the same on 198 seeds and lower on 2 (by 8e-3
-and 1e-3 of the cost).
+shifted Hessian picks the basin; measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
 
 Stopping: the Newton decrement 0.5 g^T H^-1 g (the decrease a full Newton step would still
 give, H the exact, positive definite Hessian) falls to dtol |f|; or the line step no longer
