@@ -70,12 +70,6 @@ RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
 ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
 
 
-def _relative(A: np.ndarray, o: np.ndarray) -> RelativeCalibration:
-    T13 = A[0] @ np.linalg.inv(A[2])
-    T24 = A[1] @ np.linalg.inv(A[3])
-    return RelativeCalibration(T13, o[0] - T13 @ o[2], T24, o[1] - T24 @ o[3])
-
-
 def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
     """The body-frame field at the centre b (N, 3) nT, the mean of Mag1 and Mag3 mapped onto
     Mag1, and the calibrated tensor G (N, 3, 3) nT/m, from readings m (N, 4, 3) nT."""
@@ -273,7 +267,7 @@ class MLJoint(Estimator):
             tau, tau_se = stream_offset(data.t, data.attitudes, Rotation.from_matrix(R), self.max_time_offset_s)
             offset = {"time_offset_s": tau, "time_offset_se_s": tau_se}
         fit_s = time.perf_counter() - t0
-        cal = _relative(A, o)
+        cal = RelativeCalibration.from_sensors(A, o)
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(4))
         ident = self._identifiability(A, o, b0, coeffs, R, P, local)
         G_model = fm.centre_gradient(coeffs, R)

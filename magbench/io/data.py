@@ -56,11 +56,7 @@ class Truth:
 
     def relative(self):
         """The paper's eq. (13)-(15) truth: T13 = A1 A3^-1, E13 = o1 - T13 o3, same for 2-4."""
-        if self.A.shape[0] != 4:
-            raise ValueError("T13/E13/T24/E24 are defined for a 4-sensor cross")
-        T13 = self.A[0] @ np.linalg.inv(self.A[2])
-        T24 = self.A[1] @ np.linalg.inv(self.A[3])
-        return RelativeCalibration(T13, self.o[0] - T13 @ self.o[2], T24, self.o[1] - T24 @ self.o[3])
+        return RelativeCalibration.from_sensors(self.A, self.o)
 
 
 @dataclass(frozen=True)

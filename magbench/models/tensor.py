@@ -42,6 +42,16 @@ class RelativeCalibration:
         return np.concatenate([self.T13.ravel(), self.E13, self.T24.ravel(), self.E24])
 
     @classmethod
+    def from_sensors(cls, A: np.ndarray, o: np.ndarray) -> "RelativeCalibration":
+        """The paper's eq. (13)-(15) from the four sensors' models B_m = A_k B + o_k:
+        T13 = A1 A3^-1, E13 = o1 - T13 o3 (nT), T24 = A2 A4^-1, E24 = o2 - T24 o4 (nT)."""
+        if np.shape(A)[0] != 4:
+            raise ValueError("T13/E13/T24/E24 are defined for a 4-sensor cross")
+        T13 = A[0] @ np.linalg.inv(A[2])
+        T24 = A[1] @ np.linalg.inv(A[3])
+        return cls(T13, o[0] - T13 @ o[2], T24, o[1] - T24 @ o[3])
+
+    @classmethod
     def from_vector(cls, x) -> "RelativeCalibration":
         x = np.asarray(x, dtype=float)
         return cls(x[0:9].reshape(3, 3), x[9:12].copy(), x[12:21].reshape(3, 3), x[21:24].copy())
