@@ -1,4 +1,10 @@
-"""Exceptions that the CLI turns into one-line messages (exit code 2)."""
+"""Exceptions that the CLI turns into one-line messages (exit code 2), and how they quote a value."""
+
+
+def show(value) -> str:
+    """A bad value as a one-line message quotes it: its repr, cut to 40 characters."""
+    s = repr(value)
+    return s if len(s) <= 40 else s[:37] + "..."
 
 
 class MagbenchInputError(ValueError):

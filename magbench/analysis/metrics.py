@@ -131,13 +131,12 @@ def field_rmse(B: np.ndarray, B_true: np.ndarray, align_rotation: bool) -> float
 GRADIENT_ENTRIES = {"xx": (0, 0), "xy": (0, 1), "xz": (0, 2), "yy": (1, 1), "yz": (1, 2)}  # the 5 of G
 
 
-def stream_fields(extra: dict, truth=None) -> dict:
+def stream_fields(extra: dict, truth=None, per_sensor: bool = False) -> dict:
     """The time offset (ms) and world gradient (nT/m) an estimator reports (of its first sensor
     for per-sensor lists) as trials.csv columns: time_offset_ms, time_offset_se_ms, G_xx ...
     G_yz, G_se_max; with a simulation's truth, err_time_offset_ms against its attitude delay.
-    Per-sensor estimators report lists (an item a sensor), array estimators one value."""
-    per_sensor = extra.get("kind") == "sensor" or isinstance(extra.get("time_offset_s"), list)
-
+    per_sensor: the extras of a per-sensor estimator, whose values are lists (an item a sensor);
+    an array estimator reports one value."""
     def first(key):
         v = extra.get(key)
         return v[0] if per_sensor and isinstance(v, list) else v

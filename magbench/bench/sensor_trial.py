@@ -139,14 +139,13 @@ def _truth_scores(B_all, data, align: bool) -> dict:
 
 def _truth_errors(res, truth, blind: bool) -> dict:
     """Errors against a simulation's truth: hard iron (nT), soft iron (%), gyro bias (rad/s),
-    time offset (ms), RMS over sensors where there are several."""
+    RMS over sensors where there are several (the time offset's: metrics.stream_fields)."""
     out = {"err_offset": _rms([np.linalg.norm(s.o - truth.o[k]) for k, s in enumerate(res.sensors)]),
            "err_soft_iron": _rms([100 * soft_iron_error(s.M, np.linalg.inv(truth.A[k]), blind)
                                   for k, s in enumerate(res.sensors)])}
     bias = res.extra.get("gyro_bias_rad_s")
     if bias is not None and truth.gyro_bias is not None:
         out["err_gyro_bias"] = float(np.linalg.norm(np.asarray(bias, dtype=float) - truth.gyro_bias))  # one gyro
-    out.update(stream_fields(res.extra, truth))
     return out
 
 
@@ -207,7 +206,7 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
             fields = result_fields(res, f"{scn.name}, seed {seed}, {name}")
             finite, status = res.finite(), fields["status"]
             row.update(fields)
-            row.update(stream_fields(res.extra))
+            row.update(stream_fields(res.extra, data.truth if finite else None, per_sensor=True))
             if finite:
                 B_all = res.calibrated(data)
                 blind = not getattr(est, "determines_rotation", False)

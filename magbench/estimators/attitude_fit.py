@@ -24,7 +24,7 @@ import numpy as np
 from ..analysis.stats import cluster_se
 from ..models.attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
 from ..models.sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
-from ..sim.kinematics import Streams, is_continuous
+from ..sim.kinematics import Streams, is_continuous, tau_grid
 from .base import SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 
@@ -41,11 +41,10 @@ def _linear_cost(B_m: np.ndarray, R: np.ndarray) -> float:
 
 
 def tau_grid_start(B_m, t, streams: Streams, bound_s: float) -> float:
-    """The tau (s) on a grid of one median sample interval over [-bound_s, bound_s] with the
-    lowest linear-start residual: the start of the joint fit (its objective has other minima)."""
+    """The tau (s) of kinematics.tau_grid with the lowest linear-start residual: the start of
+    the joint fit."""
     step = max(1, len(t) // GRID_SAMPLES)
-    dt = float(np.median(np.diff(t)))
-    grid = np.arange(-np.floor(bound_s / dt), np.floor(bound_s / dt) + 1) * dt
+    grid = tau_grid(t, bound_s)
     costs = []
     for tau in grid:
         s = streams.at(tau, t[::step])
@@ -63,12 +62,6 @@ class AttitudeFit(SensorEstimator):
     library = 'SciPy least_squares; Jacobian from CasADi'
     uses = ('attitudes (time offset τ fitted)', 'positions where recorded (linear field gradient; else uniform '
             'field assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
-    @classmethod
-    def uses_given(cls, options: dict) -> tuple[str, ...]:
-        attitudes = cls.uses[0] if options.get("time_offset", True) not in (False, "false") else "attitudes"
-        world = cls.uses[1] if options.get("gradient", "auto") != "none" else "uniform field (assumed)"
-        return (attitudes, world, cls.uses[2])
-
     n_unknowns = 14
     determines_rotation = True
     needs_attitudes = True
@@ -86,6 +79,12 @@ class AttitudeFit(SensorEstimator):
         self.time_offset = time_offset
         self.max_time_offset_s = max_time_offset_s
         self.gradient = gradient
+
+    @classmethod
+    def uses_given(cls, options: dict) -> tuple[str, ...]:
+        attitudes = cls.uses[0] if options.get("time_offset", True) is not False else "attitudes"
+        world = cls.uses[1] if options.get("gradient", "auto") != "none" else "uniform field (assumed)"
+        return (attitudes, world, cls.uses[2])
 
     def _fit_sensor(self, B_m, data, k):
         F, free = reference_magnitude(data, self.field_nT)

@@ -138,10 +138,6 @@ class MLJoint(Estimator):
     algorithm = 'block Levenberg-Marquardt, geodesic acceleration'
     library = 'magbench (numpy/LAPACK)'
     uses = ('attitudes as a start (when recorded)', '‖B0‖ (scalar reference)')
-    @classmethod
-    def uses_given(cls, options: dict) -> tuple[str, ...]:
-        return cls.uses[1:] if options.get("start") == "readings" else cls.uses
-
     n_unknowns = fm.n_global(3)  # globals; each sample adds 12 readings and 3 attitude unknowns
     options = (Option("field_order", int, 3, "Taylor order of the field model", allowed=(1, 2, 3)),
                Option("attitudes", str, "estimate", "'estimate': unknowns, started as option start says; "
@@ -159,6 +155,10 @@ class MLJoint(Estimator):
                TIME_OFFSET.but(doc="report the offset τ between the recorded attitudes and the fitted ones (the "
                                "attitude stream's delay), where the stream is continuous"),
                MAX_TIME_OFFSET_S)
+
+    @classmethod
+    def uses_given(cls, options: dict) -> tuple[str, ...]:
+        return cls.uses[1:] if options.get("start") == "readings" else cls.uses
 
     def __init__(self, field_order: int = 3, attitudes: str = "estimate", field_nT: float | None = None,
                  max_iter: int = 100, ftol: float = 1e-12, acceleration: bool = True, start: str = "auto",

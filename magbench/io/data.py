@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from ..errors import DataFileError
+from ..errors import DataFileError, show
 from ..models.tensor import RelativeCalibration
 
 TRUTH_FORMAT = "magbench-truth-1"
@@ -364,15 +364,11 @@ def _read_truth(path: Path, positions: np.ndarray, n_rows: int, keep: np.ndarray
     att = per_sample.get("attitudes_true_quat")
     bias = doc.get("gyro_bias_rad_s")
     if bias is not None and np.shape(bias) != (3,):
-        raise DataFileError(f"{path}: gyro_bias_rad_s: expected 3 numbers, got {_show_short(bias)}")
+        raise DataFileError(f"{path}: gyro_bias_rad_s: expected 3 numbers, got {show(bias)}")
     delay = doc.get("attitude_delay_s", 0.0)
     if isinstance(delay, bool) or not isinstance(delay, (int, float)):
-        raise DataFileError(f"{path}: attitude_delay_s: expected a number (s), got {_show_short(delay)}")
+        raise DataFileError(f"{path}: attitude_delay_s: expected a number (s), got {show(delay)}")
     return Truth(A, o, per_sample.get("B_true_nT"), per_sample.get("G_true_nT_per_m"), doc.get("sensor_errors"),
                  attitudes=None if att is None else Rotation.from_quat(att, scalar_first=True),
                  gyro_bias=None if bias is None else np.asarray(bias, dtype=float), attitude_delay_s=float(delay))
 
-
-def _show_short(value) -> str:
-    s = repr(value)
-    return s if len(s) <= 40 else s[:37] + "..."

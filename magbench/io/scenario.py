@@ -24,7 +24,7 @@ from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Di
                       PrivateAttr, StrictBool, StrictStr, Tag, TypeAdapter, ValidationError, WithJsonSchema,
                       create_model, model_validator)
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, show
 from ..sim.array import cross_positions
 from ..sim.fields import geomagnetic_enu, igrf_enu
 from ..sim.sensors import ERROR_TERMS
@@ -45,20 +45,15 @@ class _Bad(ValueError):
         self.loc = loc
 
 
-def _show(value) -> str:
-    s = repr(value)
-    return s if len(s) <= 40 else s[:37] + "..."
-
-
 def _number(value):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _Bad(f"must be a number, got {_show(value)}")
+        raise _Bad(f"must be a number, got {show(value)}")
     return value
 
 
 def _integer(value):
     if isinstance(value, bool) or not isinstance(value, int):
-        raise _Bad(f"must be an integer, got {_show(value)}")
+        raise _Bad(f"must be an integer, got {show(value)}")
     return value
 
 
@@ -78,7 +73,7 @@ def _array_type(*shape: int | None, sizes: bool = True):
         try:
             a = np.array(value, dtype=float)
         except (TypeError, ValueError):
-            raise _Bad(f"must be a {want} array of numbers, got {_show(value)}") from None
+            raise _Bad(f"must be a {want} array of numbers, got {show(value)}") from None
         if sizes and (isinstance(value, (str, bool)) or a.ndim != len(shape) or any(
                 s is not None and n != s for n, s in zip(a.shape, shape)) or 0 in a.shape):
             got = "x".join(map(str, a.shape)) if a.ndim else "a scalar"
@@ -103,7 +98,7 @@ def _date(value) -> _dt.date:
         except ValueError:
             raise _Bad(f"must be a date YYYY-MM-DD, got '{value}'") from None
     if not isinstance(value, _dt.date):
-        raise _Bad(f"must be a date YYYY-MM-DD, got {_show(value)}")
+        raise _Bad(f"must be a date YYYY-MM-DD, got {show(value)}")
     return value
 
 
@@ -152,7 +147,7 @@ class LinearSource(_Model):
 def _sources_in(value):
     value = value or []
     if not isinstance(value, list):
-        raise _Bad(f"must be a list of sources, got {_show(value)}")
+        raise _Bad(f"must be a list of sources, got {show(value)}")
     return value
 
 
@@ -326,10 +321,10 @@ class _SimulatedMotion(_Model):
 
 def _axes(value):
     if not isinstance(value, list) or not value:
-        raise _Bad(f"must be a non-empty list like [-x, -y, -z], got {_show(value)}")
+        raise _Bad(f"must be a non-empty list like [-x, -y, -z], got {show(value)}")
     for i, a in enumerate(value):
         if not isinstance(a, str) or a.lstrip("+-") not in AXES or len(a) > 2:
-            raise _Bad(f"must be one of x, y, z with an optional sign, got {_show(a)}", i)
+            raise _Bad(f"must be one of x, y, z with an optional sign, got {show(a)}", i)
     return tuple(value)
 
 
@@ -463,7 +458,7 @@ def _estimators_in(value):
     if value is None:
         return []
     if not isinstance(value, list):
-        raise _Bad(f"must be a list, got {_show(value)}")
+        raise _Bad(f"must be a list, got {show(value)}")
     return value
 
 
@@ -782,7 +777,7 @@ def _keys(tp, disc) -> list[str]:
 
 def _choices(value, choices) -> str:
     if not isinstance(value, str):
-        return f"must be a string, got {_show(value)}"
+        return f"must be a string, got {show(value)}"
     near = difflib.get_close_matches(value, choices, n=1)
     hint = f" (did you mean '{near[0]}'?)" if near else ""
     return f"must be one of {', '.join(choices)}, got '{value}'{hint}"
@@ -821,13 +816,13 @@ def _line(file: str, e: dict) -> str:
         msg = "missing value" if disc not in value else _choices(value[disc], list(_members(tp, disc)))
     elif kind in ("model_type", "model_attributes_type", "union_tag_not_found", "dict_type"):
         keys = _keys(tp, disc)
-        msg = f"must be a mapping{' with keys ' + ', '.join(keys) if keys else ''}, got {_show(value)}"
+        msg = f"must be a mapping{' with keys ' + ', '.join(keys) if keys else ''}, got {show(value)}"
     elif kind == "literal_error":
         msg = _choices(value, list(get_args(tp)))
     elif kind == "string_type":
-        msg = f"must be a string, got {_show(value)}"
+        msg = f"must be a string, got {show(value)}"
     elif kind == "bool_type":
-        msg = f"must be true or false, got {_show(value)}"
+        msg = f"must be true or false, got {show(value)}"
     else:  # not reached by the models above; pydantic's own words
         msg = e["msg"]
     return f"{file}: {path}: {msg}" if path else f"{file}: {msg}"

@@ -63,6 +63,14 @@ class Streams:
         return Shifted(self._slerp(tq), self._omega[i], pos, vel, outside | self._gap[i])
 
 
+def tau_grid(t: np.ndarray, bound_s: float) -> np.ndarray:
+    """Trial offsets (s): multiples of the median sample interval of t over [-bound_s, bound_s],
+    the starting grid of the time-offset fits (their objectives have other minima in tau)."""
+    dt = float(np.median(np.diff(t)))
+    n = np.floor(bound_s / dt)
+    return np.arange(-n, n + 1) * dt
+
+
 def is_continuous(attitudes: Rotation) -> bool:
     """True when the median turn between successive attitudes is at most CONTINUOUS_STEP_RAD:
     a stream that can be interpolated in time (not independent random attitudes)."""
@@ -99,7 +107,7 @@ def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: 
         return float(np.sum(residual(tau) ** 2))
 
     dt = float(np.median(np.diff(t)))
-    grid = np.arange(-np.floor(bound_s / dt), np.floor(bound_s / dt) + 1) * dt
+    grid = tau_grid(t, bound_s)
     best = grid[int(np.argmin([cost(x) for x in grid]))]
     lo, hi = max(best - dt, -bound_s), min(best + dt, bound_s)
     tau = float(minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6 * dt}).x)
