@@ -7,7 +7,7 @@ from magbench.bench.testing import SCENARIOS
 from magbench.estimators import make_estimator
 from magbench.io import scenario
 from magbench.io.data import ArrayData, Truth
-from magbench.sim.kinematics import Streams
+from magbench.models.kinematics import Streams
 from magbench.sim.motion import vehicle
 from magbench.sim.sensors import compose
 from magbench.sim.simulate import simulate

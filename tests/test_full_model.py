@@ -202,7 +202,7 @@ def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
     values on ml-joint's Jacobian, summed over two chunks of samples: dipole.yaml (full rank) and
     a uniform field (rank 68 of 71)."""
     from magbench.analysis import crlb
-    from magbench.analysis.metrics import RANK_RTOL
+    from magbench.models.identifiability import RANK_RTOL
 
     rng = np.random.default_rng(3)
     for scn_name in ("dipole", "geomagnetic"):

@@ -41,9 +41,9 @@ import numpy as np
 
 from ..io.data import ArrayData
 from ..models import full_model as fm
+from ..models.identifiability import identifiability_gram
 from ..models.sensor_model import UPPER
 from ..sim.fields import Field
-from .metrics import identifiability_gram
 
 RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled columns) are the gauge
 CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 71 doubles = 34 MB)
@@ -84,7 +84,7 @@ def reduced_identifiability(blocks) -> dict:
     in blocks ((Jg, Jl) pairs as for _reduced_covariance): a 71-column GEMM (2.4 ms at N = 1080)
     instead of the QR of the n m x 71 projected Jacobian (27 ms); the projection itself costs
     ~10 ms. The Gram resolves singular values down to ~1e-8 of the largest, RANK_RTOL is 1e-6
-    (metrics.identifiability_gram); a test checks rank and condition against the QR."""
+    (models.identifiability.identifiability_gram); a test checks rank and condition against the QR."""
     gram, colsq = None, None
     for Jg, Jl in blocks:
         ng = Jg.shape[2]

@@ -134,7 +134,7 @@ COLUMNS: tuple[Column, ...] = (
     _metric("tensor_rmse_model", _A, "nT/m", "model tensor RMSE", 1e-9, table="errors", bound="crlb_tensor",
             optional=True),
     Column("c", "estimate", _A, "nT^2/m^2", "TI constant I1"),
-    # identifiability of the estimator's Jacobian (metrics.identifiability)
+    # identifiability of the estimator's Jacobian (models/identifiability.py)
     Column("jac_rank", "solver"),
     Column("jac_cond", "solver"),
     Column("n_free", "solver"),

@@ -12,12 +12,13 @@ import numpy as np
 from ..analysis import registry
 from ..analysis.crlb import scenario_crlb
 from ..analysis.metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
+from ..analysis.survey import evaluate_survey, profile_metrics
 from ..errors import MagbenchInputError
 from ..estimators import make_estimator
 from ..io.scenario import EstimatorSpec, Scenario
 from ..models.tensor import array_tensor, c_t
 from ..sim.simulate import simulate
-from ..sim.survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
+from ..sim.survey import simulate_survey, target_coordinate
 from .trial import failed_fields, label, result_fields
 
 KIND = "array"

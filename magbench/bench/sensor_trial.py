@@ -32,7 +32,7 @@ from ..analysis.crlb import magnitude_crlb
 from ..analysis.metrics import align_to_world, field_rmse, magnitude_rms, soft_iron_error, stream_fields, world_rms
 from ..errors import MagbenchInputError
 from ..estimators import make_estimator
-from ..sim.kinematics import Streams
+from ..models.kinematics import Streams
 from ..sim.simulate import simulate
 from .trial import failed_fields, label, result_fields
 

@@ -23,8 +23,8 @@ import numpy as np
 
 from ..analysis.stats import cluster_se
 from ..models.attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
+from ..models.kinematics import Streams, is_continuous, tau_grid
 from ..models.sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
-from ..sim.kinematics import Streams, is_continuous, tau_grid
 from .base import SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 

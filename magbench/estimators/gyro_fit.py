@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..analysis.metrics import identifiability
+from ..models.identifiability import identifiability
 from ..models.sensor_model import O_SCALE, reference_magnitude, solve, unit_gain
 from .base import MAX_AXIS_RATIO, EstimatorInputError, SensorCalibration, SensorEstimator
 from .options import FIELD_NT, MAX_NFEV, Option

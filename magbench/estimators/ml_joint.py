@@ -47,7 +47,8 @@ from ..analysis.crlb import reduced_identifiability
 from ..models import full_model as fm
 from ..models.tensor import RelativeCalibration, array_tensor, invariants
 from ..models.ti_model import SCALES, gauge_rows
-from ..sim.kinematics import is_continuous, stream_offset
+from ..analysis.streams import stream_offset
+from ..models.kinematics import is_continuous
 from ..solvers.block_lm import DampedSystem
 from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
 from .options import FIELD_NT, FTOL, MAX_ITER, MAX_TIME_OFFSET_S, TIME_OFFSET, Option

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from ..analysis.metrics import RANK_RTOL
+from ..models.identifiability import RANK_RTOL
 from ..models.sensor_model import (MAGNITUDE_MODELS, MAGNITUDE_PARAMETERS, O_SCALE, UPPER, LeastSquares, distance_function,
                            ellipsoid_specific_start, magnitude_basis, reference_magnitude, solve, sphere_start,
                            unit_gain, upper_from_vector)

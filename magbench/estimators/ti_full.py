@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..analysis.metrics import identifiability
+from ..models.identifiability import identifiability
 from ..models.sensor_model import LeastSquares
 from ..models.tensor import RelativeCalibration
 from ..models.ti_model import INIT, E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical

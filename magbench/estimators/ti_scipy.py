@@ -23,7 +23,7 @@ import numpy as np
 from scipy.linalg import null_space, solve_triangular
 from scipy.optimize import least_squares
 
-from ..analysis.metrics import identifiability
+from ..models.identifiability import identifiability
 from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
 from .base import CalibrationResult, Estimator
 from .options import FTOL, GTOL, MAX_NFEV, XTOL, Option

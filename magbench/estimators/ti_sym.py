@@ -27,7 +27,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..analysis.metrics import identifiability
+from ..models.identifiability import identifiability
 from ..models import ti_moments
 from ..models.sensor_model import LeastSquares
 from ..models.ti_model import (INIT, N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from ..analysis.metrics import identifiability
+from ..models.identifiability import identifiability
 from ..models.tensor import RelativeCalibration
 from .base import CalibrationResult, Estimator
 

@@ -22,7 +22,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..sim.kinematics import Streams
+from .kinematics import Streams
 from .sensor_model import O_SCALE, LeastSquares, world_field
 
 N_UNKNOWNS = 20

@@ -25,7 +25,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..analysis.metrics import identifiability
+from .identifiability import identifiability
 
 O_SCALE = 1000.0  # nT per internal unit of the offset o: the solver sees o in µT
 

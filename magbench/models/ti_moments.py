@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from ..analysis.metrics import identifiability_gram
+from .identifiability import identifiability_gram
 from ..estimators.base import CalibrationResult
 from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, to_physical
 

@@ -352,7 +352,7 @@ def streams_section(trials: pd.DataFrame, keys: tuple[str, ...] = (), sensor: bo
             "estimator fits τ and G, its world RMS and ‖B‖ RMS are scored in its own world (attitudes at t + τ, "
             "b_w = b0 + G (p − p̄))." if sensor else
             "τ: the offset between the recorded attitude stream and the attitudes the estimator fitted "
-            "(kinematics.stream_offset: the reading at t goes with the recorded attitude at t + τ). ml-joint's "
+            "(analysis.streams.stream_offset: the reading at t goes with the recorded attitude at t + τ). ml-joint's "
             "attitudes are unknowns, so τ does not enter its calibration; it is what the fit says of the recorder. "
             "Standard errors are cluster-robust over 1 s blocks.", "", _table(header, rows)]
 

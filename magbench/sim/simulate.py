@@ -13,8 +13,8 @@ import numpy as np
 from ..io.data import ArrayData, Truth, read_recorded
 from ..io.recordings import load, resolve
 from ..io.scenario import Scenario, SensorErrorSpec
+from ..models.kinematics import Streams, delayed
 from .fields import Field
-from .kinematics import Streams, delayed
 from .motion import axis_turns, random_attitudes, vehicle
 from .sensors import ERROR_TERMS, SensorErrors, measure
 

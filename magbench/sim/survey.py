@@ -2,20 +2,16 @@
 
 The calibrated array (the same sensors, i.e. the same A_k, o_k as in the calibration trial) is
 walked along a straight line over the survey's targets, with a sway of its attitude. Each
-estimator's calibration is applied to the survey readings, and we report the C_T profile, the
-position error of its peak, a peak-to-background ratio and the tensor error along the line.
+estimator's calibration is applied to the survey readings; analysis/survey.py scores it (the
+C_T profile, the position error of its peak, a peak-to-background ratio, the tensor error).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..analysis.metrics import tensor_rmse
 from ..io.data import ArrayData, Truth
-from ..models.tensor import array_tensor, c_t
 from .fields import Field
 from .sensors import measure
 
@@ -59,30 +55,3 @@ def target_coordinate(spec) -> float:
     """Along-line coordinate (m) of the first target's foot point on the line."""
     u = (spec.end - spec.start) / np.linalg.norm(spec.end - spec.start)
     return float((spec.targets[0].position - spec.start) @ u)
-
-
-def profile_metrics(ct: np.ndarray, s: np.ndarray, s_target: float, beyond_m: float) -> dict[str, float]:
-    """Peak position error (m) and peak-to-background ratio of a C_T profile (nT/m).
-
-    Background: samples farther than beyond_m from the target; its level is the median and its
-    spread 1.4826 x the median absolute deviation (a robust standard deviation). The ratio is
-    (peak - background level) / spread: how many noise levels the target stands out by.
-    """
-    bg = np.abs(s - s_target) > beyond_m
-    level = float(np.median(ct[bg])) if bg.any() else math.nan
-    spread = float(1.4826 * np.median(np.abs(ct[bg] - level))) if bg.any() else math.nan
-    near = ~bg
-    i = int(np.flatnonzero(near)[np.argmax(ct[near])]) if near.any() else int(np.argmax(ct))
-    # The peak over the whole line: a target hidden in the background shows as a far-off peak.
-    j = int(np.argmax(ct - level))
-    return {"peak_err_m": float(abs(s[j] - s_target)),
-            "pbr": float((ct[i] - level) / spread) if spread and spread > 0 else math.nan}
-
-
-def evaluate_survey(result, data: ArrayData, s: np.ndarray, spec) -> tuple[dict, np.ndarray]:
-    """Survey metrics of one calibration (None: raw) and its C_T profile."""
-    G = array_tensor(data.measurements, data.positions, None if result is None else result.params)
-    ct = c_t(G)
-    m = profile_metrics(ct, s, target_coordinate(spec), spec.background_beyond_m)
-    return {"survey_peak_err_m": m["peak_err_m"], "survey_pbr": m["pbr"],
-            "survey_tensor_rmse": tensor_rmse(G, data.truth.G_true)}, ct

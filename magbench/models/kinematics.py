@@ -9,6 +9,10 @@ omega = rotvec(R_i^T R_i+1) / dt (body axes, rad/s) and moves at (p_i+1 - p_i) /
 the exact derivatives of the interpolants, which the time-offset fits use as the Jacobian
 column of tau. A shifted time that falls in a gap of the stream (an interval longer than GAP
 times the median sample interval: dropped rows, a held-out block) is flagged, not trusted.
+
+A model of the recorded motion (pure functions of the streams' numbers), so it lives in models/:
+attitude_model, the simulator (delayed), the attitude fits and the per-sensor trial all read
+streams through it. The fit of tau between two attitude streams is analysis/streams.py.
 """
 
 from __future__ import annotations
@@ -17,8 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
-
-from ..analysis.stats import cluster_se
 
 GAP = 2.0  # an interval longer than GAP median sample intervals is a gap in the stream
 CONTINUOUS_STEP_RAD = 0.1  # rad: a stream turning more between samples is too coarse to shift in time
@@ -82,35 +84,3 @@ def delayed(attitudes: Rotation, t: np.ndarray, delay_s: float) -> Rotation:
     """The attitude stream as a recorder with a lag delay_s (s) reports it: at t, the true
     attitude at t - delay_s (held at the first one before the start)."""
     return Streams(t, attitudes).at(-delay_s).attitudes
-
-
-def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: float,
-                  block_s: float = 1.0) -> tuple[float, float]:
-    """(tau, its standard error) in s: the shift that best lays a recorded attitude stream onto
-    attitudes estimated from the readings (ml-joint's), fitted[k] ~ Q recorded(t_k + tau) with
-    one constant world rotation Q (the two world gauges may differ). Least squares on the
-    rotation vectors of fitted[k]^-1 Q recorded(t_k + tau): a grid of one median sample interval
-    over |tau| <= bound_s, then a bounded scalar minimisation in the best cell; the standard
-    error cluster-robust over blocks of block_s seconds (stats.cluster_se)."""
-    from scipy.optimize import minimize_scalar
-
-    streams = Streams(t, recorded)
-
-    def residual(tau: float) -> np.ndarray:
-        s = streams.at(tau, t)
-        Q = (fitted * s.attitudes.inv()).mean()
-        r = (fitted.inv() * Q * s.attitudes).as_rotvec()
-        r[s.in_gap] = 0.0
-        return r.ravel()
-
-    def cost(tau: float) -> float:
-        return float(np.sum(residual(tau) ** 2))
-
-    dt = float(np.median(np.diff(t)))
-    grid = tau_grid(t, bound_s)
-    best = grid[int(np.argmin([cost(x) for x in grid]))]
-    lo, hi = max(best - dt, -bound_s), min(best + dt, bound_s)
-    tau = float(minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6 * dt}).x)
-    h = 1e-3 * dt
-    J = ((residual(tau + h) - residual(tau - h)) / (2 * h))[:, None]
-    return tau, float(cluster_se(J, residual(tau), t, block_s)[0])

@@ -1,0 +1,48 @@
+"""The time offset between a recorded attitude stream and attitudes estimated from the readings.
+
+ml-joint estimates every sample's attitude from the readings alone; how far in time the
+recorded stream lies from them (tau, s, with its standard error) is a comparison of its output
+with the recording, scored against a simulation's delay (err_time_offset_ms). It is here, not in
+models/kinematics.py, because it is an estimate with an uncertainty (a fit and stats.cluster_se)
+rather than a model equation, and estimators/ holds estimators only; estimators may import
+analysis, while models and sim may not.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.spatial.transform import Rotation
+
+from ..models.kinematics import Streams, tau_grid
+from .stats import cluster_se
+
+
+def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: float,
+                  block_s: float = 1.0) -> tuple[float, float]:
+    """(tau, its standard error) in s: the shift that best lays a recorded attitude stream onto
+    attitudes estimated from the readings (ml-joint's), fitted[k] ~ Q recorded(t_k + tau) with
+    one constant world rotation Q (the two world gauges may differ). Least squares on the
+    rotation vectors of fitted[k]^-1 Q recorded(t_k + tau): a grid of one median sample interval
+    over |tau| <= bound_s, then a bounded scalar minimisation in the best cell; the standard
+    error cluster-robust over blocks of block_s seconds (stats.cluster_se)."""
+    streams = Streams(t, recorded)
+
+    def residual(tau: float) -> np.ndarray:
+        s = streams.at(tau, t)
+        Q = (fitted * s.attitudes.inv()).mean()
+        r = (fitted.inv() * Q * s.attitudes).as_rotvec()
+        r[s.in_gap] = 0.0
+        return r.ravel()
+
+    def cost(tau: float) -> float:
+        return float(np.sum(residual(tau) ** 2))
+
+    dt = float(np.median(np.diff(t)))
+    grid = tau_grid(t, bound_s)
+    best = grid[int(np.argmin([cost(x) for x in grid]))]
+    lo, hi = max(best - dt, -bound_s), min(best + dt, bound_s)
+    tau = float(minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6 * dt}).x)
+    h = 1e-3 * dt
+    J = ((residual(tau + h) - residual(tau - h)) / (2 * h))[:, None]
+    return tau, float(cluster_se(J, residual(tau), t, block_s)[0])
