@@ -1,9 +1,13 @@
-"""The package layout (issue 18): modules by role, estimators/ holds estimators only, and an
-import of one of magbench's own modules inside a function says why it is not at module level.
-(Import cycles: tests/test_metric_registry.py.)"""
+"""The package layout (issues 18, 28): modules by role, estimators/ holds estimators only, an
+import of one of magbench's own modules inside a function says why it is not at module level,
+and the import-linter contracts of pyproject.toml hold: the layer order (no import up a layer)
+and no import cycle inside a package. The contracts see function-level imports too."""
 
 import ast
 import inspect
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -66,6 +70,56 @@ def test_the_check_sees_an_uncommented_function_level_import(tmp_path):
                  "def g():\n    # lazy: start-up time\n    from .x import y\n    from magbench import z\n    return y, z\n\n\n"
                  "def h():\n    import json\n    from magbench.io import data  # a cycle\n    return json, data\n")
     assert uncommented_function_imports(f) == [5]
+
+
+def lint_imports(project: Path) -> subprocess.CompletedProcess:
+    """import-linter's check of the contracts in project/pyproject.toml on project/magbench
+    (lint-imports puts its working directory first on sys.path); no cache written."""
+    code = "import sys; from importlinter.cli import lint_imports; sys.exit(lint_imports(no_cache=True, no_logo=True))"
+    return subprocess.run([sys.executable, "-c", code], cwd=project, capture_output=True, text=True, timeout=300)
+
+
+def test_the_layer_and_cycle_contracts_hold():
+    run = lint_imports(ROOT.parent)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "Contracts: 2 kept, 0 broken." in run.stdout, run.stdout
+
+
+@pytest.fixture(scope="module")
+def package_copy(tmp_path_factory) -> Path:
+    """A copy of the package and its pyproject.toml, to break on purpose."""
+    project = tmp_path_factory.mktemp("layers")
+    shutil.copytree(ROOT, project / "magbench", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT.parent / "pyproject.toml", project)
+    return project
+
+
+def _add(path: Path, text: str):
+    original = path.read_text()
+    path.write_text(original + text)
+    return original
+
+
+@pytest.mark.parametrize("module, added, reported", [
+    # a model that reaches up to the runner, inside a function
+    ("models/tensor.py", "\n\ndef _up():\n    from ..bench import runner  # on purpose\n    return runner\n",
+     "magbench.models.tensor -> magbench.bench.runner"),
+    # one of the independent siblings importing the other
+    ("solvers/newton.py", "\nfrom ..models import tensor  # on purpose\n",
+     "magbench.solvers.newton -> magbench.models.tensor"),
+    # a cycle inside one layer: fields <-> simulate
+    ("sim/fields.py", "\n\ndef _cycle():\n    from . import simulate  # on purpose\n    return simulate\n",
+     "No cycles are allowed in magbench.sim."),
+], ids=["up-a-layer", "siblings", "cycle"])
+def test_the_contracts_fail_on_a_deliberate_bad_import(package_copy, module, added, reported):
+    path = package_copy / "magbench" / module
+    original = _add(path, added)
+    try:
+        run = lint_imports(package_copy)
+    finally:
+        path.write_text(original)
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert "Contracts: 1 kept, 1 broken." in run.stdout and reported in run.stdout, run.stdout
 
 
 def test_modules_live_in_a_role_package():

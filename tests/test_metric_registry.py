@@ -1,15 +1,12 @@
 """One registry (magbench/analysis/registry.py): a metric added there, and nowhere else, is a trials.csv
-column, a gated metric with its direction and tolerance, and a column of the report's table; and
-the package's modules import each other without a cycle."""
+column, a gated metric with its direction and tolerance, and a column of the report's table.
+(Import cycles and layers: tests/test_layout.py.)"""
 
-import ast
 import math
-from pathlib import Path
 
 import pandas as pd
 import pytest
 
-import magbench
 from magbench.analysis import registry
 from magbench.bench import gate, runner
 from magbench.bench.testing import SCENARIOS
@@ -99,121 +96,3 @@ def test_a_table_without_a_kind_column_is_told_by_its_columns():
     assert registry.run_kind(pd.DataFrame({"estimator": ["e"], "n_fit": [float("nan")]})) == "array"
     with pytest.raises(ValueError, match="several problem kinds"):
         registry.run_kind(pd.DataFrame({"kind": ["array", "sensor"]}))
-
-
-# ----------------------------------------------------------------------------- import cycles
-# Cycles that remain, as (importer, imported) edges: none. An entry here needs the reason the
-# cycle cannot be broken.
-ALLOWED_CYCLE_EDGES: set[tuple[str, str]] = set()
-
-
-def _modules(root: Path, package: str) -> dict[str, Path]:
-    out = {}
-    for p in sorted(root.rglob("*.py")):
-        parts = p.relative_to(root.parent).with_suffix("").parts
-        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-        if name.split(".")[0] == package:
-            out[name] = p
-    return out
-
-
-def import_edges(root: Path, package: str) -> dict[str, dict[str, list[int]]]:
-    """{importer: {imported: [line, ...]}} over every import statement of the package's modules,
-    at module level and inside functions (an import in a function is as much a dependency; it
-    only runs later). `from pkg import name` counts as an import of pkg.name where that is a
-    module, else of pkg; importing a.b.c also runs a/__init__ and a/b/__init__, which count too
-    (but not the importer's own packages, which are always initialised before it). importlib
-    calls (plug-in estimators by name) are not seen."""
-    mods = _modules(root, package)
-    edges: dict[str, dict[str, list[int]]] = {}
-
-    def owner(name: str) -> str | None:  # the module a dotted name lives in
-        while name and name not in mods:
-            name = name.rpartition(".")[0]
-        return name or None
-
-    for mod, path in mods.items():
-        pkg = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
-        own = {".".join(mod.split(".")[:i]) for i in range(1, mod.count(".") + 1)}
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            targets = []
-            if isinstance(node, ast.Import):
-                targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
-                    base = ".".join(up + ([base] if base else []))
-                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in node.names]
-            for target in targets:
-                target = owner(target)
-                if target is None:
-                    continue
-                chain = [".".join(target.split(".")[:i]) for i in range(1, target.count(".") + 2)]
-                for t in chain:
-                    if t != mod and t not in own:
-                        edges.setdefault(mod, {}).setdefault(t, []).append(node.lineno)
-    return edges
-
-
-def cycles(edges: dict[str, dict[str, list[int]]], allowed=frozenset()) -> list[list[str]]:
-    """The strongly connected components of more than one module (Tarjan), after dropping the
-    allowed edges: each is at least one import cycle."""
-    graph = {a: [b for b in bs if (a, b) not in allowed] for a, bs in edges.items()}
-    index, low, stack, on, out = {}, {}, [], set(), []
-
-    def visit(v):
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on.add(v)
-        for w in graph.get(v, ()):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                out.append(sorted(comp))
-
-    for v in list(graph):
-        if v not in index:
-            visit(v)
-    return out
-
-
-def test_the_package_has_no_import_cycle():
-    root = Path(magbench.__file__).parent
-    edges = import_edges(root, "magbench")
-    assert "magbench.bench.sensor_trial" in edges and "magbench.bench.runner" in edges  # the walk saw the package
-    found = cycles(edges, ALLOWED_CYCLE_EDGES)
-    detail = [f"{a} -> {b} (line {', '.join(map(str, edges[a][b]))})" for comp in found for a in comp
-              for b in edges.get(a, {}) if b in comp]
-    assert not found, "import cycles: " + "; ".join(detail)
-    stale = [e for e in ALLOWED_CYCLE_EDGES if e[1] not in edges.get(e[0], {})]
-    assert not stale, f"allowed cycle edges that no longer exist: {stale}"
-
-
-def test_the_cycle_check_sees_function_level_and_package_imports(tmp_path):
-    pkg = tmp_path / "pk"
-    (pkg / "sub").mkdir(parents=True)
-    (pkg / "__init__.py").write_text("")
-    (pkg / "a.py").write_text("from . import b\n")
-    (pkg / "b.py").write_text("def f():\n    from .a import x\n")  # function level
-    (pkg / "sub" / "__init__.py").write_text("from .m import y\n")
-    (pkg / "sub" / "m.py").write_text("")
-    (pkg / "c.py").write_text("import pk.sub.m\n")  # runs pk/sub/__init__ too
-    (pkg / "d.py").write_text("from .sub import m\n")
-    (pkg / "sub" / "n.py").write_text("def g():\n    from ..c import z\n")
-    edges = import_edges(pkg, "pk")
-    assert edges["pk.b"] == {"pk.a": [2]} and edges["pk.d"] == {"pk.sub": [1], "pk.sub.m": [1]}
-    assert set(edges["pk.c"]) == {"pk.sub", "pk.sub.m"}
-    assert cycles(edges) == [["pk.a", "pk.b"]]
-    assert cycles(edges, {("pk.b", "pk.a")}) == []
