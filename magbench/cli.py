@@ -139,11 +139,10 @@ def cmd_baseline(args) -> int:
 def cmd_check(args) -> int:
     import json
 
-    import pandas as pd
-
     # lazy: CLI start-up time (see the module docstring)
     from .bench import gate
     from .io import scenario
+    from .io.results import read_trials
 
     doc = gate.load_baseline(Path(args.baseline))
     base_dir = Path(args.baseline).resolve().parent
@@ -162,7 +161,7 @@ def cmd_check(args) -> int:
             csv = Path(args.results) / name / "trials.csv"
             if not csv.exists():
                 raise MagbenchInputError(f"{csv}: no finished run of '{name}' (run it or drop --results)")
-            trials = pd.read_csv(csv)
+            trials = read_trials(csv)
             run_json = csv.parent / "run.json"
             digest = json.loads(run_json.read_text()).get("scenario_digest") if run_json.exists() else None
             if digest is None:

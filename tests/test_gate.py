@@ -53,7 +53,8 @@ def test_gate_refuses_a_bad_baseline_with_exit_2(tmp_path, capsys):
     assert main(["check", str(bad)]) == 2
     bad.write_text(json.dumps({"format": "something-else"}))
     assert main(["check", str(bad)]) == 2
-    assert "format: expected 'magbench-baseline-1'" in capsys.readouterr().err
+    assert ("format something-else (this magbench reads magbench-baseline-1); remake it: "
+            "`magbench baseline SCENARIO.yaml ... --out") in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- a 10 % regression is caught

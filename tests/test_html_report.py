@@ -20,6 +20,7 @@ import pytest
 
 from magbench.bench.testing import ROOT
 from magbench.cli import main
+from magbench.io.results import TRIALS_FORMAT
 from magbench.report import markdown, html_pages
 
 RESULTS = ROOT / "results"
@@ -148,7 +149,8 @@ def make_big_sweep(parent: Path) -> Path:
     d = parent / "big-sweep"
     d.mkdir()
     rng = np.random.default_rng(0)
-    rows = [{"seed": s, "estimator": e, "status": "converged", "message": "", "ct_theory_mean": 0.1 * k,
+    rows = [{"format": TRIALS_FORMAT, "seed": s, "estimator": e, "status": "converged", "message": "",
+             "ct_theory_mean": 0.1 * k,
              "iterations": 5, "ct_rms": rng.random(), "tensor_rmse": rng.random(), "err_E13": rng.random(),
              "fit_s": 0.01, "build_s": 0.0, "nfev": 7, "motion.samples": 100 + k}
             for k in range(300) for e in ("vmf", "ti-newton") for s in (1, 2)]

@@ -1,6 +1,5 @@
 """Runner and report: the paper's qualitative results, plug-ins, failure isolation, outputs."""
 
-import json
 from dataclasses import replace
 
 import numpy as np
@@ -13,6 +12,7 @@ from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.estimators.base import Estimator
 from magbench.io import scenario
+from magbench.io.results import read_estimates
 from magbench.sim.simulate import simulate
 
 SPECS = scenario.parse_estimator_list("vmf,ti-scipy,ti-casadi")
@@ -92,7 +92,7 @@ def test_plugin_from_the_command_line_and_outputs(tmp_path, capsys):
     assert set(registry.names()) <= set(t.columns) and len(t) == 4
     plug = t[t.estimator == "examples.my_estimator:RobustVMF"]
     assert (plug.status == "converged").all() and (plug.err_T13 < 1e-4).all()
-    est = json.loads((d / "estimates.json").read_text())
+    est = read_estimates(d / "estimates.json")
     assert {"estimator", "seed", "params"} <= set(est[0]) and np.array(est[0]["params"]["T13"]).shape == (3, 3)
     assert "fit_s" not in (d / "tables.md").read_text()
 

@@ -173,7 +173,7 @@ def test_simulate_command_writes_the_recorded_format(tmp_path):
 def test_simulated_then_recorded_gives_the_in_memory_estimates(tmp_path, name, estimators):
     """`magbench simulate` writes a trial; read back as a recorded scenario it must give the
     same estimates as the in-memory run of that seed (the CSV holds 17 significant digits)."""
-    import json
+    from magbench.io.results import read_estimates
 
     src = SCENARIOS / f"{name}.yaml"
     seed = scenario.load(src).seed
@@ -184,8 +184,8 @@ def test_simulated_then_recorded_gives_the_in_memory_estimates(tmp_path, name, e
     for scn_file, out in ((src, "mem"), (rec, "rec")):
         assert main(["run", str(scn_file), "--seeds", "1", "--estimators", estimators, "--quiet",
                      "--out", str(tmp_path / out)]) == 0
-    mem = json.loads((tmp_path / "mem" / name / "estimates.json").read_text())
-    back = json.loads((tmp_path / "rec" / name / "estimates.json").read_text())
+    mem = read_estimates(tmp_path / "mem" / name / "estimates.json")
+    back = read_estimates(tmp_path / "rec" / name / "estimates.json")
     assert [e["estimator"] for e in mem] == [e["estimator"] for e in back] and len(mem) == 3
     for a, b in zip(mem, back):
         assert a["seed"] == seed and a["status"] == b["status"]

@@ -28,7 +28,9 @@ def test_sweep_cross_product_and_columns(tmp_path):
     assert main(["run", str(p), "--quiet", "--plots", "--out", str(tmp_path / "out")]) == 0
     d = tmp_path / "out" / "background-sweep"
     t = pd.read_csv(d / "trials.csv")
-    assert list(t.columns[3:5]) == ["field.sources.0.moment_scale", "motion.samples"] and len(t) == 8
+    after_seed = t.columns.get_loc("seed") + 1  # the swept values follow the seed
+    assert list(t.columns[after_seed:after_seed + 2]) == ["field.sources.0.moment_scale", "motion.samples"]
+    assert len(t) == 8
     assert (t[t["field.sources.0.moment_scale"] == 0].ct_theory_mean < 1e-6).all()
     assert (t[t["field.sources.0.moment_scale"] == 1].ct_theory_mean > 200).all()
     tables = (d / "tables.md").read_text()

@@ -108,6 +108,7 @@ _A, _S, _AS = ("array",), ("sensor",), ("array", "sensor")
 _SURVEY_WAYS = ("raw", "theory", "truth")  # C_T profiles of the survey line without a calibration
 
 COLUMNS: tuple[Column, ...] = (
+    Column("format", "identity"),  # the file's format version, in every row (io/results.py)
     Column("scenario", "identity"),
     Column("estimator", "identity"),
     Column("seed", "identity"),  # a sweep's swept values follow it (runner.run_sweep)

@@ -31,6 +31,7 @@ from ..analysis import registry, stats
 from ..errors import DataFileError, MagbenchInputError
 from ..estimators import resolve
 from ..io import recordings
+from ..io.results import FormatVersionError, read_estimates, read_trials
 from ..io.scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
 from ..report import markdown
 from ..report.html_pages import _shown
@@ -116,7 +117,9 @@ def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path):
     if missing:
         return f"{_shown(run_json)} lacks seed(s) {_seeds_text(missing)} (has {_seeds_text(have) or 'none'})"
     try:
-        t = pd.read_csv(folder / "trials.csv")
+        t = read_trials(folder / "trials.csv")
+    except FormatVersionError as exc:
+        return str(exc)
     except (OSError, ValueError) as exc:
         return f"{_shown(folder / 'trials.csv')} unreadable ({exc})"
     t = t[t.seed.isin(seeds) & t.estimator.isin(labels)]
@@ -125,8 +128,11 @@ def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path):
         return f"{_shown(folder / 'trials.csv')} has {len(t)} of the {expected} rows of {', '.join(labels)} on these seeds"
     estimates = []
     if (folder / "estimates.json").is_file():
-        estimates = [e for e in json.loads((folder / "estimates.json").read_text())
-                     if e.get("seed") in seeds and e.get("estimator") in labels]
+        try:
+            estimates = [e for e in read_estimates(folder / "estimates.json")
+                         if e.get("seed") in seeds and e.get("estimator") in labels]
+        except FormatVersionError as exc:
+            return str(exc)
     return t.reset_index(drop=True), estimates
 
 

@@ -20,6 +20,7 @@ import hashlib
 import json
 import math
 import os
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,8 +31,8 @@ from .. import __version__
 from ..analysis import registry
 from ..analysis.stats import efficiency
 from ..errors import MagbenchInputError
+from ..io.results import BASELINE_FORMAT, check_format
 
-FORMAT = "magbench-baseline-1"
 REL_MAX = 0.10  # no gated metric may allow more than this relative worsening
 BOUND_ROW = "CRLB (full model)"  # the pseudo-estimator under which the bounds are stored
 
@@ -85,7 +86,7 @@ def summarize(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
 
 def make_baseline(entries: list[tuple[Path, object, pd.DataFrame, int]], out: Path) -> dict:
     """entries: (scenario file, Scenario, trials, seeds) -> the baseline document (also written)."""
-    doc = {"format": FORMAT, "tolerances": registry.tolerances(), "scenarios": {}}
+    doc = {"format": BASELINE_FORMAT, "tolerances": registry.tolerances(), "scenarios": {}}
     doc["magbench_version"] = __version__
     for path, scn, trials, seeds in entries:
         doc["scenarios"][scn.name] = {
@@ -102,6 +103,18 @@ def make_baseline(entries: list[tuple[Path, object, pd.DataFrame, int]], out: Pa
     return doc
 
 
+def _remake_command(path: Path, doc) -> str:
+    """`magbench baseline` with the scenario files (and seeds) a baseline document names."""
+    entries = [sc for sc in (doc.get("scenarios") or {}).values() if isinstance(sc, dict) and "file" in sc] \
+        if isinstance(doc, dict) and isinstance(doc.get("scenarios"), dict) else []
+    if not entries:
+        return f"magbench baseline SCENARIO.yaml ... --out {path}"
+    files = [os.path.normpath(Path(path).parent / sc["file"]) for sc in entries]
+    seeds = {sc.get("seeds") for sc in entries}
+    return shlex.join(["magbench", "baseline", *files, *(["--seeds", str(seeds.pop())] if len(seeds) == 1 else []),
+                       "--out", str(path)])
+
+
 def load_baseline(path: Path) -> dict:
     try:
         doc = json.loads(Path(path).read_text())
@@ -109,8 +122,8 @@ def load_baseline(path: Path) -> dict:
         raise MagbenchInputError(f"{path}: cannot read the baseline ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise MagbenchInputError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise MagbenchInputError(f"{path}: format: expected '{FORMAT}'")
+    check_format(path, doc.get("format") if isinstance(doc, dict) else None, BASELINE_FORMAT,
+                 _remake_command(path, doc))
     for name, sc in doc.get("scenarios", {}).items():
         for key in ("file", "seeds", "estimators", "metrics"):
             if key not in sc:

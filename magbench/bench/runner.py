@@ -33,6 +33,7 @@ from .. import __version__
 from ..analysis import registry
 from ..errors import MagbenchInputError
 from ..estimators import make_estimator
+from ..io.results import TRIALS_FORMAT
 from ..io.scenario import EstimatorSpec, Scenario, sweep_points
 from ..sim.simulate import simulate
 from .trial import label
@@ -104,7 +105,9 @@ def trials_table(rows: list[dict], p: Problem) -> pd.DataFrame:
     if stray:
         raise RuntimeError(f"{p.kind} trial rows hold value(s) in column(s) {', '.join(stray)}, which "
                            f"magbench.analysis.registry.COLUMNS does not register for the {p.kind} kind")
-    return pd.DataFrame([r if "kind" in r else {**r, "kind": p.kind} for r in rows], columns=registry.names())
+    t = pd.DataFrame([r if "kind" in r else {**r, "kind": p.kind} for r in rows], columns=registry.names())
+    t["format"] = TRIALS_FORMAT
+    return t
 
 
 def _missing(v) -> bool:

@@ -30,6 +30,7 @@ from . import markdown
 from ..analysis import registry
 from ..bench.gate import scenario_digest
 from ..errors import MagbenchInputError
+from ..io.results import FormatVersionError, read_trials
 
 PAGE = "index.html"  # a scenario's page, beside its tables.md
 MAX_FIGURE_WIDTH = 1400  # px: wider PNGs are downsampled for the page (the folder keeps the original)
@@ -299,7 +300,9 @@ def _read_trials(folder: Path) -> pd.DataFrame:
     if not csv.is_file():
         raise MagbenchInputError(f"{csv}: no trials.csv (not a folder `magbench run` wrote)")
     try:
-        t = pd.read_csv(csv)
+        t = read_trials(csv)
+    except FormatVersionError:
+        raise
     except Exception as exc:
         raise MagbenchInputError(f"{csv}: cannot be read as a trials table ({exc})") from None
     missing = [c for c in ("estimator", "seed", "status") if c not in t]

@@ -17,6 +17,7 @@ import pandas as pd
 from ..analysis import registry, stats
 from ..bench.provenance import cite
 from ..estimators import resolve
+from ..io.results import estimates_text, read_trials
 from ..io.scenario import parse_estimator_list
 from ..sim.survey import target_coordinate
 
@@ -479,7 +480,7 @@ def write(result, out_dir: str | Path, seeds: int, plots: bool = False, provenan
     tables, timing = render(result, seeds, figures(result, d) if plots else (), provenance)
     files = {
         "trials.csv": result.trials.to_csv(index=False, float_format="%.10g"),
-        "estimates.json": json.dumps(result.estimates, indent=1),
+        "estimates.json": estimates_text(result.estimates),
         "tables.md": tables,
         "timing.md": timing,
     }
@@ -646,7 +647,7 @@ def summary(results_dir: str | Path) -> str:
     root = Path(results_dir)
     parts = [SUMMARY_BEGIN, ""]
     for csv in sorted(root.glob("*/trials.csv")):
-        t = pd.read_csv(csv)
+        t = read_trials(csv)
         name, swept = csv.parent.name, _swept(t)
         parts += [f"### `{name}/`", ""]
         if registry.run_kind(t) == "sensor":
