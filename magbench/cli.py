@@ -52,9 +52,10 @@ def _jobs(text: str) -> int:
 
 def cmd_run(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
-    from .bench import gate, provenance, runner, suite
+    from .bench import provenance, runner, suite
     from .io import scenario
-    from .report import markdown
+    from .io.digest import scenario_digest
+    from .report import document
 
     if suite.is_suite(args.scenario):
         return _run_suite(args)
@@ -82,14 +83,14 @@ def cmd_run(args) -> int:
         signal.signal(signal.SIGINT, previous)
     if result.resumed:
         print(f"resumed {result.resumed} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
-    run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=gate.scenario_digest(scn.raw),
+    run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=scenario_digest(scn.raw),
                                  started=started, resumed=result.resumed)
-    out = markdown.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
-    tables, timing = markdown.render(result, seeds, provenance=run_doc)
+    out = document.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
+    tables, timing = document.render(result, seeds, provenance=run_doc)
     if not args.quiet:
         print(tables)
         print(timing)
-    print(f"wrote {out}/trials.csv, estimates.json, tables.md, timing.md, run.json", file=sys.stderr)
+    print(f"wrote {out}/trials.csv, estimates.json, tables.md, tables.json, timing.md, run.json", file=sys.stderr)
     if args.html:
         # lazy: CLI start-up time (see the module docstring)
         from .report import html_pages
@@ -144,6 +145,7 @@ def cmd_check(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
     from .bench import gate
     from .io import scenario
+    from .io.digest import scenario_digest
 
     doc = gate.load_baseline(Path(args.baseline))
     base_dir = Path(args.baseline).resolve().parent
@@ -171,7 +173,7 @@ def cmd_check(args) -> int:
             where = run_json
         else:
             scn, trials, _ = _run_quietly(path, entry["seeds"], args.jobs)
-            digest, where = gate.scenario_digest(scn.raw), path
+            digest, where = scenario_digest(scn.raw), path
         if digest is not None and digest != entry.get("digest"):
             changed.append(f"{where}: scenario '{name}' differs from the one the baseline was made with "
                            f"(digest {digest}, baseline {entry.get('digest')})")
@@ -221,19 +223,19 @@ def cmd_budget(args) -> int:
 
 def cmd_summarize(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
-    from .report import markdown
+    from .report import summary
 
     root = Path(args.results)
     if not root.is_dir():
         raise MagbenchInputError(f"{root}: not a folder of results")
-    block = markdown.summary(root)
+    block = summary.summary(root)
     if args.readme is None:
         print(block)
         return 0
     readme = Path(args.readme)
     try:
         text = readme.read_text()
-        readme.write_text(markdown.replace_summary(text, block))
+        readme.write_text(summary.replace_summary(text, block))
     except OSError as exc:
         raise MagbenchInputError(f"{readme}: cannot read or write ({exc.strerror})") from None
     except ValueError as exc:
@@ -244,9 +246,9 @@ def cmd_summarize(args) -> int:
 
 def cmd_report(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
-    from .report import html_pages
+    from .report import html_index
 
-    written = html_pages.write_report(Path(args.results), args.out)
+    written = html_index.write_report(Path(args.results), args.out)
     print(f"wrote {written[0]}" + (f" and {len(written) - 1} scenario page(s) beside it" if len(written) > 1 else ""),
           file=sys.stderr)
     return 0
@@ -256,13 +258,13 @@ def cmd_compare(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
     from .bench import compare, suite
     from .bench.testing import ROOT
-    from .report import html_pages
+    from .report import html_index
 
     path = compare.compare(args.spec, suite_path=args.suite or suite.DEFAULT, seeds=args.seeds, out=args.out,
                            results=args.results or ROOT / "results", jobs=args.jobs)
     print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
     try:
-        print(f"wrote {html_pages.write_report(path.parent)[0]}", file=sys.stderr)
+        print(f"wrote {html_index.write_report(path.parent)[0]}", file=sys.stderr)
     except Exception as exc:  # the Markdown comparison stands without the HTML report
         print(f"magbench: warning: no HTML report ({type(exc).__name__}: {exc}); {path} is complete", file=sys.stderr)
     return 0

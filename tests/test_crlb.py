@@ -104,7 +104,7 @@ def test_vmf_reaches_the_bound_of_its_own_model_in_a_uniform_field():
 
 
 def test_runner_reports_the_bound_and_the_efficiency(tmp_path):
-    from magbench.report import markdown
+    from magbench.report import document
     from magbench.bench import runner
 
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
@@ -112,5 +112,5 @@ def test_runner_reports_the_bound_and_the_efficiency(tmp_path):
     t = r.trials
     assert (t.crlb_rank == 68).all() and (t.crlb_E13 > 0).all()
     assert (t.err_E13 > t.crlb_E13).all()  # an estimator cannot beat the bound by a factor 50 (measured ~70x above)
-    tables, _ = markdown.render(r, 2)
+    tables, _ = document.render(r, 2)
     assert "## Efficiency against the Cramér–Rao bound" in tables and "| ti-sym |" in tables

@@ -6,6 +6,7 @@ CI=true, where they fail: .ci/run installs chromium."""
 from __future__ import annotations
 
 import base64
+import html
 import os
 import re
 import shutil
@@ -20,7 +21,7 @@ import pytest
 
 from magbench.bench.testing import ROOT
 from magbench.cli import main
-from magbench.report import markdown, html_pages
+from magbench.report import blocks, cells, document, html_index, html_pages, markdown, paired
 
 RESULTS = ROOT / "results"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -143,7 +144,7 @@ def big_sweep(tmp_path_factory) -> Path:
 
 
 def make_big_sweep(parent: Path) -> Path:
-    """A run folder of a 300-point sweep (tables from markdown.render, as `run` writes them) with
+    """A run folder of a 300-point sweep (tables.md and tables.json from one list of blocks, as `run` writes them) with
     an oversized, incompressible figure (also benchmarks/test_report_html.py's input)."""
     d = parent / "big-sweep"
     d.mkdir()
@@ -155,9 +156,10 @@ def make_big_sweep(parent: Path) -> Path:
     t = pd.DataFrame(rows)
     result = SimpleNamespace(scenario=SimpleNamespace(name="big-sweep", raw={}, seed=1), trials=t,
                              sweep_keys=("motion.samples",))
-    tables, timing = markdown.render(result, 2, figures=["sweep.png"])
-    (d / "tables.md").write_text(tables)
-    (d / "timing.md").write_text(timing)
+    doc = document.tables_blocks(result, 2, figures=["sweep.png"])
+    (d / "tables.md").write_text(markdown.render(doc) + "\n")
+    (d / "tables.json").write_text(blocks.to_json(doc))
+    (d / "timing.md").write_text(markdown.render(document.timing_blocks("big-sweep", t, array_sweep=True)) + "\n")
     t.to_csv(d / "trials.csv", index=False)
     from PIL import Image
 
@@ -170,6 +172,8 @@ def test_run_html_page_is_tables_md_cell_by_cell(run_dir):
     text = (run_dir / "index.html").read_text()
     page = parse(text)
     assert_tables_match(page, run_dir)
+    stored = blocks.from_json((run_dir / "tables.json").read_text())  # the page's source: tables.md's blocks
+    assert markdown.render(stored) + "\n" == (run_dir / "tables.md").read_text()
     figs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (run_dir / "tables.md").read_text())
     assert figs and [i["data-figure"] for i in page.images] == figs
     for img in page.images:  # small figures are embedded byte for byte
@@ -180,8 +184,6 @@ def test_run_html_page_is_tables_md_cell_by_cell(run_dir):
     assert doc["magbench"]["commit"] in text and "is the one in run.json" in text
     assert "geomagnetic: 2 seed(s)" in text and "this machine only" in text
     yaml_text = (ROOT / "scenarios" / "geomagnetic.yaml").read_text()
-    import html
-
     assert html.escape(yaml_text, quote=False) in text.replace("&#34;", '"').replace("&#39;", "'")
     assert_self_contained(text, yaml_text)
 
@@ -194,11 +196,11 @@ def test_report_of_the_committed_results(tree):
     assert [r[0] for r in index["rows"]] == [f.name for f in folders]  # readable without JS: name order
     names, uses = zip(*(h.split("uses: ", 1) for h in index["header"][3:-1]))  # "name<br>uses: ..."
     estimators = [n.strip() for n in names]
-    assert [u.strip() for u in uses] == [markdown._uses(e) for e in estimators]  # what each used
+    assert [u.strip() for u in uses] == [cells.uses(e) for e in estimators]  # what each used
     for f, row in zip(folders, index["rows"]):
         t = pd.read_csv(f / "trials.csv")
         assert set(e for e, c in zip(estimators, row[3:-1]) if c != "·") == set(map(str, t.estimator))
-        kind, col, label = html_pages.headline(t)
+        kind, col, label = html_index.headline(t)
         if kind == "sweep":
             assert {c for c in row[3:-1] if c != "·"} == {"sweep"}
         else:
@@ -206,9 +208,9 @@ def test_report_of_the_committed_results(tree):
             for e, c in zip(estimators, row[3:-1]):
                 if c != "·":
                     g = t[(t.estimator == e) & (t.status != "failed")]
-                    assert c.split(" best")[0].split(" (")[0] == markdown._med(g[col]), (f.name, e)
+                    assert c.split(" best")[0].split(" (")[0] == cells.med(g[col]), (f.name, e)
         # best marked only where the paired test says so
-        pairs = markdown.paired_rows(t, ((col, label),)) if col else []
+        pairs = paired.paired_rows(t, ((col, label),)) if col else []
         want = pairs[0]["better"] if pairs and pairs[0]["significant"] else None
         got = [e for e, c in zip(estimators, row[3:-1]) if "best" in c.split()]
         assert got == ([want] if want else []), f.name
@@ -219,7 +221,11 @@ def test_report_of_the_committed_results(tree):
         href = f"{f.name}/index.html"
         assert href in page.links and (tree / href).is_file()
         sub = (tree / href).read_text()
-        assert_tables_match(parse(sub), f)
+        if (f / "tables.json").is_file():
+            assert_tables_match(parse(sub), f)
+        else:  # written before tables.json: tables.md shown verbatim, and the page says why
+            assert "has no tables.json" in sub
+            assert html.escape((f / "tables.md").read_text(), quote=False) in sub.replace("&#34;", '"').replace("&#39;", "'")
         assert "../index.html" in sub
         if not (f / "run.json").exists():
             assert "No provenance recorded" in sub
@@ -229,15 +235,18 @@ def test_report_of_the_committed_results(tree):
     assert_self_contained(text)
 
 
-def test_report_of_one_run_folder_and_bad_input(tmp_path, capsys):
+def test_report_of_one_run_folder_and_bad_input(run_dir, tmp_path, capsys):
     out = tmp_path / "one.html"
-    assert main(["report", str(RESULTS / "geomagnetic"), "--out", str(out)]) == 0
-    assert_tables_match(parse(out.read_text()), RESULTS / "geomagnetic")
+    assert main(["report", str(run_dir), "--out", str(out)]) == 0
+    assert_tables_match(parse(out.read_text()), run_dir)
     capsys.readouterr()
     (tmp_path / "empty").mkdir()
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "trials.csv").write_text("a,b\n1,2\n")
-    for bad in (tmp_path / "missing", tmp_path / "empty", tmp_path / "other"):
+    future = tmp_path / "future"  # tables.json of another format version
+    shutil.copytree(run_dir, future)
+    (future / "tables.json").write_text('{"format": "magbench-blocks-99", "blocks": []}')
+    for bad in (tmp_path / "missing", tmp_path / "empty", tmp_path / "other", future):
         assert main(["report", str(bad)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("magbench: error: ") and str(bad) in err[0]

@@ -14,7 +14,7 @@ from magbench.analysis import registry
 from magbench.bench import gate, runner
 from magbench.bench.testing import SCENARIOS
 from magbench.io import scenario
-from magbench.report import markdown
+from magbench.report import document
 
 # (scenario, estimators, report table the kind shows its metrics in)
 KIND_CASES = {"array": ("geomagnetic.yaml", "vmf", "errors"), "sensor": ("sensor-random.yaml", "sphere-fit", "sensor")}
@@ -29,7 +29,7 @@ def test_a_registry_entry_alone_reaches_trials_gate_and_report(kind, monkeypatch
     monkeypatch.setattr(registry, "COLUMNS", registry.COLUMNS + (dummy,))
     scn = scenario.load(SCENARIOS / file)
     res = runner.run(scn, seeds=2, estimators=scenario.parse_estimator_list(estimators))
-    folder = markdown.write(res, tmp_path, 2)
+    folder = document.write(res, tmp_path, 2)
 
     # trials.csv: the column, last (registry order), with the computed value; the rows' kind
     t = pd.read_csv(folder / "trials.csv")

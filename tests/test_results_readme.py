@@ -4,7 +4,7 @@ from them, and every decimal number in its prose is copied from a committed resu
 import re
 
 from magbench.bench.testing import ROOT
-from magbench.report import markdown
+from magbench.report import summary
 
 RESULTS = ROOT / "results"
 
@@ -14,14 +14,14 @@ def _readme() -> str:
 
 
 def test_headline_block_is_the_committed_results():
-    block = markdown.summary(RESULTS)
+    block = summary.summary(RESULTS)
     assert block in _readme(), "results/README.md's block is stale: run `magbench summarize results --readme results/README.md`"
 
 
 def test_every_decimal_number_in_the_prose_is_in_the_results():
     text = _readme()
-    head, rest = text.split(markdown.SUMMARY_BEGIN, 1)
-    block, tail = rest.split(markdown.SUMMARY_END, 1)
+    head, rest = text.split(summary.SUMMARY_BEGIN, 1)
+    block, tail = rest.split(summary.SUMMARY_END, 1)
     prose = re.sub(r"`[^`]*`", "", head + tail)  # code spans: commands, options, file names
     corpus = block + "".join(p.read_text() for p in RESULTS.rglob("*.md") if p.name != "README.md")
     numbers = re.findall(r"(?<![\w.])\d+\.\d+(?:e[-+]?\d+)?", prose)

@@ -182,7 +182,7 @@ def test_non_finite_and_not_converged_results_are_marked_not_averaged(geomagneti
     assert nan_rows.tensor_rmse.isna().all()
     stopped = t.loc["ti-casadi[max_iter=1]"]
     assert (stopped.status == "not_converged").all()
-    from magbench.report.markdown import render
+    from magbench.report.document import render
 
     tables, _ = render(res, 2)
     rows = [line for line in tables.splitlines() if line.startswith(f"| {__name__}:ReturnsNaN")]

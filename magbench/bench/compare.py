@@ -5,8 +5,8 @@ it needs)? If so it runs on the scenario's first N seeds, and the built-ins' row
 seeds come from a committed results folder when its run.json says it was made from the same
 scenario (digest), by the same magbench version, with those seeds; otherwise the built-ins are
 recomputed, and the comparison says why. Per scenario the comparison gives the headline medians
-(markdown._med), paired tests new vs each built-in (markdown.paired_difference: the tables' rule),
-CRLB efficiency (markdown.efficiency_table) and what each estimator uses; then a summary over the
+(report.cells.med), paired tests new vs each built-in (report.paired.paired_difference: the tables' rule),
+CRLB efficiency (report.tables.efficiency_table) and what each estimator uses; then a summary over the
 suite. Each scenario's combined run is written as `magbench run` writes one, so the HTML report
 and `magbench summarize` read it.
 """
@@ -25,15 +25,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import gate, provenance, runner
+from . import provenance, runner
 from .. import __version__
 from ..analysis import registry, stats
 from ..errors import DataFileError, MagbenchInputError
 from ..estimators import resolve
 from ..io import recordings
+from ..io.digest import scenario_digest
 from ..io.scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
-from ..report import markdown
-from ..report.html_pages import _shown
+from ..report import document, markdown
+from ..report.blocks import table
+from ..report.cells import MEDIAN_NOTE, fmt, med, uses
+from ..report.paired import paired_difference
+from ..report.runinfo import display_path
+from ..report.tables import efficiency_table
 from ..sim.simulate import simulate
 from .suite import Entry, load_suite
 
@@ -100,29 +105,29 @@ def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path):
     folder = results / scn.name
     run_json = folder / "run.json"
     if not run_json.is_file():
-        return f"no {_shown(run_json)}"
+        return f"no {display_path(run_json)}"
     try:
         doc = json.loads(run_json.read_text())
     except (OSError, ValueError) as exc:
-        return f"{_shown(run_json)} unreadable ({exc})"
-    digest = gate.scenario_digest(scn.raw)
+        return f"{display_path(run_json)} unreadable ({exc})"
+    digest = scenario_digest(scn.raw)
     if doc.get("scenario_digest") != digest:
-        return f"{_shown(run_json)} has scenario digest {doc.get('scenario_digest')}, the suite's file {digest}"
+        return f"{display_path(run_json)} has scenario digest {doc.get('scenario_digest')}, the suite's file {digest}"
     version = (doc.get("magbench") or {}).get("version")
     if version != __version__:
-        return f"{_shown(run_json)} was made by magbench {version}, this is {__version__}"
+        return f"{display_path(run_json)} was made by magbench {version}, this is {__version__}"
     have = set(doc.get("seeds") or [])
     missing = [s for s in seeds if s not in have]
     if missing:
-        return f"{_shown(run_json)} lacks seed(s) {_seeds_text(missing)} (has {_seeds_text(have) or 'none'})"
+        return f"{display_path(run_json)} lacks seed(s) {_seeds_text(missing)} (has {_seeds_text(have) or 'none'})"
     try:
         t = pd.read_csv(folder / "trials.csv")
     except (OSError, ValueError) as exc:
-        return f"{_shown(folder / 'trials.csv')} unreadable ({exc})"
+        return f"{display_path(folder / 'trials.csv')} unreadable ({exc})"
     t = t[t.seed.isin(seeds) & t.estimator.isin(labels)]
     expected = len(sweep_points(scn)) * len(labels) * len(seeds)
     if len(t) != expected:
-        return f"{_shown(folder / 'trials.csv')} has {len(t)} of the {expected} rows of {', '.join(labels)} on these seeds"
+        return f"{display_path(folder / 'trials.csv')} has {len(t)} of the {expected} rows of {', '.join(labels)} on these seeds"
     estimates = []
     if (folder / "estimates.json").is_file():
         estimates = [e for e in json.loads((folder / "estimates.json").read_text())
@@ -138,7 +143,7 @@ def _per_seed(trials: pd.DataFrame, estimator: str, col: str, keys: list[str]) -
 
 def paired_tests(trials: pd.DataFrame, new: str, builtins: list[str], headlines, keys: list[str]) -> list[dict]:
     """The new estimator against each built-in, per headline metric (lower is better): the
-    tables' paired test and materiality rule (markdown.paired_difference, taken from the lower
+    tables' paired test and materiality rule (report.paired.paired_difference, taken from the lower
     median's side), pairs matched on seed (and sweep point: a sweep is tested pooled over its
     points). verdict: better / worse (significant and material), indistinguishable, or no
     verdict (fewer than stats.MIN_PAIRS pairs)."""
@@ -151,8 +156,8 @@ def paired_tests(trials: pd.DataFrame, new: str, builtins: list[str], headlines,
         for b in builtins:
             y = _per_seed(trials, b, col, keys)
             m_b = float(np.nanmedian(y.to_numpy(float))) if y.notna().any() else math.nan
-            new_lower = not m_new > m_b  # as markdown.paired_rows: the lower median is tested first
-            r = markdown.paired_difference(*((x_new, y) if new_lower else (y, x_new)))
+            new_lower = not m_new > m_b  # as report.paired.paired_rows: the lower median is tested first
+            r = paired_difference(*((x_new, y) if new_lower else (y, x_new)))
             diff = r["diff"] if new_lower else -r["diff"]
             if r["significant"]:
                 verdict = "better" if new_lower else "worse"
@@ -171,7 +176,7 @@ def _headlines(trials: pd.DataFrame):
 
 def medians_table(trials: pd.DataFrame, new: str, keys: list[str]) -> str:
     """Per estimator (and sweep point): converged / trials and the headline medians with their
-    bootstrap intervals (markdown._med), and what the estimator uses."""
+    bootstrap intervals (report.cells.med), and what the estimator uses."""
     heads = [(c, lab) for c, lab in _headlines(trials) if c in trials and trials[c].notna().any()]
     rows = []
     groups = trials.groupby(keys, sort=False) if keys else [((), trials)]
@@ -179,16 +184,16 @@ def medians_table(trials: pd.DataFrame, new: str, keys: list[str]) -> str:
         vals = vals if isinstance(vals, tuple) else (vals,)
         for est, e in g.groupby("estimator", sort=False):
             ok = e[e.status != "failed"]
-            rows.append([*map(str, vals), f"**{est}** (new)" if est == new else est, markdown._uses(est),
-                         f"{(e.status == 'converged').sum()}/{len(e)}", *(markdown._med(ok[c]) for c, _ in heads)])
-    return markdown._table([*keys, "estimator", "uses", "converged", *(lab for _, lab in heads)], rows)
+            rows.append([*map(str, vals), f"**{est}** (new)" if est == new else est, uses(est),
+                         f"{(e.status == 'converged').sum()}/{len(e)}", *(med(ok[c]) for c, _ in heads)])
+    return markdown.render([table([*keys, "estimator", "uses", "converged", *(lab for _, lab in heads)], rows)])
 
 
 def tests_table(tests: list[dict]) -> str:
-    body = [[t["metric"], t["builtin"], markdown._fmt(t["diff"]), markdown._fmt(t["ratio"]), str(t["n"]),
+    body = [[t["metric"], t["builtin"], fmt(t["diff"]), fmt(t["ratio"]), str(t["n"]),
              "—" if not math.isfinite(t["p"]) else f"{t['p']:.2g}", t["verdict"]] for t in tests]
-    return markdown._table(["metric", "built-in", "median paired difference (new − built-in)", "median new / built-in",
-                          "pairs", "p (Wilcoxon)", "new is"], body)
+    return markdown.render([table(["metric", "built-in", "median paired difference (new − built-in)",
+                                   "median new / built-in", "pairs", "p (Wilcoxon)", "new is"], body)])
 
 
 def summary_lines(outcomes: list[Outcome]) -> list[str]:
@@ -208,8 +213,8 @@ def summary_lines(outcomes: list[Outcome]) -> list[str]:
             rows.append([o.entry.scenario.name, metric, *(", ".join(t["builtin"] for t in mine if t["verdict"] == v)
                                                           or "—" for v in VERDICTS)])
     if rows:
-        lines.append(markdown._table(["scenario", "metric", "new better than", "new worse than", "indistinguishable from",
-                                    "no verdict against"], rows))
+        lines.append(markdown.render([table(["scenario", "metric", "new better than", "new worse than",
+                                             "indistinguishable from", "no verdict against"], rows)]))
     return lines
 
 
@@ -244,7 +249,7 @@ def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | Non
     else:
         old, old_estimates = reuse
         out.reused = True
-        out.builtins = f"reused {_shown(results / scn.name)} (digest {gate.scenario_digest(scn.raw)}, magbench {__version__})"
+        out.builtins = f"reused {display_path(results / scn.name)} (digest {scenario_digest(scn.raw)}, magbench {__version__})"
         res = runner.run_sweep(scn, seeds=count, estimators=(spec,), jobs=jobs)
         # the built-ins' rows of a table written before the kind column get the run's kind
         old = old.reindex(columns=res.trials.columns).assign(kind=res.kind)
@@ -269,7 +274,7 @@ def _section(o: Outcome, new: str) -> list[str]:
         lines += ["Paired tests, new against each built-in (lower is better):" + pooled, "", tests_table(o.tests), ""]
     if not keys and o.result.kind == "array" and "crlb_E13" in t and t.crlb_E13.notna().any():
         lines += ["Efficiency against the Cramér–Rao bound, mean(CRLB²) / mean(error²) ± its standard error:", "",
-                  markdown.efficiency_table(t), ""]
+                  markdown.render([efficiency_table(t)]), ""]
     return lines
 
 
@@ -278,8 +283,8 @@ def render(outcomes: list[Outcome], new: str, cls: type, suite_path: Path, n: in
     head = [f"# magbench compare: `{new}`", "",
             f"{cls.__name__} ({cls.kind}): {cls.model_summary}; {cls.algorithm}; solved by {cls.library}; "
             f"uses beyond the readings: {cls.uses_text()}.", "",
-            f"Suite `{_shown(suite_path)}`, " + (f"the first {n} seed(s) of each scenario (at most its suite seeds)" if n else "each scenario's suite seeds")
-            + f"; magbench {__version__}. {markdown.MEDIAN_NOTE}. Paired tests: two-sided Wilcoxon signed-rank over "
+            f"Suite `{display_path(suite_path)}`, " + (f"the first {n} seed(s) of each scenario (at most its suite seeds)" if n else "each scenario's suite seeds")
+            + f"; magbench {__version__}. {MEDIAN_NOTE}. Paired tests: two-sided Wilcoxon signed-rank over "
             f"the seeds both ran (a failed seed is left out); 'better' or 'worse' only where p < {stats.ALPHA:g} and "
             f"the median paired difference is at least {stats.MATERIAL:.0%} of the lower median, as in every "
             f"tables.md; no verdict with fewer than {stats.MIN_PAIRS} pairs. The HTML report of the combined runs: "
@@ -319,9 +324,9 @@ def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None,
         if o.result is None:
             continue
         scn = o.entry.scenario
-        doc = provenance.collect(seeds=o.seeds, digest=gate.scenario_digest(scn.raw), started=started)
+        doc = provenance.collect(seeds=o.seeds, digest=scenario_digest(scn.raw), started=started)
         doc["compare"] = {"estimator": runner.label(spec), "built_ins": o.builtins}
-        markdown.write(o.result, out_dir, len(o.seeds), provenance=doc)
+        document.write(o.result, out_dir, len(o.seeds), provenance=doc)
     path = out_dir / "comparison.md"
     path.write_text(render(outcomes, runner.label(spec), cls, Path(suite_path), seeds))
     return path

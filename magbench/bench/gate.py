@@ -16,7 +16,6 @@ meaningless).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -30,6 +29,7 @@ from .. import __version__
 from ..analysis import registry
 from ..analysis.stats import efficiency
 from ..errors import MagbenchInputError
+from ..io.digest import scenario_digest
 
 FORMAT = "magbench-baseline-1"
 REL_MAX = 0.10  # no gated metric may allow more than this relative worsening
@@ -40,10 +40,6 @@ def direction(metric: str) -> str:
     """'lower', 'higher' (is better) or 'both' (any change beyond the tolerance fails), from
     the registry; a metric it does not know (a baseline from another magbench) is lower-is-better."""
     return registry.direction(metric) or "lower"
-
-
-def scenario_digest(raw: dict) -> str:
-    return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def _groups(trials: pd.DataFrame):

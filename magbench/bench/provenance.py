@@ -82,12 +82,3 @@ def collect(*, seeds: list[int], digest: str, started: str, resumed: int = 0,
         "finished_utc": now(),
     }
 
-
-def cite(doc: dict) -> str:
-    """One line for tables.md: versions only (stable across reruns), the rest in run.json."""
-    pk = doc["packages"]
-    commit = doc["magbench"].get("commit")
-    return (f"Made by magbench {doc['magbench']['version']} with Python {doc['python']}, "
-            + ", ".join(f"{k} {v}" for k, v in pk.items() if k in ("numpy", "scipy", "casadi", "pandas") and v)
-            + f"; commit, machine, BLAS, command and times in `run.json`"
-            + ("" if commit else " (no git checkout)") + ".")

@@ -1,0 +1,72 @@
+"""The text of one table cell: numbers, medians over seeds with their bootstrap interval, and
+what an estimator uses. Shared by the tables, the README summary, the index and `compare`, so
+that one number reads the same everywhere."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from ..analysis import stats
+from ..errors import MagbenchInputError
+from ..estimators import resolve
+from ..io.scenario import parse_estimator_list
+
+MEDIAN_NOTE = (f"Median over seeds [{stats.LEVEL:.0%} bootstrap interval of the median, seeds resampled "
+               f"{stats.BOOTSTRAP_RESAMPLES} times]")
+
+
+def fmt(x: float, digits: int = 3) -> str:
+    """A number with `digits` decimals (fewer from 100 up, exponent below 1e-3 and from 1e6)."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    ax = abs(x)
+    if ax != 0 and (ax < 1e-3 or ax >= 1e6):
+        return f"{x:.{digits}e}"
+    return f"{x:.{digits}f}" if ax < 100 else f"{x:.{max(digits - 2, 1)}f}"
+
+
+def med(values: pd.Series, digits: int = 3) -> str:
+    """median [95 % bootstrap interval of the median] over seeds, or the single value."""
+    v = values.dropna().to_numpy(dtype=float)
+    if v.size == 0:
+        return "—"
+    if v.size == 1 or v.min() == v.max():
+        return fmt(v[0], digits)
+    m, lo, hi = stats.median_ci(v)
+    return f"{fmt(m, digits)} [{fmt(lo, digits)} – {fmt(hi, digits)}]"
+
+
+def rms(values: pd.Series) -> float:
+    v = values.dropna().to_numpy(dtype=float)
+    return float(np.sqrt(np.mean(v**2))) if v.size else math.nan
+
+
+def converged(g: pd.DataFrame) -> str:
+    """'converged/trials' of one estimator's rows."""
+    return f"{(g.status == 'converged').sum()}/{len(g)}"
+
+
+def estimator_class(label: str):
+    """The class behind a trials label ('ti-scipy[jac=2-point]' -> TIScipy), or None when it
+    cannot be imported here (a plug-in run elsewhere)."""
+    try:
+        return resolve(str(label).split("[")[0])
+    except MagbenchInputError:
+        return None
+
+
+def options(label: str) -> dict:
+    """The options of a trials label ('attitude-fit[gradient=none]' -> {'gradient': 'none'})."""
+    try:
+        return parse_estimator_list(str(label))[0].options
+    except MagbenchInputError:
+        return {}
+
+
+def uses(label: str) -> str:
+    """What the estimator of a trials label uses beyond the readings (its class metadata)."""
+    cls = estimator_class(label)
+    return "not declared" if cls is None else cls.uses_text(options(label))
