@@ -55,7 +55,7 @@ def cmd_run(args) -> int:
     from .bench import provenance, runner, suite
     from .io import scenario
     from .io.digest import scenario_digest
-    from .report import document
+    from .report import document, html_pages, terminal
 
     if suite.is_suite(args.scenario):
         return _run_suite(args)
@@ -86,16 +86,13 @@ def cmd_run(args) -> int:
     run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=scenario_digest(scn.raw),
                                  started=started, resumed=result.resumed)
     out = document.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
-    tables, timing = document.render(result, seeds, provenance=run_doc)
-    if not args.quiet:
-        print(tables)
-        print(timing)
-    print(f"wrote {out}/trials.csv, estimates.json, tables.md, tables.json, timing.md, run.json", file=sys.stderr)
-    if args.html:
-        # lazy: CLI start-up time (see the module docstring)
-        from .report import html_pages
-
-        print(f"wrote {html_pages.write_scenario_page(out, scenario_file=args.scenario)}", file=sys.stderr)
+    page = html_pages.write_scenario_page(out, scenario_file=args.scenario) if args.html else None
+    if args.quiet:
+        print(f"wrote {out}/trials.csv, estimates.json, tables.md, tables.json, timing.md, run.json"
+              + (f" and {page}" if page else ""), file=sys.stderr)
+    else:  # the headline, not the files (the full tables are in tables.md)
+        figures = sorted(p.name for p in out.glob("*.png")) if args.plots else []
+        print("\n".join([*terminal.headline_lines(result, seeds), "", *terminal.written_lines(out, figures, page)]))
     return 0
 
 

@@ -10,7 +10,7 @@ import pytest
 from magbench.bench.testing import ROOT
 from magbench.errors import MagbenchInputError
 from magbench.report import blocks, markdown
-from magbench.report.blocks import BulletList, Code, Figure, Heading, Paragraph, Table
+from magbench.report.blocks import BulletList, Code, Figure, Heading, Paragraph
 
 EVERY_KIND = [Heading("run: 2 seed(s)", 1), Paragraph("Median over seeds, `tables.md`."), Heading("Section"),
               blocks.table(["estimator", "‖E13 err‖ nT"], [["`vmf`", "1.5 [1.2 – 1.8]"], ["ti", "—"]], note="(a note)"),

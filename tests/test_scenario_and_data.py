@@ -151,9 +151,9 @@ def test_recorded_bad_rows_are_reported_by_line(tmp_path, dipole):
         read_recorded(csv_path, data.positions)
 
 
-def test_magbench_run_prints_theory_and_raw_ct(tmp_path, capsys):
+def test_magbench_run_writes_theory_and_raw_ct(tmp_path, capsys):
     rc = main(["run", str(SCENARIOS / "dipole.yaml"), "--seeds", "1", "--estimators", "vmf", "--out", str(tmp_path)])
-    out = capsys.readouterr().out
+    out = (tmp_path / "dipole" / "tables.md").read_text()  # the terminal shows the headline only
     assert rc == 0
     theory = next(line for line in out.splitlines() if line.startswith("| theory"))
     assert "221.0" in theory and "0.720" in theory
