@@ -21,7 +21,15 @@ import pytest
 
 from magbench.bench.testing import ROOT
 from magbench.cli import main
-from magbench.report import blocks, cells, document, html_index, html_pages, markdown, paired
+from magbench.report import (
+    blocks,
+    cells,
+    document,
+    html_index,
+    html_pages,
+    markdown,
+    paired,
+)
 
 RESULTS = ROOT / "results"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -41,7 +49,8 @@ class _Page(HTMLParser):
         if tag == "html":
             self.attrs = a
         elif tag == "table":
-            self.tables.append({"source": a.get("data-source"), "id": a.get("id"), "header": [], "rows": []})
+            self.tables.append({"source": a.get("data-source"), "id": a.get("id"), "scenario": a.get("data-scenario"),
+                                "header": [], "rows": []})
         elif tag == "tr" and self.tables:
             self._row = []
         elif tag in ("td", "th") and self.tables:
@@ -189,34 +198,45 @@ def test_run_html_page_is_tables_md_cell_by_cell(run_dir):
 
 
 def test_report_of_the_committed_results(tree):
+    """The index: an overview, one leaderboard per scenario (ranked by the headline median, the
+    tables' cells, best only by the paired test), and the uses as a legend."""
     folders = sorted(p.parent for p in RESULTS.glob("*/trials.csv"))
     text = (tree / "index.html").read_text()
     page = parse(text)
     (index,) = [t for t in page.tables if t["id"] == "index"]
     assert [r[0] for r in index["rows"]] == [f.name for f in folders]  # readable without JS: name order
-    names, uses = zip(*(h.split("uses: ", 1) for h in index["header"][3:-1]))  # "name<br>uses: ..."
-    estimators = [n.strip() for n in names]
-    assert [u.strip() for u in uses] == [cells.uses(e) for e in estimators]  # what each used
-    for f, row in zip(folders, index["rows"]):
+    boards = [t for t in page.tables if t["source"] in ("leaderboard", "sweep")]
+    assert [t["scenario"] for t in boards] == [f.name for f in folders]  # one per scenario
+    (legend,) = [t for t in page.tables if t["source"] == "uses"]
+    everyone = list(dict.fromkeys(e for f in folders for e in pd.read_csv(f / "trials.csv").estimator.astype(str)))
+    assert len(legend["rows"]) == len(everyone)  # the uses: a legend, not headings
+    assert dict(map(tuple, legend["rows"])) == {e: cells.uses(e) for e in everyone}
+    assert all("uses" not in h for h in index["header"])
+    for f, row, board in zip(folders, index["rows"], boards):
         t = pd.read_csv(f / "trials.csv")
-        assert set(e for e, c in zip(estimators, row[3:-1]) if c != "·") == set(map(str, t.estimator))
         kind, col, label = html_index.headline(t)
+        names = [r[0] if board["source"] == "sweep" else r[1].split(" best")[0] for r in board["rows"]]
+        assert sorted(names) == sorted(set(map(str, t.estimator))), f.name
         if kind == "sweep":
-            assert {c for c in row[3:-1] if c != "·"} == {"sweep"}
-        else:
-            assert row[1] == label
-            for e, c in zip(estimators, row[3:-1]):
-                if c != "·":
-                    g = t[(t.estimator == e) & (t.status != "failed")]
-                    assert c.split(" best")[0].split(" (")[0] == cells.med(g[col]), (f.name, e)
+            assert board["source"] == "sweep" and row[1] == "sweep"
+            continue
+        assert row[1] == label and board["header"][2] == label
+        medians = []
+        for rank, est, value, interval, _ in board["rows"]:
+            g = t[(t.estimator == est.split(" best")[0]) & (t.status != "failed")]
+            m, _, ci = cells.med(g[col]).partition(" [")
+            assert (value, interval) == (m, f"[{ci}" if ci else ""), (f.name, est)
+            medians.append(float(g[col].median()) if g[col].notna().any() else float("inf"))
+        assert medians == sorted(medians), f.name  # ranked, lowest first
         # best marked only where the paired test says so
-        pairs = paired.paired_rows(t, ((col, label),)) if col else []
+        pairs = paired.paired_rows(t, ((col, label),))
         want = pairs[0]["better"] if pairs and pairs[0]["significant"] else None
-        got = [e for e, c in zip(estimators, row[3:-1]) if "best" in c.split()]
-        assert got == ([want] if want else []), f.name
+        got = [r[1].split(" best")[0] for r in board["rows"] if r[1].endswith(" best")]
+        assert got == ([want] if want else []) and row[3] == (want or "—"), f.name
         if not (f / "run.json").exists():
             assert row[-1] == "no provenance recorded"
-    assert any("best" in c.split() for r in index["rows"] for c in r)
+    assert any(r[3] != "—" for r in index["rows"])
+    assert text.count('<svg class="chart"') == sum(t["source"] == "leaderboard" for t in boards)
     for f in folders:
         href = f"{f.name}/index.html"
         assert href in page.links and (tree / href).is_file()
@@ -348,6 +368,29 @@ def test_index_and_scenario_pages_in_browser(tree, tmp_path):
     assert dom.attrs["data-test-sorted"] == ",".join(by_seeds)
     for name in ("background-sweep", "broad-magnet"):
         _check_in_browser(tree / name / "index.html", tmp_path)
+
+
+WIDE = """<script>window.addEventListener("load", function () {
+  var wide = [document.documentElement].concat(Array.prototype.slice.call(document.querySelectorAll(".scroll, table, svg")))
+    .filter(function (e) { return e.scrollWidth > e.clientWidth + 1 || e.getBoundingClientRect().right > window.innerWidth; })
+    .map(function (e) { return e.tagName + "." + (e.getAttribute("data-scenario") || e.className || e.id); });
+  document.documentElement.setAttribute("data-test-wide", wide.join(" ") || "none");
+  document.documentElement.setAttribute("data-test-width", String(window.innerWidth));
+});</script>"""
+
+
+def test_index_needs_no_horizontal_scrolling_at_1400_px(tree, tmp_path):
+    """Issue 29 item 6: each scenario's ranking readable at 1400 px without scrolling sideways:
+    neither the page nor any table, scroll box or figure is wider than the window."""
+    exe = _chromium()
+    probed = tmp_path / "index.html"
+    probed.write_text((tree / "index.html").read_text().replace("<head>", "<head>\n" + WIDE, 1))
+    dom = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                          f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1400,1000", "--dump-dom",
+                          probed.resolve().as_uri()], capture_output=True, text=True, timeout=120)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    attrs = parse(dom.stdout).attrs
+    assert attrs.get("data-test-width") == "1400" and attrs.get("data-test-wide") == "none", attrs
 
 
 def test_large_sweep_in_browser(big_sweep, tmp_path):

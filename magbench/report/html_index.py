@@ -1,17 +1,19 @@
-"""The index of a results tree (`magbench report RESULTS_DIR`): each scenario's headline metric
-per estimator, from trials.csv, with the cells of the tables (report.cells.med: the same median
-and bootstrap interval) and the best of a scenario from their paired test (report.paired)."""
+"""The index of a results tree (`magbench report RESULTS_DIR`): an overview, then a leaderboard
+per scenario, its estimators ranked by the headline metric from trials.csv with the cells of the
+tables (report.cells.med: the same median and bootstrap interval), the best from their paired
+test (report.paired) and an SVG of the ranking (report.svg); a sweep gets a table of medians per
+sweep point. What each estimator uses beyond the readings is a legend under the boards."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ..analysis import registry, stats
 from ..errors import MagbenchInputError
-from .cells import med, uses
+from .cells import converged, med, uses
 from .html_pages import (
     PAGE,
     _env,
@@ -22,6 +24,7 @@ from .html_pages import (
     write_scenario_page,
 )
 from .paired import paired_rows
+from .svg import interval_chart
 
 
 def headline(trials: pd.DataFrame) -> tuple[str, str | None, str | None]:
@@ -38,34 +41,59 @@ def headline(trials: pd.DataFrame) -> tuple[str, str | None, str | None]:
     return (kind, None, None)
 
 
-def index_row(folder: Path, href: str) -> dict:
-    """One scenario's row of the index: a cell per estimator and the best (paired test)."""
+def sweep_board(t: pd.DataFrame) -> dict | None:
+    """A sweep's board: per estimator and value of the first swept column, the median of the
+    kind's first headline metric that has values, and the converged trials (intervals: on the
+    scenario's page)."""
+    key = registry.swept_columns(t)[0]
+    col, label = next(((c, lab) for c, lab in registry.headlines(registry.run_kind(t))
+                       if c in t and t[c].notna().any()), (None, None))
+    if col is None:
+        return None
+    points = list(dict.fromkeys(t[key]))
+    rows = []
+    for est, g in t.groupby("estimator", sort=False):
+        cells = []
+        for v in points:
+            p = g[g[key] == v]
+            cells.append(f"{med(p[p.status != 'failed'][col]).partition(' [')[0]} ({converged(p)})")
+        rows.append({"name": str(est), "cells": cells})
+    return {"key": key, "label": label, "points": [str(v).rsplit("/", 1)[-1] for v in points], "rows": rows}
+
+
+def leaderboard(folder: Path, href: str) -> dict:
+    """One scenario of the index: its estimators ranked by the median of the headline metric
+    (lower is better; without a value last), each with the interval and converged trials; the
+    best where the paired test says the lowest median is below the next; an SVG of the ranking."""
     t = _read_trials(folder)
     kind, col, label = headline(t)
-    cells = {}
-    best, best_note = None, ""
-    estimators = list(dict.fromkeys(map(str, t.estimator))) if "estimator" in t else []
-    for est in estimators:
+    entries = []
+    for est in dict.fromkeys(map(str, t.estimator)):
         g = t[t.estimator.astype(str) == est]
-        if col is None:
-            cells[est] = {"text": "sweep" if kind == "sweep" else "—", "value": ""}
-            continue
-        ok = g[g.status != "failed"][col]
-        v = ok.dropna().to_numpy(dtype=float)
-        median, _, ci = med(ok).partition(" [")
-        cells[est] = {"text": median, "ci": f"[{ci}" if ci else "", "value": f"{float(np.median(v)):.6g}" if v.size else "",
-                      "failed": int((g.status == "failed").sum())}
+        e = {"name": est, "converged": converged(g), "failed": int((g.status == "failed").sum()),
+             "text": "—", "ci": "", "median": math.nan, "lo": math.nan, "hi": math.nan}
+        if col is not None:
+            ok = g[g.status != "failed"][col]
+            text, _, ci = med(ok).partition(" [")
+            m, lo, hi = stats.median_ci(ok.to_numpy(dtype=float))
+            e.update(text=text, ci=f"[{ci}" if ci else "", median=m, lo=lo, hi=hi)
+        entries.append(e)
+    entries.sort(key=lambda e: (not math.isfinite(e["median"]), e["median"] if math.isfinite(e["median"]) else 0.0))
+    for k, e in enumerate(entries, 1):
+        e["rank"] = k if math.isfinite(e["median"]) else ""
+    best, best_note = None, ""
     if col is not None:
         pairs = paired_rows(t, ((col, label),))
         if pairs and pairs[0]["significant"]:
             r = pairs[0]
             best = r["better"]
             best_note = f"lower than {r['worse']} (Wilcoxon p = {r['p']:.2g}, {r['n']} seeds)"
-    prov = _provenance(folder)
+    prov = _provenance(folder) or {}
     return {"name": folder.name, "href": href, "kind": kind, "metric": label or ("sweep" if kind == "sweep" else "—"),
-            "seeds": int(t.seed.nunique()) if "seed" in t else 0, "cells": cells, "best": best,
-            "best_note": best_note, "finished": (prov or {}).get("finished_utc"),
-            "commit": ((prov or {}).get("magbench") or {}).get("commit")}
+            "seeds": int(t.seed.nunique()), "entries": entries, "best": best, "best_note": best_note,
+            "chart": interval_chart(entries, label, best) if col else "",
+            "sweep": sweep_board(t) if kind == "sweep" else None,
+            "finished": prov.get("finished_utc"), "commit": (prov.get("magbench") or {}).get("commit")}
 
 
 def write_report(results_dir: str | Path, out: str | Path | None = None) -> list[Path]:
@@ -87,12 +115,13 @@ def write_report(results_dir: str | Path, out: str | Path | None = None) -> list
         _write(page, scenario_page(f, index=f"../{index.name}"))
         written.append(page)
         try:
-            rows.append(index_row(f, f"{f.name}/{PAGE}"))
+            rows.append(leaderboard(f, f"{f.name}/{PAGE}"))
         except (KeyError, ValueError, TypeError) as exc:  # a trials.csv without the runner's columns
             raise MagbenchInputError(f"{f / 'trials.csv'}: not a trials table of `magbench run` ({exc!r})") from None
-    estimators = list(dict.fromkeys(e for r in rows for e in r["cells"]))
+    estimators = list(dict.fromkeys(e["name"] for r in rows for e in r["entries"]))
     used = {e: uses(e) for e in estimators}  # what each used beyond the readings: beside the ranking
     text = _env().get_template("index.html.j2").render(rows=rows, estimators=estimators, uses=used, root=str(root),
+                                                       legend={e: k for k, e in enumerate(estimators, 1)},
                                                        level=f"{stats.LEVEL:.0%}", alpha=stats.ALPHA)
     _write(index, text)
     return written
