@@ -44,11 +44,11 @@ def test_the_trials_round_trip_through_the_file(tmp_path):
     """The table in memory and the table read back agree: the same columns, the same values
     (the writer keeps 10 significant digits: relative 5e-10)."""
     from magbench.bench import runner
-    from magbench.report import markdown
+    from magbench.report import document
 
     scn = scenario.load(SCENARIOS / "geomagnetic.yaml")
     res = runner.run_sweep(scn, seeds=1, estimators=scn.estimators[:1], jobs=1)
-    back = read_trials(markdown.write(res, tmp_path, 1) / "trials.csv")
+    back = read_trials(document.write(res, tmp_path, 1) / "trials.csv")
     pd.testing.assert_frame_equal(back, res.trials, check_dtype=False, check_exact=False, rtol=1e-9)
     assert read_estimates(tmp_path / scn.name / "estimates.json") == json.loads(json.dumps(res.estimates))
 

@@ -6,6 +6,7 @@ CI=true, where they fail: .ci/run installs chromium."""
 from __future__ import annotations
 
 import base64
+import html
 import os
 import re
 import shutil
@@ -21,7 +22,15 @@ import pytest
 from magbench.bench.testing import ROOT
 from magbench.cli import main
 from magbench.io.results import TRIALS_FORMAT
-from magbench.report import markdown, html_pages
+from magbench.report import (
+    blocks,
+    cells,
+    document,
+    html_index,
+    html_pages,
+    markdown,
+    paired,
+)
 
 RESULTS = ROOT / "results"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -41,7 +50,8 @@ class _Page(HTMLParser):
         if tag == "html":
             self.attrs = a
         elif tag == "table":
-            self.tables.append({"source": a.get("data-source"), "id": a.get("id"), "header": [], "rows": []})
+            self.tables.append({"source": a.get("data-source"), "id": a.get("id"), "scenario": a.get("data-scenario"),
+                                "header": [], "rows": []})
         elif tag == "tr" and self.tables:
             self._row = []
         elif tag in ("td", "th") and self.tables:
@@ -144,7 +154,7 @@ def big_sweep(tmp_path_factory) -> Path:
 
 
 def make_big_sweep(parent: Path) -> Path:
-    """A run folder of a 300-point sweep (tables from markdown.render, as `run` writes them) with
+    """A run folder of a 300-point sweep (tables.md and tables.json from one list of blocks, as `run` writes them) with
     an oversized, incompressible figure (also benchmarks/test_report_html.py's input)."""
     d = parent / "big-sweep"
     d.mkdir()
@@ -157,9 +167,10 @@ def make_big_sweep(parent: Path) -> Path:
     t = pd.DataFrame(rows)
     result = SimpleNamespace(scenario=SimpleNamespace(name="big-sweep", raw={}, seed=1), trials=t,
                              sweep_keys=("motion.samples",))
-    tables, timing = markdown.render(result, 2, figures=["sweep.png"])
-    (d / "tables.md").write_text(tables)
-    (d / "timing.md").write_text(timing)
+    doc = document.tables_blocks(result, 2, figures=["sweep.png"])
+    (d / "tables.md").write_text(markdown.render(doc) + "\n")
+    (d / "tables.json").write_text(blocks.to_json(doc))
+    (d / "timing.md").write_text(markdown.render(document.timing_blocks("big-sweep", t, array_sweep=True)) + "\n")
     t.to_csv(d / "trials.csv", index=False)
     from PIL import Image
 
@@ -172,6 +183,8 @@ def test_run_html_page_is_tables_md_cell_by_cell(run_dir):
     text = (run_dir / "index.html").read_text()
     page = parse(text)
     assert_tables_match(page, run_dir)
+    stored = blocks.from_json((run_dir / "tables.json").read_text())  # the page's source: tables.md's blocks
+    assert markdown.render(stored) + "\n" == (run_dir / "tables.md").read_text()
     figs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (run_dir / "tables.md").read_text())
     assert figs and [i["data-figure"] for i in page.images] == figs
     for img in page.images:  # small figures are embedded byte for byte
@@ -182,46 +195,59 @@ def test_run_html_page_is_tables_md_cell_by_cell(run_dir):
     assert doc["magbench"]["commit"] in text and "is the one in run.json" in text
     assert "geomagnetic: 2 seed(s)" in text and "this machine only" in text
     yaml_text = (ROOT / "scenarios" / "geomagnetic.yaml").read_text()
-    import html
-
     assert html.escape(yaml_text, quote=False) in text.replace("&#34;", '"').replace("&#39;", "'")
     assert_self_contained(text, yaml_text)
 
 
 def test_report_of_the_committed_results(tree):
+    """The index: an overview, one leaderboard per scenario (ranked by the headline median, the
+    tables' cells, best only by the paired test), and the uses as a legend."""
     folders = sorted(p.parent for p in RESULTS.glob("*/trials.csv"))
     text = (tree / "index.html").read_text()
     page = parse(text)
     (index,) = [t for t in page.tables if t["id"] == "index"]
     assert [r[0] for r in index["rows"]] == [f.name for f in folders]  # readable without JS: name order
-    names, uses = zip(*(h.split("uses: ", 1) for h in index["header"][3:-1]))  # "name<br>uses: ..."
-    estimators = [n.strip() for n in names]
-    assert [u.strip() for u in uses] == [markdown._uses(e) for e in estimators]  # what each used
-    for f, row in zip(folders, index["rows"]):
+    boards = [t for t in page.tables if t["source"] in ("leaderboard", "sweep")]
+    assert [t["scenario"] for t in boards] == [f.name for f in folders]  # one per scenario
+    (legend,) = [t for t in page.tables if t["source"] == "uses"]
+    everyone = list(dict.fromkeys(e for f in folders for e in pd.read_csv(f / "trials.csv").estimator.astype(str)))
+    assert len(legend["rows"]) == len(everyone)  # the uses: a legend, not headings
+    assert dict(map(tuple, legend["rows"])) == {e: cells.uses(e) for e in everyone}
+    assert all("uses" not in h for h in index["header"])
+    for f, row, board in zip(folders, index["rows"], boards):
         t = pd.read_csv(f / "trials.csv")
-        assert set(e for e, c in zip(estimators, row[3:-1]) if c != "·") == set(map(str, t.estimator))
-        kind, col, label = html_pages.headline(t)
+        kind, col, label = html_index.headline(t)
+        names = [r[0] if board["source"] == "sweep" else r[1].split(" best")[0] for r in board["rows"]]
+        assert sorted(names) == sorted(set(map(str, t.estimator))), f.name
         if kind == "sweep":
-            assert {c for c in row[3:-1] if c != "·"} == {"sweep"}
-        else:
-            assert row[1] == label
-            for e, c in zip(estimators, row[3:-1]):
-                if c != "·":
-                    g = t[(t.estimator == e) & (t.status != "failed")]
-                    assert c.split(" best")[0].split(" (")[0] == markdown._med(g[col]), (f.name, e)
+            assert board["source"] == "sweep" and row[1] == "sweep"
+            continue
+        assert row[1] == label and board["header"][2] == label
+        medians = []
+        for rank, est, value, interval, _ in board["rows"]:
+            g = t[(t.estimator == est.split(" best")[0]) & (t.status != "failed")]
+            m, _, ci = cells.med(g[col]).partition(" [")
+            assert (value, interval) == (m, f"[{ci}" if ci else ""), (f.name, est)
+            medians.append(float(g[col].median()) if g[col].notna().any() else float("inf"))
+        assert medians == sorted(medians), f.name  # ranked, lowest first
         # best marked only where the paired test says so
-        pairs = markdown.paired_rows(t, ((col, label),)) if col else []
+        pairs = paired.paired_rows(t, ((col, label),))
         want = pairs[0]["better"] if pairs and pairs[0]["significant"] else None
-        got = [e for e, c in zip(estimators, row[3:-1]) if "best" in c.split()]
-        assert got == ([want] if want else []), f.name
+        got = [r[1].split(" best")[0] for r in board["rows"] if r[1].endswith(" best")]
+        assert got == ([want] if want else []) and row[3] == (want or "—"), f.name
         if not (f / "run.json").exists():
             assert row[-1] == "no provenance recorded"
-    assert any("best" in c.split() for r in index["rows"] for c in r)
+    assert any(r[3] != "—" for r in index["rows"])
+    assert text.count('<svg class="chart"') == sum(t["source"] == "leaderboard" for t in boards)
     for f in folders:
         href = f"{f.name}/index.html"
         assert href in page.links and (tree / href).is_file()
         sub = (tree / href).read_text()
-        assert_tables_match(parse(sub), f)
+        if (f / "tables.json").is_file():
+            assert_tables_match(parse(sub), f)
+        else:  # written before tables.json: tables.md shown verbatim, and the page says why
+            assert "has no tables.json" in sub
+            assert html.escape((f / "tables.md").read_text(), quote=False) in sub.replace("&#34;", '"').replace("&#39;", "'")
         assert "../index.html" in sub
         if not (f / "run.json").exists():
             assert "No provenance recorded" in sub
@@ -231,15 +257,18 @@ def test_report_of_the_committed_results(tree):
     assert_self_contained(text)
 
 
-def test_report_of_one_run_folder_and_bad_input(tmp_path, capsys):
+def test_report_of_one_run_folder_and_bad_input(run_dir, tmp_path, capsys):
     out = tmp_path / "one.html"
-    assert main(["report", str(RESULTS / "geomagnetic"), "--out", str(out)]) == 0
-    assert_tables_match(parse(out.read_text()), RESULTS / "geomagnetic")
+    assert main(["report", str(run_dir), "--out", str(out)]) == 0
+    assert_tables_match(parse(out.read_text()), run_dir)
     capsys.readouterr()
     (tmp_path / "empty").mkdir()
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "trials.csv").write_text("a,b\n1,2\n")
-    for bad in (tmp_path / "missing", tmp_path / "empty", tmp_path / "other"):
+    future = tmp_path / "future"  # tables.json of another format version
+    shutil.copytree(run_dir, future)
+    (future / "tables.json").write_text('{"format": "magbench-blocks-99", "blocks": []}')
+    for bad in (tmp_path / "missing", tmp_path / "empty", tmp_path / "other", future):
         assert main(["report", str(bad)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("magbench: error: ") and str(bad) in err[0]
@@ -341,6 +370,29 @@ def test_index_and_scenario_pages_in_browser(tree, tmp_path):
     assert dom.attrs["data-test-sorted"] == ",".join(by_seeds)
     for name in ("background-sweep", "broad-magnet"):
         _check_in_browser(tree / name / "index.html", tmp_path)
+
+
+WIDE = """<script>window.addEventListener("load", function () {
+  var wide = [document.documentElement].concat(Array.prototype.slice.call(document.querySelectorAll(".scroll, table, svg")))
+    .filter(function (e) { return e.scrollWidth > e.clientWidth + 1 || e.getBoundingClientRect().right > window.innerWidth; })
+    .map(function (e) { return e.tagName + "." + (e.getAttribute("data-scenario") || e.className || e.id); });
+  document.documentElement.setAttribute("data-test-wide", wide.join(" ") || "none");
+  document.documentElement.setAttribute("data-test-width", String(window.innerWidth));
+});</script>"""
+
+
+def test_index_needs_no_horizontal_scrolling_at_1400_px(tree, tmp_path):
+    """Issue 29 item 6: each scenario's ranking readable at 1400 px without scrolling sideways:
+    neither the page nor any table, scroll box or figure is wider than the window."""
+    exe = _chromium()
+    probed = tmp_path / "index.html"
+    probed.write_text((tree / "index.html").read_text().replace("<head>", "<head>\n" + WIDE, 1))
+    dom = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                          f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1400,1000", "--dump-dom",
+                          probed.resolve().as_uri()], capture_output=True, text=True, timeout=120)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    attrs = parse(dom.stdout).attrs
+    assert attrs.get("data-test-width") == "1400" and attrs.get("data-test-wide") == "none", attrs
 
 
 def test_large_sweep_in_browser(big_sweep, tmp_path):
