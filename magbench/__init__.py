@@ -5,3 +5,13 @@ estimators -> metrics -> runner -> report / CLI. Units: nT, nT/m, m, deg, A m^2.
 """
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    """`magbench.run` (magbench/api.py), imported on first use: `import magbench` stays light
+    for the CLI, which imports the package on every command."""
+    if name in ("run", "RunResult"):
+        from . import api  # lazy: the CLI's start-up time (see above)
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'magbench' has no attribute {name!r}")

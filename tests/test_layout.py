@@ -14,8 +14,8 @@ from magbench.estimators import REGISTRY, Estimator
 ROOT = Path(magbench.__file__).parent
 ROLES = {"sim", "io", "models", "solvers", "estimators", "analysis", "bench", "report"}
 # modules at the top: the CLI, the plug-in scaffold, the exception hierarchy every layer raises,
-# and the README's `magbench.testing.check_estimator` (a re-export of bench/testing.py)
-TOP = {"__init__.py", "cli.py", "scaffold.py", "errors.py", "testing.py"}
+# and the README's `magbench.testing.check_estimator` (a re-export of bench/testing.py); api.py: magbench.run
+TOP = {"__init__.py", "cli.py", "scaffold.py", "errors.py", "testing.py", "api.py"}
 
 
 def _own(node, package_dir: Path) -> bool:
