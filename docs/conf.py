@@ -1,5 +1,6 @@
 """Sphinx configuration of the magbench docs: Markdown pages (MyST), executed notebooks
-(myst-nb), numpydoc docstrings, the built-in alabaster theme; nothing fetched at build time.
+(myst-nb), numpydoc docstrings, the built-in alabaster theme, equations as MathML; nothing
+is fetched at build time, and the pages load no script from the network.
 
 Build: python -m sphinx -W --keep-going -b html docs docs/_build/html
 The reference pages are generated into docs/generated/ by docs/generate.py at every build.
@@ -28,12 +29,14 @@ extensions = [
     "numpydoc",
     "myst_nb",  # MyST Markdown pages and notebooks in Markdown (myst-parser underneath)
     "generate",  # docs/generate.py: the reference pages from the code
+    "mathml",  # docs/mathml.py: equations as MathML, readable offline
 ]
 source_suffix = {".md": "myst-nb"}
 root_doc = "index"
 exclude_patterns = ["_build", "jupyter_execute", ".jupyter_cache", "generated/efficiency.md"]  # included by science.md
 
-myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
+html_math_renderer = "mathml"
 myst_heading_anchors = 3
 
 # Every notebook page runs at every build: the tutorial and the API example cannot go stale.

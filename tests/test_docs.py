@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 
 from magbench.analysis import registry
-from magbench.bench.testing import ROOT
 from magbench.estimators import REGISTRY, resolve
 from magbench.io.scenario import json_schema
 
+ROOT = Path(__file__).resolve().parents[1]  # the checkout
 DOCS = ROOT / "docs"
 _spec = importlib.util.spec_from_file_location("magbench_docs_generate", DOCS / "generate.py")
 generate = importlib.util.module_from_spec(_spec)
@@ -89,5 +89,6 @@ def test_the_site_builds_with_warnings_as_errors(tmp_path):
     assert "Plug-ins run code" in started and "import that module" in started  # the README's paragraph
     # the science page's efficiency tables are the committed ones (ml-joint's E13 column)
     science = (html / "science.html").read_text()
+    assert "<math" in science and not re.search(r"<script[^>]*mathjax", science, re.I)  # equations offline
     rows = [line.split(" | ") for line in generate.efficiency_tables().splitlines() if line.startswith("| ml-joint |")]
     assert rows and all(row[2] in science for row in rows)
