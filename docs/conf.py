@@ -33,6 +33,7 @@ extensions = [
 ]
 source_suffix = {".md": "myst-nb"}
 root_doc = "index"
+smartquotes = False  # command lines and options as typed: --seeds, 'vmf'
 exclude_patterns = ["_build", "jupyter_execute", ".jupyter_cache", "generated/efficiency.md"]  # included by science.md
 
 myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]

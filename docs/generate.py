@@ -33,9 +33,17 @@ PAPER = ("Liu, Zhang, Zheng, \"Calibration method of vector magnetometer array\"
          "Measurement Technology 2021, doi 10.19651/j.cnki.emt.2106251")
 
 
+MARKUP = re.compile(r"([\\`*_\[\]<>|#$~])")
+
+
+def plain(text) -> str:
+    """Text from the code as Markdown that shows it as written (inline markup escaped)."""
+    return MARKUP.sub(r"\\\1", str(text))
+
+
 def cell(text) -> str:
-    """A Markdown table cell: pipes escaped, one line."""
-    return str(text).replace("|", "\\|").replace("\n", " ")
+    """A Markdown table cell: unescaped pipes escaped, one line."""
+    return re.sub(r"(?<!\\)\|", r"\\|", str(text)).replace("\n", " ")
 
 
 def prose(text: str) -> str:
@@ -50,7 +58,7 @@ def prose(text: str) -> str:
             continue
         bullet = re.match(r"^(\s*- )(.*)$", line)
         head, body = (bullet.group(1), bullet.group(2)) if bullet else ("", line)
-        out.append(head + re.sub(r"([\\`*_\[\]<>|#$~])", r"\\\1", body))
+        out.append(head + plain(body))
     return "\n".join(out)
 
 
@@ -113,7 +121,8 @@ def scenario_page() -> str:
         rows = []
         for key, p in d.get("properties", {}).items():
             default = "required" if key in required else (f"`{json.dumps(p['default'])}`" if "default" in p else "")
-            rows.append([f"`{key}`", schema_type(p), default, p.get("unit", ""), bounds(p), p.get("description", "")])
+            rows.append([f"`{key}`", schema_type(p), default, plain(p.get("unit", "")), bounds(p),
+                         plain(p.get("description", ""))])
         lines += [f"({_label(name)})=", f"## {name}", "", prose(d.get("description", "")), ""]
         if rows:
             lines += [table(["key", "type", "default", "unit", "bounds", "meaning"], rows), ""]
@@ -145,8 +154,9 @@ def estimator_page(name: str) -> str:
     module_doc = inspect.getdoc(sys.modules[cls.__module__]) or ""
     lines = [f"({'estimator-' + slug(name)})=", f"# `{name}`", "", prose(doc), "",
              table(["", ""], [["class", f"`{cls.__module__}:{cls.__qualname__}`"], ["kind", cls.kind],
-                              ["model", cls.model_summary], ["algorithm", cls.algorithm], ["solved by", cls.library],
-                              ["uses beyond the readings", cls.uses_text()], ["unknowns", cls.n_unknowns],
+                              ["model", plain(cls.model_summary)], ["algorithm", plain(cls.algorithm)],
+                              ["solved by", plain(cls.library)], ["uses beyond the readings", plain(cls.uses_text())],
+                              ["unknowns", cls.n_unknowns],
                               ["assumes a uniform field", "yes" if cls.assumes_uniform_field else "no"]]), "",
              "## Options", ""]
     if not options:
@@ -155,7 +165,7 @@ def estimator_page(name: str) -> str:
         lines += [f"Given as `{name}[key=value,...]` on the command line, or `{{name: {name}, options: {{...}}}}` "
                   "in a scenario; each value is checked against this declaration when the estimator is made.", "",
                   table(["option", "type / allowed values", "default", "unit", "meaning"],
-                        [[f"`{o.name}`", o.type_text(), f"`{o.default!r}`", o.unit or "", o.doc]
+                        [[f"`{o.name}`", plain(o.type_text()), f"`{o.default!r}`", plain(o.unit or ""), plain(o.doc)]
                          for o in options.values()]), ""]
     lines += ["## How it works", "", "From the docstring of `" + cls.__module__ + "`:", "", prose(module_doc), "",
               "## Citation", ""]
@@ -168,8 +178,8 @@ def estimators_index() -> str:
     rows = []
     for name in REGISTRY:
         cls = resolve(name)
-        rows.append([f"{{ref}}`{name} <estimator-{slug(name)}>`", cls.kind, cls.model_summary, cls.algorithm,
-                     cls.library, cls.uses_text()])
+        rows.append([f"{{ref}}`{name} <estimator-{slug(name)}>`", cls.kind,
+                     *(plain(t) for t in (cls.model_summary, cls.algorithm, cls.library, cls.uses_text()))])
     return "\n".join([
         "# Estimator reference", "",
         "One page per registered estimator, generated at build time from its class: the metadata every "
@@ -188,8 +198,8 @@ def metrics_page() -> str:
         text = {"lower": "lower is better", "higher": "higher is better", "both": "either way"}[c.direction]
         return f"{text}, ±{c.rel:.0%}" + (f", floor {c.floor:g}" if c.floor else "")
 
-    rows = [[f"`{c.name}`", c.role, ", ".join(c.kinds), c.unit, c.label, gate(c), c.table or "", c.bound or "",
-             c.headline or ""] for c in (*registry.COLUMNS, *registry.SUMMARIES)]
+    rows = [[f"`{c.name}`", c.role, ", ".join(c.kinds), plain(c.unit), plain(c.label), gate(c), c.table or "",
+             c.bound or "", c.headline or ""] for c in (*registry.COLUMNS, *registry.SUMMARIES)]
     eff = [[f"`{name}`", f"`{err}`", f"`{bound}`", f"±{registry.EFFICIENCY_REL:.0%}"]
            for name, (err, bound) in registry.efficiencies().items()]
     return "\n".join([
@@ -218,7 +228,7 @@ def results_page() -> str:
         run = json.loads((d / "run.json").read_text()) if (d / "run.json").is_file() else {}
         t = pd.read_csv(d / "trials.csv")
         seeds = run.get("seeds") or sorted(set(t.seed))
-        rows.append([f"`{d.name}/`", registry.run_kind(t), len(seeds), ", ".join(dict.fromkeys(t.estimator)),
+        rows.append([f"`{d.name}/`", registry.run_kind(t), len(seeds), plain(", ".join(dict.fromkeys(t.estimator))),
                      run.get("magbench", {}).get("commit", "")[:10], run.get("finished_utc", "")])
     return "\n".join([
         "# Results index", "",

@@ -87,7 +87,8 @@ def run(scenario: str | os.PathLike, seeds: int | None = None, estimators: list[
     scenario : str or path
         A scenario YAML file, or the name of one in the checkout's scenarios/ ('dipole').
     seeds : int, optional
-        Trials, seeds scenario.seed + 0 ... seeds - 1; default: the scenario's `trials`.
+        Number of trials, with seeds scenario.seed, scenario.seed + 1, ...; default: the
+        scenario's `trials`.
     estimators : list of str or str, optional
         Estimator specs as on the command line (['vmf', 'ti-newton[max_iter=50]'], or one
         comma-separated string); a 'package.module:Class' spec imports and runs that module.

@@ -28,9 +28,9 @@ def test_every_estimator_has_a_page_with_its_declared_options():
         cls = resolve(name)
         assert page.startswith(f"(estimator-{generate.slug(name)})=\n# `{name}`")
         for text in (cls.model_summary, cls.algorithm, cls.library, cls.uses_text()):
-            assert generate.cell(text) in page
+            assert generate.cell(generate.plain(text)) in page
         for option in (cls.declared_options() or {}).values():
-            assert f"| `{option.name}` | {generate.cell(option.type_text())} | `{option.default!r}` |" in page
+            assert f"| `{option.name}` | {generate.plain(option.type_text())} | `{option.default!r}` |" in page
         assert f"estimator-{generate.slug(name)}" in pages["estimators.md"]
 
 
@@ -54,6 +54,7 @@ def test_every_scenario_key_and_metric_is_in_its_reference():
 
 
 def test_docstring_prose_is_shown_as_written():
+    assert generate.cell(generate.plain("a|b <name>")) == "a\\|b \\<name\\>"
     text = "T_13 and *x* | y\n\n    s = (m1 - m3)_y / d\n\n- a list_item"
     assert generate.prose(text) == "T\\_13 and \\*x\\* \\| y\n\n    s = (m1 - m3)_y / d\n\n- a list\\_item"
 
