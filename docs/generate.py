@@ -21,7 +21,10 @@ import pandas as pd
 from magbench.analysis import registry
 from magbench.estimators import REGISTRY, resolve
 from magbench.io.scenario import json_schema
+from magbench.io.results import read_trials
 from magbench.report import markdown
+from magbench.report.summary import summary
+from magbench.report.tables import efficiency_table
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
@@ -241,7 +244,7 @@ def results_page() -> str:
         "## Headline numbers", "",
         "The block `results/README.md` carries, made from the committed `trials.csv` files by the same function "
         "(`magbench summarize results`):", "",
-        markdown.summary(RESULTS), "",
+        summary(RESULTS), "",
         "## Reading them", "",
         "From `results/README.md` (a test checks that every number there appears in a committed results file):",
         "", "```{include} ../../results/README.md", ":start-after: \"## Reading them\"", "```", ""])
@@ -253,7 +256,7 @@ def efficiency_tables() -> str:
     for name in ("dipole", "dipole-random", "geomagnetic"):
         csv = RESULTS / name / "trials.csv"
         if csv.is_file():
-            out += [f"**`results/{name}/`** (from its `trials.csv`):", "", markdown.efficiency_table(pd.read_csv(csv)),
+            out += [f"**`results/{name}/`** (from its `trials.csv`):", "", markdown.render([efficiency_table(read_trials(csv))]),
                     ""]
     return "\n".join(out) or "No committed array results."
 

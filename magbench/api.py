@@ -1,6 +1,6 @@
 """The Python API for notebooks: `magbench.run(scenario, seeds=..., estimators=[...])`.
 
-A thin layer over what `magbench run` does (bench.runner.run_sweep, then report.markdown.write
+A thin layer over what `magbench run` does (bench.runner.run_sweep, then report.document.write
 for trials.csv, tables.md, run.json and the figures): the same seeds give the same trials as
 the command line. The result holds the trials as a pandas DataFrame, the tables.md text and the
 figure files.
@@ -17,10 +17,11 @@ from pathlib import Path
 import pandas as pd
 
 from .analysis import registry, stats
-from .bench import gate, provenance, runner
+from .bench import provenance, runner
 from .errors import MagbenchInputError
 from .io import scenario as scenario_io
-from .report import markdown
+from .io.digest import scenario_digest
+from .report import document
 
 CHECKOUT_SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -115,10 +116,10 @@ def run(scenario: str | os.PathLike, seeds: int | None = None, estimators: list[
         raise MagbenchInputError(f"seeds: must be >= 1, got {n}")
     started = provenance.now()
     result = runner.run_sweep(scn, seeds=n, estimators=specs, jobs=jobs)
-    doc = provenance.collect(seeds=[scn.seed + k for k in range(n)], digest=gate.scenario_digest(scn.raw),
+    doc = provenance.collect(seeds=[scn.seed + k for k in range(n)], digest=scenario_digest(scn.raw),
                              started=started, argv=["magbench.run", str(path)])
     root = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="magbench-"))
-    folder = markdown.write(result, root, n, plots=plots, provenance=doc)
+    folder = document.write(result, root, n, plots=plots, provenance=doc)
     tables = (folder / "tables.md").read_text()
     figures = [folder / name for name in re.findall(r"^!\[[^\]]*\]\(([^)]+\.png)\)$", tables, re.M)]
     return RunResult(result.trials, tables, figures, folder, result)
