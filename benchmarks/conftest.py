@@ -13,7 +13,7 @@ def dipole_data():
 
 def random_data(n: int, seed: int = 1):
     """The paper's field and errors under n random attitudes."""
-    from dataclasses import replace
+    from magbench.io.schema import RandomMotion
 
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
-    return simulate(replace(scn, motion=scenario.MotionSpec("random", samples=n)), seed)
+    return simulate(scn.model_copy(update={"motion": RandomMotion(protocol="random", samples=n)}), seed)

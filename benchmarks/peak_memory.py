@@ -20,7 +20,7 @@ def one(label: str, n: int) -> dict:
 
     from benchmarks.conftest import random_data
     from magbench.estimators import make_estimator
-    from magbench.io.scenario import parse_estimator_list
+    from magbench.io.estimator_spec import parse_estimator_list
 
     data = random_data(n)
     (spec,) = parse_estimator_list(label)

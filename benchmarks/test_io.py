@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from magbench.io.data import column_names, read_recorded
-from magbench.sim.array import cross_positions
+from magbench.models.geometry import cross_positions
 
 N = 1_000_000
 

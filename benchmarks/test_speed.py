@@ -12,7 +12,7 @@ import os
 import pytest
 
 from magbench.estimators import make_estimator
-from magbench.io.scenario import parse_estimator_list
+from magbench.io.estimator_spec import parse_estimator_list
 
 from .conftest import random_data
 

@@ -270,7 +270,7 @@ def reference_cost(data, z: np.ndarray, d13: float, d24: float) -> float:
 
 def run_one(label: str, data, untraced: bool, callback_cost: float = 0.0) -> dict:
     from magbench.estimators import make_estimator
-    from magbench.io.scenario import parse_estimator_list
+    from magbench.io.estimator_spec import parse_estimator_list
 
     (spec,) = parse_estimator_list(label)
     if spec.name not in TRACERS:
@@ -421,7 +421,7 @@ def main(argv=None) -> None:
 
     from magbench.io import scenario
     from magbench.estimators import resolve
-    from magbench.io.scenario import parse_estimator_list
+    from magbench.io.estimator_spec import parse_estimator_list
     from magbench.bench.testing import SCENARIOS
 
     path = args.scenario or str(SCENARIOS / "dipole.yaml")

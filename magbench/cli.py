@@ -54,12 +54,13 @@ def cmd_run(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
     from .bench import gate, provenance, runner, suite
     from .io import scenario
+    from .io.estimator_spec import parse_estimator_list
     from .report import markdown
 
     if suite.is_suite(args.scenario):
         return _run_suite(args)
     scn = scenario.load(args.scenario)
-    specs = scenario.parse_estimator_list(args.estimators) if args.estimators else scn.estimators
+    specs = parse_estimator_list(args.estimators) if args.estimators else scn.estimators
     seeds = args.seeds if args.seeds is not None else scn.trials
     if seeds < 1:
         raise MagbenchInputError(f"--seeds: must be >= 1, got {seeds}")
@@ -198,15 +199,20 @@ def cmd_check(args) -> int:
 
 def cmd_budget(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
+    import numpy as np
+
     from .analysis import budget
     from .io import scenario
 
     scn = scenario.load(args.scenario)
+    if scn.recording is not None:
+        raise MagbenchInputError(f"{args.scenario}: recording: the budget needs a simulated array")
     if scn.motion.protocol == "recorded":
         raise MagbenchInputError(f"{args.scenario}: motion.protocol: the budget needs a simulated motion")
     if args.draws < 1:
         raise MagbenchInputError(f"--draws: must be >= 1, got {args.draws}")
-    maxima = {t: max(abs(s.low), abs(s.high)) for t, s in scn.sensor_errors.terms.items() if s.mode == "uniform"}
+    maxima = {t: float(np.abs(s.uniform).max()) for t, s in scn.sensor_errors.terms.items()
+              if s is not None and s.uniform is not None}
     single = budget.single_sensor_table(maxima, budget.PAPER_FIELD_NT)
     array = budget.array_table(scn, draws=args.draws)
     text = budget.render(scn, single, array, budget.paper_section1(), args.draws)
@@ -286,7 +292,7 @@ def cmd_simulate(args) -> int:
     from .sim import simulate
 
     scn = scenario.load(args.scenario)
-    if scn.motion.protocol == "recorded":
+    if scn.recording is None and scn.motion.protocol == "recorded":
         raise MagbenchInputError(f"{args.scenario}: motion.protocol: 'recorded' has nothing to simulate")
     seed = scn.seed if args.seed is None else args.seed
     csv_path, truth_path = write_recorded(simulate.simulate(scn, seed), args.out)

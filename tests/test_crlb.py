@@ -8,8 +8,9 @@ from magbench.analysis import crlb
 from magbench.bench.testing import SCENARIOS
 from magbench.estimators import make_estimator
 from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
 from magbench.models import full_model as fm
-from magbench.sim.fields import Field
+from magbench.sim.fields import Field, geomagnetic_of
 from magbench.sim.simulate import simulate
 
 
@@ -33,7 +34,7 @@ def test_taylor_expansion_reproduces_the_dipole_field_at_the_sensors():
     remainder is third order, measured 0.22 nT at most here (the bound's model error, about
     twice the 0.1 nT noise); the first-order model misses by 3.3 nT."""
     scn, _ = trial("dipole")
-    field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
+    field = Field(geomagnetic_of(scn.field.geomagnetic), scn.field.sources)
     b0, coeffs = fm.taylor(field, np.zeros(3), 2)
     G, H = fm.field_tensors(coeffs, 2)
     r = np.array([[0.25, 0, 0], [0, 0.25, 0], [-0.25, 0, 0], [0, -0.25, 0], [0.15, 0.1, 0.15]])
@@ -69,7 +70,7 @@ def test_bound_scales_with_noise_and_sample_count(attitudes):
     variance of the global unknowns. Not the per-sample tensor with unknown attitudes: each
     copy of a sample brings its own unknown attitude, whose uncertainty does not average out."""
     scn, data = trial("dipole-random")
-    field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
+    field = Field(geomagnetic_of(scn.field.geomagnetic), scn.field.sources)
     b1 = crlb.full_crlb(data, field, np.zeros(3), 0.1, attitudes=attitudes)
     b2 = crlb.full_crlb(data, field, np.zeros(3), 0.2, attitudes=attitudes)
     idx = np.concatenate([np.arange(data.n_samples)] * 2)
@@ -108,7 +109,7 @@ def test_runner_reports_the_bound_and_the_efficiency(tmp_path):
     from magbench.bench import runner
 
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
-    r = runner.run(scn, seeds=2, estimators=scenario.parse_estimator_list("ti-sym"))
+    r = runner.run(scn, seeds=2, estimators=parse_estimator_list("ti-sym"))
     t = r.trials
     assert (t.crlb_rank == 68).all() and (t.crlb_E13 > 0).all()
     assert (t.err_E13 > t.crlb_E13).all()  # an estimator cannot beat the bound by a factor 50 (measured ~70x above)

@@ -31,6 +31,7 @@ from magbench.analysis import stats
 from magbench.bench import runner
 from magbench.bench.testing import SCENARIOS
 from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
 
 N_SEEDS = 100  # runner.run: seeds 1-100 (dipole.yaml's seed: 1)
 SAMPLES_PER_TURN = 30  # three turns: N = 90
@@ -78,7 +79,7 @@ def test_ml_joint_reaches_the_full_bound_over_100_seeds():
     with one BLAS thread each (measured in-process, with two BLAS threads on the shared cores:
     150 s instead of 50 s)."""
     scn = small_dipole()
-    t = runner.run(scn, seeds=N_SEEDS, estimators=scenario.parse_estimator_list("ml-joint"), jobs=2).trials
+    t = runner.run(scn, seeds=N_SEEDS, estimators=parse_estimator_list("ml-joint"), jobs=2).trials
     assert len(t) == N_SEEDS and (t.n_samples == 3 * SAMPLES_PER_TURN).all()
     assert (t.status == "converged").all(), t.loc[t.status != "converged", ["seed", "message"]]
     assert (t.crlb_rank == 68).all()  # 71 less the world frame's gauge (unknown attitudes)

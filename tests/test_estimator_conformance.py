@@ -64,7 +64,7 @@ class Unstable(_Declared):
 
 class NoSampleCheck(_Declared):
     def check_data(self, data):
-        from magbench.sim.array import pair_baselines
+        from magbench.models.geometry import pair_baselines
 
         return pair_baselines(data.positions)
 

@@ -10,6 +10,7 @@ from magbench.bench import runner
 from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.estimators import make_estimator
 from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
 from magbench.models import full_model as fm
 from magbench.sim.simulate import simulate
 
@@ -81,7 +82,7 @@ def random_run():
     """dipole-random.yaml, 6 seeds: ti-sym and ml-joint beside the CRLB (the committed 20-seed
     run is results/dipole-random)."""
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
-    return runner.run(scn, seeds=6, estimators=scenario.parse_estimator_list("ti-sym,ml-joint")).trials
+    return runner.run(scn, seeds=6, estimators=parse_estimator_list("ti-sym,ml-joint")).trials
 
 
 @pytest.mark.parametrize("local", [True, False])

@@ -14,6 +14,7 @@ from magbench.analysis import registry
 from magbench.bench import gate, runner
 from magbench.bench.testing import SCENARIOS
 from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
 from magbench.report import markdown
 
 # (scenario, estimators, report table the kind shows its metrics in)
@@ -28,7 +29,7 @@ def test_a_registry_entry_alone_reaches_trials_gate_and_report(kind, monkeypatch
                             floor=1e-3, table=table, compute=lambda result, data: VALUE)
     monkeypatch.setattr(registry, "COLUMNS", registry.COLUMNS + (dummy,))
     scn = scenario.load(SCENARIOS / file)
-    res = runner.run(scn, seeds=2, estimators=scenario.parse_estimator_list(estimators))
+    res = runner.run(scn, seeds=2, estimators=parse_estimator_list(estimators))
     folder = markdown.write(res, tmp_path, 2)
 
     # trials.csv: the column, last (registry order), with the computed value; the rows' kind

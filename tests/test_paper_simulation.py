@@ -50,12 +50,7 @@ def test_same_seed_same_data_different_seed_different_errors(dipole):
 
 
 def test_switching_one_error_term_off_leaves_the_others(dipole):
-    from dataclasses import replace
-
-    from magbench.io.scenario import ErrorTermSpec
-
-    terms = dict(dipole.sensor_errors.terms, hard_iron=ErrorTermSpec("off"))
-    scn = replace(dipole, sensor_errors=replace(dipole.sensor_errors, terms=terms))
+    scn = dipole.model_copy(update={"sensor_errors": dipole.sensor_errors.model_copy(update={"hard_iron": None})})
     full, less = simulate(dipole, 3).truth.sensor_errors, simulate(scn, 3).truth.sensor_errors
     assert np.all(np.array(less["hard_iron"]) == 0)
     assert np.array_equal(full["misalignment"], less["misalignment"])

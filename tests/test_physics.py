@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magbench.io.scenario import SourceSpec
+from magbench.io.schema import DipoleSource
 from magbench.models.tensor import full_tensor, invariants, c_t
 from magbench.sim import sensors
 from magbench.sim.fields import Field, dipole_field_closed_form, geomagnetic_enu, igrf_enu
@@ -85,7 +85,7 @@ def test_composition_order_of_eq10():
 
 
 def test_magpylib_dipole_matches_closed_form():
-    src = SourceSpec("dipole", position=np.array([4.4, 1.5, 2.2]), moment=np.array([106.0, 128.0, 163.0]))
+    src = DipoleSource(kind="dipole", position=[4.4, 1.5, 2.2], moment=[106.0, 128.0, 163.0])
     pts = np.random.default_rng(0).uniform(-1, 1, size=(50, 3))
     got = Field(np.zeros(3), [src]).B(pts)
     ref = dipole_field_closed_form(src.position, src.moment, pts)
@@ -94,7 +94,7 @@ def test_magpylib_dipole_matches_closed_form():
 
 
 def test_field_gradient_is_symmetric_traceless_and_matches_differences():
-    src = SourceSpec("dipole", position=np.array([4.4, 1.5, 2.2]), moment=np.array([106.0, 128.0, 163.0]))
+    src = DipoleSource(kind="dipole", position=[4.4, 1.5, 2.2], moment=[106.0, 128.0, 163.0])
     f = Field(np.zeros(3), [src])
     G = f.gradient(np.zeros(3))
     assert np.abs(G - G.T).max() < 1e-6 * np.abs(G).max()
@@ -152,7 +152,7 @@ def test_invariants_do_not_change_under_rotation():
 
 
 def test_pair_baselines_accepts_a_cross_and_refuses_anything_else():
-    from magbench.sim.array import cross_positions, pair_baselines
+    from magbench.models.geometry import cross_positions, pair_baselines
 
     p = cross_positions(0.5)
     assert pair_baselines(p) == (0.5, 0.5)

@@ -11,10 +11,11 @@ from scipy.spatial.transform import Rotation
 from magbench.bench import runner
 from magbench.errors import ScenarioError
 from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
 from magbench.io.data import ArrayData, read_recorded, write_recorded
 
 SETTINGS = settings(max_examples=int(__import__("os").environ.get("MAGBENCH_HYPOTHESIS_EXAMPLES", 15)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-SPECS = scenario.parse_estimator_list("vmf,ti-scipy[max_nfev=200],ti-casadi[max_iter=100]")
+SPECS = parse_estimator_list("vmf,ti-scipy[max_nfev=200],ti-casadi[max_iter=100]")
 
 finite = dict(allow_nan=False, allow_infinity=False)
 

@@ -131,6 +131,6 @@ def test_committed_real_data_scenarios_run(real_data, tmp_path):
             raw["recording"]["stride"] = 8
         scn = scenario.from_dict(raw, file=f"{name}.yaml")
         r = runner.run_sweep(scn, seeds=1)
-        assert len(r.trials) == len(scn.estimators) * max(1, len(dict(scn.sweep).get("recording.file", [0])))
+        assert len(r.trials) == len(scn.estimators) * max(1, len(dict(scn.sweep or ()).get("recording.file", [0])))
         assert (r.trials.status != "failed").any(), r.trials.message.tolist()
         assert np.isfinite(r.trials.mag_rms_raw_fit).all()

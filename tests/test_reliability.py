@@ -4,7 +4,6 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -13,7 +12,8 @@ import pytest
 from magbench.analysis import registry
 from magbench.bench import runner
 from magbench.bench.testing import SCENARIOS
-from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
+from magbench.io.schema import AxisTurnsMotion, RandomMotion
 
 ACC = registry.names("array", "metric") + ["estimator", "seed", "status"]
 
@@ -98,7 +98,7 @@ def test_a_killed_run_keeps_old_outputs_and_the_next_run_resumes(tmp_path, sig, 
 
 def test_identical_seeds_give_bit_identical_accuracy_columns_on_every_executor(geomagnetic):
     pytest.importorskip("dask.distributed")
-    specs = scenario.parse_estimator_list("vmf,ti-scipy,ti-casadi")
+    specs = parse_estimator_list("vmf,ti-scipy,ti-casadi")
     outs = {}
     for name, kw in (("serial", {}), ("serial again", {}), ("processes", {"jobs": 2}),
                      ("dask LocalCluster", {"jobs": 2, "dask": "local"})):
@@ -108,17 +108,18 @@ def test_identical_seeds_give_bit_identical_accuracy_columns_on_every_executor(g
 
 
 def test_single_axis_motion_warns_that_parameters_are_not_identifiable(dipole):
-    scn = replace(dipole, motion=scenario.MotionSpec("axis-turns", axes=("-x",), samples_per_turn=360))
+    one_axis = AxisTurnsMotion(protocol="axis-turns", axes=["-x"], samples_per_turn=360)
+    scn = dipole.model_copy(update={"motion": one_axis})
     with pytest.warns(UserWarning, match="not identifiable from this motion"):
-        t = runner.run(scn, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-newton")).trials
+        t = runner.run(scn, seeds=1, estimators=parse_estimator_list("vmf,ti-newton")).trials
     assert (t.jac_rank < t.n_free).all() and t.message.str.contains("NOT IDENTIFIABLE").all()
     # The paper's three turns identify every free parameter (if weakly: see results/README.md).
-    t3 = runner.run(dipole, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-newton")).trials
+    t3 = runner.run(dipole, seeds=1, estimators=parse_estimator_list("vmf,ti-newton")).trials
     assert (t3.jac_rank == t3.n_free).all()
 
 
 def test_too_few_samples_is_a_failed_row_with_a_warning(dipole):
-    scn = replace(dipole, motion=scenario.MotionSpec("random", samples=20))
+    scn = dipole.model_copy(update={"motion": RandomMotion(protocol="random", samples=20)})
     with pytest.warns(UserWarning, match="needs more samples than its 25 unknowns"):
-        t = runner.run(scn, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-casadi")).trials.set_index("estimator")
+        t = runner.run(scn, seeds=1, estimators=parse_estimator_list("vmf,ti-casadi")).trials.set_index("estimator")
     assert t.loc["ti-casadi", "status"] == "failed" and t.loc["vmf", "status"] == "converged"

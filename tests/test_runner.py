@@ -1,7 +1,6 @@
 """Runner and report: the paper's qualitative results, plug-ins, failure isolation, outputs."""
 
 import json
-from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -13,13 +12,15 @@ from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.estimators.base import Estimator
 from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
+from magbench.io.schema import RandomMotion
 from magbench.sim.simulate import simulate
 
-SPECS = scenario.parse_estimator_list("vmf,ti-scipy,ti-casadi")
+SPECS = parse_estimator_list("vmf,ti-scipy,ti-casadi")
 
 
 def test_estimator_list_syntax():
-    specs = scenario.parse_estimator_list("vmf, ti-scipy[jac=2-point,xtol=1e-9],pkg.mod:Cls[a=1]")
+    specs = parse_estimator_list("vmf, ti-scipy[jac=2-point,xtol=1e-9],pkg.mod:Cls[a=1]")
     assert [s.name for s in specs] == ["vmf", "ti-scipy", "pkg.mod:Cls"]
     assert specs[1].options == {"jac": "2-point", "xtol": 1e-9} and specs[2].options == {"a": 1}
     assert runner.label(specs[1]) == "ti-scipy[jac=2-point,xtol=1e-09]"
@@ -32,7 +33,7 @@ def test_bad_estimator_names_and_options_fail_before_running(dipole, text, words
     from magbench.errors import MagbenchInputError
 
     with pytest.raises(MagbenchInputError, match=words):
-        runner.run(dipole, seeds=1, estimators=scenario.parse_estimator_list(text))
+        runner.run(dipole, seeds=1, estimators=parse_estimator_list(text))
 
 
 def test_uniform_field_vmf_and_ti_both_calibrate(geomagnetic):
@@ -45,7 +46,7 @@ def test_uniform_field_vmf_and_ti_both_calibrate(geomagnetic):
 
 
 def test_paper_protocol_vmf_fails_and_ti_keeps_ct_constant(dipole):
-    t = runner.run(dipole, seeds=1, estimators=scenario.parse_estimator_list("vmf,ti-casadi")).trials.set_index("estimator")
+    t = runner.run(dipole, seeds=1, estimators=parse_estimator_list("vmf,ti-casadi")).trials.set_index("estimator")
     theory_rms = t.ct_theory_rms.iloc[0]
     assert t.loc["vmf", "ct_rms"] > 10 * theory_rms  # VMF-calibrated C_T varies (paper: 5.3 vs 0.72)
     assert abs(t.loc["vmf", "ct_mean"] - t.ct_theory_mean.iloc[0]) > 20  # and is biased
@@ -56,7 +57,7 @@ def test_paper_protocol_vmf_fails_and_ti_keeps_ct_constant(dipole):
 
 def test_ti_scipy_and_ti_casadi_agree_where_both_converge(dipole):
     # Random attitudes: a well-conditioned TI problem; both solvers must reach the same minimum.
-    scn = replace(dipole, motion=scenario.MotionSpec("random", samples=1080))
+    scn = dipole.model_copy(update={"motion": RandomMotion(protocol="random", samples=1080)})
     t = runner.run(scn, seeds=1, estimators=SPECS[1:]).trials.set_index("estimator")
     assert (t.status == "converged").all()
     for col in ("err_T13", "err_T24"):
@@ -76,7 +77,7 @@ class Exploding(Estimator):
 
 
 def test_a_failing_estimator_gets_a_row_and_the_run_goes_on(geomagnetic):
-    specs = scenario.parse_estimator_list(f"{__name__}:Exploding,vmf")
+    specs = parse_estimator_list(f"{__name__}:Exploding,vmf")
     t = runner.run(geomagnetic, seeds=2, estimators=specs).trials
     bad = t[t.estimator.str.endswith("Exploding")]
     assert len(bad) == 2 and (bad.status == "failed").all() and bad.message.str.contains("boom").all()
@@ -138,7 +139,7 @@ class OneBLASThread(Estimator):
 def test_worker_processes_start_with_one_blas_thread(geomagnetic):
     """The pool starts its workers at the first submit: the one-thread environment must still be
     in place then (it was not, and two 2-thread BLAS pools made ml-joint 5x slower)."""
-    specs = scenario.parse_estimator_list(f"{__name__}:OneBLASThread")
+    specs = parse_estimator_list(f"{__name__}:OneBLASThread")
     t = runner.run(geomagnetic, seeds=2, estimators=specs, jobs=2).trials
     assert t.status.tolist() == ["converged", "converged"], t.message.tolist()
 
@@ -152,7 +153,7 @@ def test_recorded_scenario_gives_the_same_estimates_as_in_memory(tmp_path, dipol
     import yaml
 
     (tmp_path / "r.yaml").write_text(yaml.safe_dump(raw))
-    specs = scenario.parse_estimator_list("vmf,ti-casadi")
+    specs = parse_estimator_list("vmf,ti-casadi")
     mem = runner.run(dipole, seeds=1, estimators=specs).trials
     rec = runner.run(scenario.load(tmp_path / "r.yaml"), seeds=1, estimators=specs).trials
     cols = registry.names("array", "metric")
@@ -174,7 +175,7 @@ class ReturnsNaN(Estimator):
 
 
 def test_non_finite_and_not_converged_results_are_marked_not_averaged(geomagnetic):
-    specs = scenario.parse_estimator_list(f"{__name__}:ReturnsNaN,ti-casadi[max_iter=1],vmf")
+    specs = parse_estimator_list(f"{__name__}:ReturnsNaN,ti-casadi[max_iter=1],vmf")
     res = runner.run(geomagnetic, seeds=2, estimators=specs)
     t = res.trials.set_index("estimator")
     nan_rows = t.loc[f"{__name__}:ReturnsNaN"]

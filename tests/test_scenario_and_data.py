@@ -10,7 +10,9 @@ import yaml
 from magbench.cli import main
 from magbench.errors import DataFileError, ScenarioError
 from magbench.io import scenario
+from magbench.io.schema import MOTION_PROTOCOLS, RandomMotion, Recording, json_schema
 from magbench.io.data import read_recorded, write_recorded
+from magbench.sim.fields import geomagnetic_of
 from magbench.sim.simulate import simulate
 
 from magbench.bench.testing import SCENARIOS, with_changes
@@ -58,9 +60,9 @@ def test_every_sweep_point_is_checked_on_load(tmp_path):
 
 
 def test_json_schema_lists_the_motion_protocols_and_each_keys_bounds():
-    defs = scenario.json_schema()["$defs"]
+    defs = json_schema()["$defs"]
     motion = defs["SimulatedScenario"]["properties"]["motion"]
-    assert sorted(motion["discriminator"]["mapping"]) == sorted(scenario.MOTION_PROTOCOLS)
+    assert sorted(motion["discriminator"]["mapping"]) == sorted(MOTION_PROTOCOLS)
     sources = defs["FieldSection"]["properties"]["sources"]["items"]
     assert sorted(sources["discriminator"]["mapping"]) == ["dipole", "linear"]
     baseline = defs["CrossArray"]["properties"]["baseline"]
@@ -72,16 +74,16 @@ def test_json_schema_lists_the_motion_protocols_and_each_keys_bounds():
     assert defs["SensorErrors"]["properties"]["hard_iron"]["default"] == {"uniform": [-15, 15]}
     assert defs["SimulatedScenario"]["properties"]["trials"]["minimum"] == 1
     # One default per key: the result's defaults are the schema's.
-    sim = scenario.MotionSpec("random", samples=5)
+    sim = RandomMotion(protocol="random", samples=5)
     assert sim.sample_rate_hz == defs["RandomMotion"]["properties"]["sample_rate_hz"]["default"] == 10
-    rec = scenario.RecordingSpec("f.mat", "broad")
+    rec = Recording(file="f.mat", format="broad")
     assert (rec.holdout_every, rec.holdout_block_s) == tuple(
         defs["Recording"]["properties"][k]["default"] for k in ("holdout_every", "holdout_block_s"))
 
 
 def test_committed_scenarios_are_valid_under_the_json_schema():
     jsonschema = pytest.importorskip("jsonschema")
-    validator = jsonschema.Draft202012Validator(scenario.json_schema())
+    validator = jsonschema.Draft202012Validator(json_schema())
     files = [p for p in SCENARIOS.glob("*.yaml") if p.name != "suite.yaml"]
     assert len(files) > 10
     for p in files:
@@ -106,15 +108,15 @@ def test_cli_exits_2_with_one_line_and_no_traceback(tmp_path):
 
 
 def test_committed_scenarios_are_the_papers_setup(dipole, geomagnetic):
-    assert np.linalg.norm(dipole.field.geomagnetic_enu_nT) == pytest.approx(55000)
+    assert np.linalg.norm(geomagnetic_of(dipole.field.geomagnetic)) == pytest.approx(55000)
     (src,) = dipole.field.sources
     assert src.position.tolist() == [4.4, 1.5, 2.2] and src.moment.tolist() == [106, 128, 163]
     assert np.allclose(dipole.array.positions[:, :2], [[0.25, 0], [0, 0.25], [-0.25, 0], [0, -0.25]])
     assert dipole.motion.axes == ("-x", "-y", "-z") and dipole.motion.samples_per_turn == 360
     assert dipole.sensor_errors.noise_rms_nT == 0.1
     terms = dipole.sensor_errors.terms
-    assert (terms["misalignment"].low, terms["misalignment"].high) == (-2, 2)
-    assert (terms["hard_iron"].low, terms["hard_iron"].high) == (-15, 15)
+    assert tuple(terms["misalignment"].uniform) == (-2, 2)
+    assert tuple(terms["hard_iron"].uniform) == (-15, 15)
     assert geomagnetic.field.sources == ()
 
 

@@ -8,6 +8,7 @@ from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.errors import ScenarioError
 from magbench.io import scenario
+from magbench.io.sweep import sweep_points
 
 
 def write(tmp_path, raw, name="s.yaml"):
@@ -21,10 +22,11 @@ def test_sweep_cross_product_and_columns(tmp_path):
                        motion={"protocol": "random", "samples": 100}, estimators=["vmf", "ti-casadi"],
                        sweep={"field.sources.0.moment_scale": [0, 1], "motion.samples": [60, 120]})
     p = write(tmp_path, raw)
-    points = scenario.sweep_points(scenario.load(p))
+    points = sweep_points(scenario.load(p))
     assert [v for v, _ in points] == [{"field.sources.0.moment_scale": a, "motion.samples": b}
                                       for a in (0, 1) for b in (60, 120)]
-    assert points[0][1].field.sources[0].moment.tolist() == [0, 0, 0] and points[3][1].motion.samples == 120
+    off = points[0][1].field.sources[0]
+    assert (off.moment_scale * off.moment).tolist() == [0, 0, 0] and points[3][1].motion.samples == 120
     assert main(["run", str(p), "--quiet", "--plots", "--out", str(tmp_path / "out")]) == 0
     d = tmp_path / "out" / "background-sweep"
     t = pd.read_csv(d / "trials.csv")
@@ -44,4 +46,4 @@ def test_sweep_cross_product_and_columns(tmp_path):
 def test_bad_sweeps_name_the_key(tmp_path, sweep, words):
     raw = with_changes(SCENARIOS / "background-sweep.yaml", sweep=sweep)
     with pytest.raises(ScenarioError, match=words):
-        scenario.sweep_points(scenario.load(write(tmp_path, raw)))
+        sweep_points(scenario.load(write(tmp_path, raw)))

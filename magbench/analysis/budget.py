@@ -11,14 +11,14 @@ Two views:
 from __future__ import annotations
 
 import itertools
-from dataclasses import replace
 
 import numpy as np
 import pandas as pd
 
-from ..io.scenario import ErrorTermSpec, Scenario
+from ..io.error_terms import ERROR_TERMS
+from ..io.schema import Scenario
 from ..models.tensor import array_tensor, c_t
-from ..sim.sensors import ERROR_TERMS, compose
+from ..sim.sensors import compose
 from ..sim.simulate import simulate
 
 _ARG = {"scale": "scale", "nonorthogonality": "nonorthogonality_deg", "offset": "offset_nT",
@@ -69,11 +69,12 @@ def single_sensor_table(terms_max: dict[str, float], B_nT) -> pd.DataFrame:
 def array_table(scn: Scenario, draws: int = 50) -> pd.DataFrame:
     """Each term of the scenario alone (noise off), `draws` seeds: raw C_T and tensor errors."""
     rows = []
-    off = {k: ErrorTermSpec("off") for k in ERROR_TERMS}
+    off = dict.fromkeys(ERROR_TERMS)
     for term, spec in scn.sensor_errors.terms.items():
-        if spec.mode == "off":
+        if spec is None:
             continue
-        alone = replace(scn, sensor_errors=replace(scn.sensor_errors, terms={**off, term: spec}, noise_rms_nT=0.0))
+        errors = scn.sensor_errors.model_copy(update={**off, term: spec, "noise_rms": 0.0})
+        alone = scn.model_copy(update={"sensor_errors": errors})
         ct_err, g_err, b_err = [], [], []
         for k in range(draws):
             d = simulate(alone, scn.seed + k)
@@ -82,8 +83,8 @@ def array_table(scn: Scenario, draws: int = 50) -> pd.DataFrame:
             g_err.append(np.sqrt(np.einsum("nij,nij->n", G_raw - d.truth.G_true, G_raw - d.truth.G_true)))
             b_err.append(np.linalg.norm(d.measurements - d.truth.B_true, axis=2).ravel())
         rms = lambda xs: float(np.sqrt(np.mean(np.concatenate(xs) ** 2)))  # noqa: E731
-        rows.append({"term": term, "range": f"[{spec.low:g}, {spec.high:g}] {ERROR_TERMS[term].unit}"
-                     if spec.mode == "uniform" else "fixed values",
+        rows.append({"term": term, "range": f"[{spec.uniform[0]:g}, {spec.uniform[1]:g}] {ERROR_TERMS[term].unit}"
+                     if spec.uniform is not None else "fixed values",
                      "field_err_rms_nT": rms(b_err), "ct_err_rms_nT_per_m": rms(ct_err),
                      "tensor_err_rms_nT_per_m": rms(g_err)})
     t = pd.DataFrame(rows)

@@ -42,7 +42,7 @@ import numpy as np
 from ..io.data import ArrayData
 from ..models import full_model as fm
 from ..models.sensor_model import UPPER
-from ..sim.fields import Field
+from ..sim.fields import Field, geomagnetic_of
 from .metrics import identifiability_gram
 
 RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled columns) are the gauge
@@ -252,7 +252,7 @@ def pair_crlb(m_other: np.ndarray, T: np.ndarray, sigma_nT: float) -> np.ndarray
 
 def scenario_crlb(scn, data: ArrayData, **kw) -> Bound:
     """full_crlb for a simulated scenario trial (its field, centre and noise)."""
-    field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
+    field = Field(geomagnetic_of(scn.field.geomagnetic), scn.field.sources)
     return full_crlb(data, field, scn.array.center, scn.sensor_errors.noise_rms_nT, **kw)
 
 

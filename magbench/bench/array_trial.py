@@ -14,7 +14,8 @@ from ..analysis.crlb import scenario_crlb
 from ..analysis.metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
 from ..errors import MagbenchInputError
 from ..estimators import make_estimator
-from ..io.scenario import EstimatorSpec, Scenario
+from ..io.estimator_spec import EstimatorSpec
+from ..io.schema import Scenario
 from ..models.tensor import array_tensor, c_t
 from ..sim.simulate import simulate
 from ..sim.survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate

@@ -31,7 +31,9 @@ from ..analysis import registry, stats
 from ..errors import DataFileError, MagbenchInputError
 from ..estimators import resolve
 from ..io import recordings
-from ..io.scenario import EstimatorSpec, Scenario, parse_estimator_list, sweep_points
+from ..io.estimator_spec import EstimatorSpec, parse_estimator_list
+from ..io.schema import Scenario
+from ..io.sweep import sweep_points
 from ..report import markdown
 from ..report.html_pages import _shown
 from ..sim.simulate import simulate

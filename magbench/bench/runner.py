@@ -33,7 +33,9 @@ from .. import __version__
 from ..analysis import registry
 from ..errors import MagbenchInputError
 from ..estimators import make_estimator
-from ..io.scenario import EstimatorSpec, Scenario, sweep_points
+from ..io.estimator_spec import EstimatorSpec
+from ..io.schema import Scenario
+from ..io.sweep import sweep_points
 from ..sim.simulate import simulate
 from .trial import label
 
@@ -344,7 +346,7 @@ def run_sweep(scn: Scenario, **kw) -> RunResult:
         series = series or r.ct_series
         resumed += r.resumed
     return RunResult(scn, pd.concat(parts, ignore_index=True), estimates, series, resumed,
-                     tuple(path for path, _ in scn.sweep), truth)
+                     tuple(path for path, _ in scn.sweep or ()), truth)
 
 
 def _collect(out, rows, estimates, series):

@@ -175,12 +175,13 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
     raw = _evaluate(data.measurements, data, fit_idx, hold_idx, None)
     ref = {k.replace("_fit", "_raw_fit").replace("_holdout", "_raw_holdout"): v for k, v in raw.items()}
     ref["field_rmse_raw"] = _truth_scores(data.measurements, data, False)["field_rmse"]
-    ref["crlb_offset_magnitude"] = _magnitude_bound(data, scn.sensor_errors.noise_rms_nT)
+    noise_nT = scn.sensor_errors.noise_rms_nT if rec is None else NAN  # a recording has no simulated noise
+    ref["crlb_offset_magnitude"] = _magnitude_bound(data, noise_nT)
     ref["dropped_rows"] = data.meta.get("dropped_rows", 0)
     # Simulation: the scenario's noise; a recording: estimated from first differences.
     simulated = rec is None and getattr(scn.motion, "protocol", None) != "recorded"
     # Simulated data: the scenario's white noise; recorded data: estimated from the readings.
-    ref["noise_floor"] = scn.sensor_errors.noise_rms_nT if simulated else noise_floor(data.measurements)
+    ref["noise_floor"] = noise_nT if simulated else noise_floor(data.measurements)
     base = {"scenario": scn.name, "seed": seed, "n_samples": data.n_samples, "n_fit": fit.n_samples,
             "n_holdout": hold.n_samples, **ref}
     series = None

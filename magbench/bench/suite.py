@@ -15,7 +15,8 @@ from pathlib import Path
 import yaml
 
 from ..errors import ScenarioError
-from ..io.scenario import Scenario, load
+from ..io.scenario import load
+from ..io.schema import Scenario
 from .testing import SCENARIOS
 
 DEFAULT = SCENARIOS / "suite.yaml"

@@ -35,7 +35,8 @@ from ..estimators import CalibrationResult, Estimator, EstimatorInputError, reso
 from ..estimators.base import STATUSES, SensorEstimator
 from ..estimators.options import Option
 from ..io import scenario
-from ..io.scenario import SourceSpec, parse_estimator_list
+from ..io.estimator_spec import parse_estimator_list
+from ..io.schema import DipoleSource
 from ..models.tensor import array_tensor
 from ..sim.fields import Field
 from ..sim.simulate import simulate
@@ -56,7 +57,7 @@ def with_changes(scn_path: Path, **changes) -> dict:
 def dipole_gradient_nT_per_m() -> np.ndarray:
     """The paper's dipole background at the array centre as a traceless symmetric G (nT/m,
     ~221 nT/m): a field B0 + G r is exactly first order."""
-    src = SourceSpec("dipole", position=np.array([4.4, 1.5, 2.2]), moment=np.array([106.0, 128.0, 163.0]))
+    src = DipoleSource(kind="dipole", position=[4.4, 1.5, 2.2], moment=[106.0, 128.0, 163.0])
     G = Field(np.zeros(3), [src]).gradient(np.zeros(3))
     G = (G + G.T) / 2
     return G - np.trace(G) / 3 * np.eye(3)

@@ -9,7 +9,7 @@ import traceback
 import warnings
 
 from ..errors import MagbenchInputError
-from ..io.scenario import EstimatorSpec
+from ..io.estimator_spec import EstimatorSpec
 
 
 def label(spec: EstimatorSpec) -> str:

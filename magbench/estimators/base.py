@@ -41,7 +41,7 @@ import numpy as np
 from ..errors import MagbenchInputError
 from ..io.data import ArrayData
 from ..models.tensor import RelativeCalibration, array_tensor
-from ..sim.array import pair_baselines
+from ..models.geometry import pair_baselines
 from .options import Option, with_parameters
 
 STATUSES = ("converged", "not_converged", "failed")

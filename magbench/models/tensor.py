@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sim.array import pair_baselines
+from .geometry import pair_baselines
 
 BXY_CHOICES = ("mean", "x-pair", "y-pair")
 

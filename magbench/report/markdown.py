@@ -17,7 +17,7 @@ import pandas as pd
 from ..analysis import registry, stats
 from ..bench.provenance import cite
 from ..estimators import resolve
-from ..io.scenario import parse_estimator_list
+from ..io.estimator_spec import parse_estimator_list
 from ..sim.survey import target_coordinate
 
 # The reference paper's own numbers for its section-3 simulation (paper.md), one random draw.

@@ -41,6 +41,21 @@ def igrf_enu(lat_deg: float, lon_deg: float, alt_m: float, date: _dt.date) -> np
     return np.array([float(np.ravel(be)[0]), float(np.ravel(bn)[0]), float(np.ravel(bu)[0])])
 
 
+def geomagnetic_of(geo) -> np.ndarray:
+    """The uniform background (E, N, U) nT of a scenario's field.geomagnetic (None: no background).
+
+    The IGRF is evaluated here, not when the scenario is validated (io checks the inputs' ranges).
+    """
+    if geo is None:
+        return np.zeros(3)
+    if geo.total is not None:
+        return geomagnetic_enu(geo.total, geo.inclination, geo.declination)
+    if geo.vector_enu is not None:
+        return geo.vector_enu
+    ig = geo.igrf
+    return igrf_enu(ig.lat, ig.lon, ig.alt_m, ig.date)
+
+
 def dipole_field_closed_form(position_m, moment_Am2, points_m) -> np.ndarray:
     """B = mu0/(4 pi) (3 (m.r) r / r^5 - m / r^3), nT; a reference for testing magpylib."""
     r = np.atleast_2d(points_m) - np.asarray(position_m, dtype=float)
@@ -53,7 +68,8 @@ def dipole_field_closed_form(position_m, moment_Am2, points_m) -> np.ndarray:
 class Field:
     """The total field: uniform geomagnetic vector plus magpylib sources.
 
-    geomagnetic_enu_nT: (3,) nT; sources: SourceSpec-like objects with kind/position/moment.
+    geomagnetic_enu_nT: (3,) nT; sources: io.schema's DipoleSource / LinearSource (or objects with
+    their kind, position, moment, moment_scale, gradient).
     """
 
     def __init__(self, geomagnetic_enu_nT, sources=()):
@@ -66,7 +82,7 @@ class Field:
     @staticmethod
     def _build(spec):
         if spec.kind == "dipole":
-            return magpy.misc.Dipole(position=tuple(spec.position), moment=tuple(spec.moment))
+            return magpy.misc.Dipole(position=tuple(spec.position), moment=tuple(spec.moment_scale * spec.moment))
         raise ValueError(f"unknown source kind {spec.kind!r}")
 
     def B(self, points_m) -> np.ndarray:

@@ -27,27 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-
-@dataclass(frozen=True)
-class ErrorTermInfo:
-    """How one error term is given in a scenario: its unit and the shape per sensor."""
-
-    unit: str
-    shape: tuple[int, ...]
-    default_uniform: tuple[float, float]  # the paper's Table 2, in `unit`
-    doc: str
-
-
-# Order matters: each term draws from its own random stream keyed by its index, so switching
-# one term off leaves every other term's draw unchanged.
-ERROR_TERMS: dict[str, ErrorTermInfo] = {
-    "scale": ErrorTermInfo("%", (3,), (-0.5, 0.5), "scale factor s_x, s_y, s_z (M_f = I + diag(s))"),
-    "nonorthogonality": ErrorTermInfo("deg", (3,), (-0.1, 0.1), "angles alpha, beta, gamma of M_o"),
-    "offset": ErrorTermInfo("nT", (3,), (-5.0, 5.0), "zero offset b"),
-    "soft_iron": ErrorTermInfo("%", (3, 3), (-0.5, 0.5), "S in M_s = I + S, per matrix element"),
-    "hard_iron": ErrorTermInfo("nT", (3,), (-15.0, 15.0), "hard-iron field h"),
-    "misalignment": ErrorTermInfo("deg", (3,), (-2.0, 2.0), "angles eps_x, eps_y, eps_z of R"),
-}
+from ..io.error_terms import ERROR_TERMS
 
 
 @dataclass(frozen=True)

@@ -12,11 +12,12 @@ import numpy as np
 
 from ..io.data import ArrayData, Truth, read_recorded
 from ..io.recordings import load, resolve
-from ..io.scenario import Scenario, SensorErrorSpec
-from .fields import Field
+from ..io.error_terms import ERROR_TERMS
+from ..io.schema import Scenario, SensorErrors as SensorErrorsSpec
+from .fields import Field, geomagnetic_of
 from .kinematics import Streams, delayed
 from .motion import axis_turns, random_attitudes, vehicle
-from .sensors import ERROR_TERMS, SensorErrors, measure
+from .sensors import SensorErrors, measure
 
 _STREAM_ERRORS, _STREAM_MOTION, _STREAM_NOISE, _STREAM_ATTITUDE, _STREAM_GYRO = 1, 2, 3, 4, 5
 
@@ -25,18 +26,19 @@ def _rng(seed: int, *key: int) -> np.random.Generator:
     return np.random.default_rng([seed, *key])
 
 
-def draw_errors(spec: SensorErrorSpec, n_sensors: int, seed: int) -> SensorErrors:
+def draw_errors(spec: SensorErrorsSpec, n_sensors: int, seed: int) -> SensorErrors:
     """Sensor error terms for one trial, in the units of ERROR_TERMS (%, deg, nT)."""
     drawn = {}
     for i, (name, info) in enumerate(ERROR_TERMS.items()):
-        term = spec.terms[name]
+        term = getattr(spec, name)
         shape = (n_sensors, *info.shape)
-        if term.mode == "off":
+        if term is None:
             drawn[name] = np.zeros(shape)
-        elif term.mode == "values":
+        elif term.values is not None:
             drawn[name] = np.array(term.values, dtype=float)
         else:
-            drawn[name] = _rng(seed, _STREAM_ERRORS, i).uniform(term.low, term.high, size=shape)
+            low, high = term.uniform
+            drawn[name] = _rng(seed, _STREAM_ERRORS, i).uniform(low, high, size=shape)
     return SensorErrors(**drawn)
 
 
@@ -66,7 +68,7 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
     pos_body = scn.array.positions
     center = scn.array.center
 
-    field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
+    field = Field(geomagnetic_of(scn.field.geomagnetic), scn.field.sources)
     pos_world = center + np.einsum("nij,kj->nki", R, pos_body)  # (N, K, 3) m
     B_true = np.einsum("nji,nkj->nki", R, field.B(pos_world))  # world -> body: R^T B
     G_world = field.gradient(center)
@@ -79,12 +81,12 @@ def simulate(scn: Scenario, seed: int) -> ArrayData:
 
     t = np.arange(n) / mo.sample_rate_hz
     gyro = bias = None
-    if mo.gyro_bias_rad_s is not None:
+    if mo.gyro is not None:
         # A gyro: the body's mean rate over each sample interval (data.py), plus a constant bias
         # and white noise (rad/s).
         rate = _sampled_rate(att, t)
-        bias = np.asarray(mo.gyro_bias_rad_s, dtype=float)
-        gyro = rate + bias + mo.gyro_noise_rad_s * _rng(seed, _STREAM_GYRO).standard_normal((n, 3))
+        bias = np.asarray(mo.gyro.bias_rad_s, dtype=float)
+        gyro = rate + bias + mo.gyro.noise_rad_s * _rng(seed, _STREAM_GYRO).standard_normal((n, 3))
     recorded = att
     if mo.attitude_delay_s != 0:
         # The attitude recorder lags: at t it reports the true attitude at t - delay.

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from ..analysis.metrics import tensor_rmse
 from ..io.data import ArrayData, Truth
 from ..models.tensor import array_tensor, c_t
-from .fields import Field
+from .fields import Field, geomagnetic_of
 from .sensors import measure
 
 _STREAM_SURVEY_NOISE = 4
@@ -43,7 +43,7 @@ def simulate_survey(scn, truth: Truth, seed: int) -> tuple[ArrayData, np.ndarray
     centers, s = along_line(spec)
     att = attitudes(spec, s)
     R = att.as_matrix()
-    field = Field(scn.field.geomagnetic_enu_nT, spec.targets)
+    field = Field(geomagnetic_of(scn.field.geomagnetic), spec.targets)
     pos_world = centers[:, None, :] + np.einsum("nij,kj->nki", R, scn.array.positions)
     B_true = np.einsum("nji,nkj->nki", R, field.B(pos_world))
     G_true = np.stack([R[i].T @ field.gradient(centers[i]) @ R[i] for i in range(len(s))])

@@ -1,10 +1,8 @@
-"""Array geometry in the body frame (metres, relative to the array centre)."""
+"""Array geometry in the body frame (metres, relative to the array centre): pure functions."""
 
 from __future__ import annotations
 
 import numpy as np
-
-SENSOR_NAMES = ("Mag1", "Mag2", "Mag3", "Mag4")
 
 
 def cross_positions(baseline_m: float) -> np.ndarray:
