@@ -1,7 +1,10 @@
 """magbench command line: run, baseline, check, compare, report, new-estimator, ...
 
 Bad input (a scenario, a data file, an option) prints one line on stderr and exits with 2;
---debug shows the traceback instead.
+--debug shows the traceback instead (and the traceback of every estimator that raises in a trial).
+The run options (bench.options.RunOptions: data directory, debug, plug-in path, stop request) are
+made here, once, from the options and their documented defaults (MAGBENCH_DATA, MAGBENCH_DEBUG, the
+current directory), and passed down; warnings print as 'magbench: warning: ...' while a command runs.
 
 Each command imports the modules it needs inside its function: `magbench --help` and the
 light commands start in ~10 ms instead of the ~0.6 s that importing the whole package
@@ -11,6 +14,7 @@ light commands start in ~10 ms instead of the ~0.6 s that importing the whole pa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 import warnings
@@ -70,11 +74,12 @@ def cmd_run(args) -> int:
     journal = out_dir / "journal.jsonl"
     if args.force and journal.exists():
         journal.unlink()
-    previous = signal.signal(signal.SIGINT, runner.request_stop)
+    previous = signal.signal(signal.SIGINT, args.options.request_stop)
     started = provenance.now()
     try:
         result = runner.run_sweep(scn, seeds=seeds, estimators=specs, jobs=args.jobs, dask=args.dask,
-                                  progress=_Progress(scn.name) if show else None, journal=journal)
+                                  progress=_Progress(scn.name) if show else None, journal=journal,
+                                  options=args.options)
     except KeyboardInterrupt:
         print(f"\nmagbench: interrupted; finished trials are kept in {journal}: run the same command "
               "again to resume", file=sys.stderr)
@@ -113,14 +118,14 @@ def _run_suite(args) -> int:
     return 0
 
 
-def _run_quietly(path, seeds, jobs):
+def _run_quietly(path, seeds, jobs, options):
     # lazy: CLI start-up time (see the module docstring)
     from .bench import runner
     from .io import scenario
 
     scn = scenario.load(path)
     n = seeds if seeds is not None else scn.trials
-    return scn, runner.run_sweep(scn, seeds=n, jobs=jobs).trials, n
+    return scn, runner.run_sweep(scn, seeds=n, jobs=jobs, options=options).trials, n
 
 
 def cmd_baseline(args) -> int:
@@ -129,7 +134,7 @@ def cmd_baseline(args) -> int:
 
     entries = []
     for path in args.scenarios:
-        scn, trials, n = _run_quietly(path, args.seeds, args.jobs)
+        scn, trials, n = _run_quietly(path, args.seeds, args.jobs, args.options)
         entries.append((Path(path), scn, trials, n))
         print(f"  {scn.name}: {n} seed(s), {trials.estimator.nunique()} estimator(s)", file=sys.stderr)
     gate.make_baseline(entries, Path(args.out))
@@ -171,7 +176,7 @@ def cmd_check(args) -> int:
                       "with the baseline's", file=sys.stderr)
             where = run_json
         else:
-            scn, trials, _ = _run_quietly(path, entry["seeds"], args.jobs)
+            scn, trials, _ = _run_quietly(path, entry["seeds"], args.jobs, args.options)
             digest, where = gate.scenario_digest(scn.raw), path
         if digest is not None and digest != entry.get("digest"):
             changed.append(f"{where}: scenario '{name}' differs from the one the baseline was made with "
@@ -265,7 +270,7 @@ def cmd_compare(args) -> int:
     from .report import html_pages
 
     path = compare.compare(args.spec, suite_path=args.suite or suite.DEFAULT, seeds=args.seeds, out=args.out,
-                           results=args.results or ROOT / "results", jobs=args.jobs)
+                           results=args.results or ROOT / "results", jobs=args.jobs, options=args.options)
     print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
     try:
         print(f"wrote {html_pages.write_report(path.parent)[0]}", file=sys.stderr)
@@ -295,7 +300,7 @@ def cmd_simulate(args) -> int:
     if scn.recording is None and scn.motion.protocol == "recorded":
         raise MagbenchInputError(f"{args.scenario}: motion.protocol: 'recorded' has nothing to simulate")
     seed = scn.seed if args.seed is None else args.seed
-    csv_path, truth_path = write_recorded(simulate.simulate(scn, seed), args.out)
+    csv_path, truth_path = write_recorded(simulate.simulate(scn, seed, args.options.data_dir), args.out)
     print(f"wrote {csv_path}" + (f" and {truth_path}" if truth_path else ""), file=sys.stderr)
     return 0
 
@@ -384,23 +389,39 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@contextlib.contextmanager
+def magbench_warnings():
+    """Warnings shown once per place, as one line 'magbench: warning: ...', inside the block only:
+    the filters and warnings.formatwarning are as they were afterwards."""
+    previous = warnings.formatwarning
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.formatwarning = lambda msg, cat, *a, **k: f"magbench: warning: {msg}\n"
+        try:
+            yield
+        finally:
+            warnings.formatwarning = previous
+
+
+def run_options(args):
+    """The RunOptions of a command: --data-dir (else MAGBENCH_DATA), --debug (else MAGBENCH_DEBUG)
+    and plug-ins searched in the current directory, read here once and passed down."""
+    # lazy: CLI start-up time (see the module docstring)
+    from .bench.options import RunOptions
+
+    data_dir = getattr(args, "data_dir", None)
+    if data_dir and not Path(data_dir).is_dir():
+        raise MagbenchInputError(f"--data-dir: {data_dir} is not a folder")
+    return RunOptions.from_env(data_dir=Path(data_dir).resolve() if data_dir else None, debug=args.debug or None,
+                               plugin_path=(Path.cwd(),))
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "data_dir", None):
-        import os
-
-        # lazy: CLI start-up time (see the module docstring)
-        from .io.recordings import DATA_ENV
-
-        if not Path(args.data_dir).is_dir():
-            print(f"magbench: error: --data-dir: {args.data_dir} is not a folder", file=sys.stderr)
-            return 2
-        os.environ[DATA_ENV] = str(Path(args.data_dir).resolve())  # worker processes inherit it
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("default")
-            warnings.formatwarning = lambda msg, cat, *a, **k: f"magbench: warning: {msg}\n"
+        args.options = run_options(args)
+        with magbench_warnings():
             return args.func(args)
     except MagbenchInputError as exc:
         if args.debug:

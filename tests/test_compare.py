@@ -108,9 +108,9 @@ def test_recordings_without_data_are_listed_not_fatal(monkeypatch):
 
 
 def test_data_an_estimator_needs(real_data):
-    reason = compare.cannot_run(resolve("attitude-fit"), load(SCENARIOS / "magnav-fluxgate.yaml"))
+    reason = compare.cannot_run(resolve("attitude-fit"), load(SCENARIOS / "magnav-fluxgate.yaml"), real_data)
     assert reason and "needs recorded attitudes" in reason
-    assert compare.cannot_run(resolve("scalar-fit"), load(SCENARIOS / "magnav-fluxgate.yaml")) is None
+    assert compare.cannot_run(resolve("scalar-fit"), load(SCENARIOS / "magnav-fluxgate.yaml"), real_data) is None
 
 
 def test_compare_bad_spec_is_one_line(capsys):

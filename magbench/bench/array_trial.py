@@ -19,14 +19,17 @@ from ..io.schema import Scenario
 from ..models.tensor import array_tensor, c_t
 from ..sim.simulate import simulate
 from ..sim.survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
+from .options import RunOptions
 from .trial import failed_fields, label, result_fields
 
 KIND = "array"
 
 
-def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_series: bool = False):
+def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, keep_series: bool = False,
+                    options: RunOptions | None = None):
     """All estimators on one seed's data -> (rows, estimates, C_T series or None)."""
-    data = simulate(scn, seed)
+    options = options or RunOptions()
+    data = simulate(scn, seed, options.data_dir)
     ref = reference_ct(data)
     ref["tensor_rmse_true_params"] = truth_tensor_rmse(data)
     ref["tensor_rmse_differences"] = difference_tensor_rmse(data)
@@ -54,7 +57,7 @@ def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, 
         name = label(spec)
         row = {"scenario": scn.name, "estimator": name, "seed": seed, "n_samples": data.n_samples, **ref}
         try:
-            est = make_estimator(spec.name, spec.options, spec.where or name)
+            est = make_estimator(spec.name, spec.options, spec.where or name, options.plugin_path)
             if est.kind != KIND:
                 raise MagbenchInputError(f"{name}: calibrates each sensor on its own, not the array's T13/E13/T24/E24; "
                                          "run it on a one-sensor scenario or a recording")
@@ -76,7 +79,7 @@ def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, 
             if keep_series and finite:
                 series[name] = c_t(res.tensor(data))
         except Exception as exc:  # one failing estimator must not end the run
-            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
+            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}", options.debug))
         rows.append(row)
     return rows, estimates, series
 

@@ -37,6 +37,7 @@ from ..io.sweep import sweep_points
 from ..report import markdown
 from ..report.html_pages import _shown
 from ..sim.simulate import simulate
+from .options import RunOptions
 from .suite import Entry, load_suite
 
 VERDICTS = ("better", "worse", "indistinguishable", "no verdict")
@@ -60,11 +61,12 @@ def _seeds_text(seeds) -> str:
     return f"{s[0]}–{s[-1]}" if len(s) > 1 and s == list(range(s[0], s[-1] + 1)) else ", ".join(map(str, s))
 
 
-def cannot_run(cls: type, scn: Scenario) -> str | None:
+def cannot_run(cls: type, scn: Scenario, data_dir: Path | None = None) -> str | None:
     """Why the estimator class cannot run on the scenario, or None when it can. Kind: array
     estimators take the 4-sensor cross, sensor estimators everything else (runner's dispatch);
     data: a recording must be in the data directory, and a sensor estimator's needs_attitudes /
-    needs_scalar must be met by the scenario's data (its first trial, each sweep point)."""
+    needs_scalar must be met by the scenario's data (its first trial, each sweep point); data_dir:
+    the folder of the recordings (RunOptions.data_dir)."""
     sensor = runner.problem(scn).kind == "sensor"
     what = "a recording" if scn.recording is not None else f"{scn.n_sensors} sensor{'s' * (scn.n_sensors != 1)}"
     if cls.kind == "array" and sensor:
@@ -77,7 +79,7 @@ def cannot_run(cls: type, scn: Scenario) -> str | None:
     try:
         for p in points:
             if p.recording is not None:
-                recordings.resolve(p.recording.file, f"{scn.source_file}: recording.file")
+                recordings.resolve(p.recording.file, f"{scn.source_file}: recording.file", data_dir)
     except DataFileError as exc:
         if os.environ.get(recordings.REQUIRE_ENV) == "1":
             raise MagbenchInputError(f"{recordings.REQUIRE_ENV}=1 and {exc}") from None
@@ -88,7 +90,7 @@ def cannot_run(cls: type, scn: Scenario) -> str | None:
     for p in points if needs else ():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            data = simulate(p, p.seed)
+            data = simulate(p, p.seed, data_dir)
         for _, attr, text in needs:
             if getattr(data, attr) is None:
                 return f"{cls.__name__} needs {text}; this scenario's data has none"
@@ -226,12 +228,12 @@ def default_out(cls: type, spec: EstimatorSpec) -> Path:
 
 
 def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | None, results: Path, jobs: int,
-                      log) -> Outcome:
+                      log, options: RunOptions) -> Outcome:
     scn = entry.scenario
     count = min(n, entry.seeds) if n is not None else entry.seeds
     seeds = [scn.seed + k for k in range(count)]
     out = Outcome(entry, seeds)
-    out.skipped = cannot_run(cls, scn)
+    out.skipped = cannot_run(cls, scn, options.data_dir)
     if out.skipped:
         log(f"  {scn.name}: cannot run: {out.skipped}")
         return out
@@ -241,13 +243,13 @@ def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | Non
     reuse = reusable(scn, labels, seeds, results) if builtins else "the scenario lists no built-in"
     if isinstance(reuse, str):
         out.builtins = f"recomputed: {reuse}"
-        res = runner.run_sweep(scn, seeds=count, estimators=(spec, *builtins), jobs=jobs)
+        res = runner.run_sweep(scn, seeds=count, estimators=(spec, *builtins), jobs=jobs, options=options)
         trials, estimates = res.trials, res.estimates
     else:
         old, old_estimates = reuse
         out.reused = True
         out.builtins = f"reused {_shown(results / scn.name)} (digest {gate.scenario_digest(scn.raw)}, magbench {__version__})"
-        res = runner.run_sweep(scn, seeds=count, estimators=(spec,), jobs=jobs)
+        res = runner.run_sweep(scn, seeds=count, estimators=(spec,), jobs=jobs, options=options)
         # the built-ins' rows of a table written before the kind column get the run's kind
         old = old.reindex(columns=res.trials.columns).assign(kind=res.kind)
         trials = pd.concat([res.trials, old], ignore_index=True)
@@ -299,15 +301,17 @@ def render(outcomes: list[Outcome], new: str, cls: type, suite_path: Path, n: in
 
 
 def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None, out: str | Path | None = None,
-            results: str | Path, jobs: int = 0, log=lambda line: print(line, file=sys.stderr)) -> Path:
+            results: str | Path, jobs: int = 0, log=lambda line: print(line, file=sys.stderr),
+            options: RunOptions | None = None) -> Path:
     """Run the comparison and write OUT/comparison.md and OUT/<scenario>/ (the combined runs);
-    returns the comparison's path."""
+    returns the comparison's path. options: as runner.run's (default RunOptions.from_env())."""
+    options = options if options is not None else RunOptions.from_env()
     specs = parse_estimator_list(spec_text, "SPEC")
     if len(specs) != 1:
         raise MagbenchInputError(f"SPEC: one estimator to compare, got {len(specs)} in '{spec_text}'")
     spec = specs[0]
-    runner.check_estimators(specs)  # a bad name or option stops here, in one line
-    cls = resolve(spec.name, spec.where)
+    runner.check_estimators(specs, options.plugin_path)  # a bad name or option stops here, in one line
+    cls = resolve(spec.name, spec.where, options.plugin_path)
     if seeds is not None and seeds < 1:
         raise MagbenchInputError(f"--seeds: must be >= 1, got {seeds}")
     entries = load_suite(suite_path)
@@ -315,7 +319,7 @@ def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None,
     results = Path(results)
     started = provenance.now()
     log(f"comparing {runner.label(spec)} on {len(entries)} scenario(s) of {suite_path}")
-    outcomes = [_scenario_outcome(e, cls, spec, seeds, results, jobs, log) for e in entries]
+    outcomes = [_scenario_outcome(e, cls, spec, seeds, results, jobs, log, options) for e in entries]
     out_dir.mkdir(parents=True, exist_ok=True)
     for o in outcomes:
         if o.result is None:

@@ -37,14 +37,15 @@ from ..io.estimator_spec import EstimatorSpec
 from ..io.schema import Scenario
 from ..io.sweep import sweep_points
 from ..sim.simulate import simulate
+from .options import RunOptions
 from .trial import label
 
 
 @dataclass(frozen=True)
 class Problem:
     """A problem kind behind the runner's one interface. kind: its name (registry.KINDS, and
-    the Estimator.kind of the estimators it runs); trial: (scenario, specs, seed, keep_series)
-    -> (rows, estimates, series or None), one row per estimator."""
+    the Estimator.kind of the estimators it runs); trial: (scenario, specs, seed, keep_series,
+    options: RunOptions) -> (rows, estimates, series or None), one row per estimator."""
 
     kind: str
     trial: Callable
@@ -80,17 +81,18 @@ class RunResult:
         return registry.run_kind(self.trials)
 
 
-def check_estimators(specs) -> None:
-    """Instantiate every estimator once so that a bad name or option stops the run up front."""
+def check_estimators(specs, plugin_path=None) -> None:
+    """Instantiate every estimator once so that a bad name or option stops the run up front
+    (plugin_path: where plug-ins are searched, see estimators.resolve)."""
     for spec in specs:
-        make_estimator(spec.name, spec.options, spec.where or label(spec))
+        make_estimator(spec.name, spec.options, spec.where or label(spec), plugin_path)
 
 
-def run_trial(scn: Scenario, specs, seed: int, keep_series: bool = False):
+def run_trial(scn: Scenario, specs, seed: int, keep_series: bool = False, options: RunOptions | None = None):
     """All estimators on one seed's data, by the scenario's problem kind -> (rows, estimates,
-    series or None); every row carries the kind."""
+    series or None); every row carries the kind. options: as `run`'s (default RunOptions())."""
     p = problem(scn)
-    rows, estimates, series = p.trial(scn, specs, seed, keep_series)
+    rows, estimates, series = p.trial(scn, specs, seed, keep_series, options or RunOptions())
     for row in rows:
         row["kind"] = p.kind
     return rows, estimates, series
@@ -111,18 +113,6 @@ def trials_table(rows: list[dict], p: Problem) -> pd.DataFrame:
 
 def _missing(v) -> bool:
     return v is None or (isinstance(v, float) and math.isnan(v))
-
-
-_STOP = threading.Event()
-
-
-def request_stop(*_args) -> None:
-    """Ask a running `run` to stop after the trial in progress (a SIGINT handler).
-
-    Raising KeyboardInterrupt inside a solve would not do: IPOPT catches it and returns a failed
-    solve, which would be recorded as a failed trial.
-    """
-    _STOP.set()
 
 
 def _worker_init(parent: int):
@@ -189,12 +179,12 @@ def _json_default(x):
 def _batch_worker(args):
     """One unit of work for a pool or a Dask worker: several trials, so that millisecond trials
     do not drown in scheduling. Solvers are built (and cached) inside the worker process."""
-    scn, specs, items = args
+    scn, specs, items, options = args
     # Warnings travel back with the results: the parent shows them in its own format (a worker
     # process would print them raw, with a source line, on the shared stderr).
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        outs = [(k, run_trial(scn, specs, seed, keep)) for k, seed, keep in items]
+        outs = [(k, run_trial(scn, specs, seed, keep, options)) for k, seed, keep in items]
     return outs, [(str(w.message), w.category) for w in caught]
 
 
@@ -227,7 +217,8 @@ class _OneThreadBLAS:
 
 
 def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorSpec, ...] | None = None,
-        jobs: int = 1, dask: str | None = None, progress=None, journal: str | Path | None = None) -> RunResult:
+        jobs: int = 1, dask: str | None = None, progress=None, journal: str | Path | None = None,
+        options: RunOptions | None = None) -> RunResult:
     """Run `seeds` trials (default: the scenario's `trials`) of every estimator.
 
     Executors: serial (jobs=1), local processes (jobs > 1; jobs=0: one per available core), or
@@ -235,9 +226,13 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     scheduler address). Same seeds give the same numbers on every executor. progress: optional
     callable(done, total, elapsed_s). journal: a JSONL file of finished trials; those in it are
     not run again (resume). Warnings raised in workers are re-raised here, once per trial.
+    options: the data directory, debug output, plug-in path and stop request (default
+    RunOptions.from_env(): MAGBENCH_DATA, MAGBENCH_DEBUG); options.stop set: stop after the
+    trial in progress (KeyboardInterrupt).
     """
+    options = options if options is not None else RunOptions.from_env()
     specs = tuple(estimators if estimators is not None else scn.estimators)
-    check_estimators(specs)
+    check_estimators(specs, options.plugin_path)
     prob = problem(scn)
     n = seeds if seeds is not None else scn.trials
     jr = Journal(Path(journal) if journal is not None else None)
@@ -250,7 +245,6 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
                           {name: np.array(v) for name, v in series.items()} if series else None)
     todo = [(k, scn.seed + k, k == 0) for k in range(n) if k not in results]
     t0 = time.perf_counter()
-    _STOP.clear()
     count = 0
 
     def finished(batch):
@@ -264,20 +258,20 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
             count += 1
             if progress:
                 progress(count, len(todo), time.perf_counter() - t0)
-        if _STOP.is_set():
+        if options.stop.is_set():
             raise KeyboardInterrupt
 
     if jobs < 0:
         raise MagbenchInputError(f"jobs: must be >= 0 (0: one per available core), got {jobs}")
     workers = jobs if jobs >= 1 else available_cores()
     if dask is not None and todo:
-        _run_dask(dask, workers, [(scn, specs, b) for b in _batches(todo, workers)], finished)
+        _run_dask(dask, workers, [(scn, specs, b, options) for b in _batches(todo, workers)], finished)
     elif workers > 1 and len(todo) > 1:
         # The pool starts its workers lazily, at submit: the one-thread environment has to be in
         # place until then (it was not, and two 2-thread BLAS pools made ml-joint 5x slower).
         with _OneThreadBLAS(), ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                                    initializer=_worker_init, initargs=(os.getpid(),)) as pool:
-            futures = [pool.submit(_batch_worker, (scn, specs, b)) for b in _batches(todo, workers)]
+            futures = [pool.submit(_batch_worker, (scn, specs, b, options)) for b in _batches(todo, workers)]
             try:
                 for fut in as_completed(futures):
                     finished(fut.result())
@@ -289,7 +283,7 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
         # and the TI fits differed in the last bits between serial and pool runs).
         with threadpool_limits(limits=1):
             for item in todo:
-                finished(_batch_worker((scn, specs, [item])))
+                finished(_batch_worker((scn, specs, [item], options)))
     rows, estimates, series = [], [], {}
     for k in range(n):  # seed order, whatever order the trials finished in
         _collect(results[k], rows, estimates, series)
@@ -298,7 +292,7 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     try:  # the first seed's truth, for the report (cheap to recompute; not journalled)
         with warnings.catch_warnings():  # its warnings came with the trial already
             warnings.simplefilter("ignore")
-            first = simulate(scn, scn.seed)
+            first = simulate(scn, scn.seed, options.data_dir)
         truth = first.truth.relative() if first.truth is not None and first.n_sensors == 4 else None
     except Exception:
         truth = None

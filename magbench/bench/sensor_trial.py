@@ -34,6 +34,7 @@ from ..errors import MagbenchInputError
 from ..estimators import make_estimator
 from ..sim.kinematics import Streams
 from ..sim.simulate import simulate
+from .options import RunOptions
 from .trial import failed_fields, label, result_fields
 
 KIND = "sensor"
@@ -163,9 +164,10 @@ def _series(data, B_all) -> np.ndarray:
     return np.linalg.norm(B_all[::step, 0], axis=1)
 
 
-def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
+def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False, options: RunOptions | None = None):
     """All estimators on one trial of a one-sensor scenario -> (rows, estimates, series)."""
-    data = simulate(scn, seed)
+    options = options or RunOptions()
+    data = simulate(scn, seed, options.data_dir)
     rec = scn.recording
     if rec is not None:
         fit_idx, hold_idx = holdout_split(data.t, rec.holdout_block_s, rec.holdout_every, seed - scn.seed)
@@ -198,7 +200,7 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
         name = label(spec)
         row = dict(base, estimator=name)
         try:
-            est = make_estimator(spec.name, spec.options, spec.where or name)
+            est = make_estimator(spec.name, spec.options, spec.where or name, options.plugin_path)
             if est.kind != KIND:
                 raise MagbenchInputError(f"{name}: calibrates a 4-sensor cross (T13/E13/T24/E24); this scenario has "
                                          f"{data.n_sensors} sensor(s): use a per-sensor estimator (sphere-fit, "
@@ -223,6 +225,6 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
                               "sensors": [s.as_dict() for s in res.sensors or ()],
                               **{k: res.extra[k] for k in ("field_nT", "b_world_nT") if k in res.extra}})
         except Exception as exc:  # one failing estimator must not end the run
-            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
+            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}", options.debug))
         rows.append(row)
     return rows, estimates, series

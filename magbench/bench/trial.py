@@ -4,7 +4,6 @@ result or of an estimator that raised (array_trial.py, sensor_trial.py)."""
 from __future__ import annotations
 
 import math
-import os
 import traceback
 import warnings
 
@@ -36,11 +35,12 @@ def result_fields(res, where: str, warn_unidentifiable: bool = False) -> dict:
             "build_s": res.build_s, "fit_s": res.fit_s}
 
 
-def failed_fields(exc: Exception, where: str) -> dict:
+def failed_fields(exc: Exception, where: str, debug: bool = False) -> dict:
     """The row columns of an estimator that raised: status failed, the exception's first line as
-    the message, NaN elsewhere; bad input (MagbenchInputError) also warns, naming `where`."""
-    if os.environ.get("MAGBENCH_DEBUG"):
-        traceback.print_exc()
+    the message, NaN elsewhere; bad input (MagbenchInputError) also warns, naming `where`;
+    debug (RunOptions.debug, --debug): the traceback too, on stderr."""
+    if debug:
+        traceback.print_exception(exc)
     if isinstance(exc, MagbenchInputError):
         warnings.warn(f"{where}: {exc}", stacklevel=3)
     return {"status": "failed", "message": f"{type(exc).__name__}: {exc}".splitlines()[0], "iterations": 0,

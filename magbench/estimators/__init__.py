@@ -1,15 +1,18 @@
 """Estimators: one file each, one contract (base.Estimator -> base.CalibrationResult).
 
-Registered by CLI name below; any other class is used as 'package.module:ClassName'.
+Registered by CLI name below; any other class is used as 'package.module:ClassName', imported
+from the installed packages or else from a plug-in search path (default: the current directory).
 """
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import importlib
 import inspect
-import os
 import sys
+from collections.abc import Iterable
+from pathlib import Path
 
 from ..errors import MagbenchInputError
 from .base import CalibrationResult, Estimator, EstimatorInputError
@@ -34,18 +37,36 @@ __all__ = ["REGISTRY", "CalibrationResult", "Estimator", "EstimatorInputError", 
            "make_estimator", "option_table", "resolve"]
 
 
-def resolve(name: str, where: str = "estimator") -> type:
-    """The estimator class for a registered name or 'package.module:ClassName'."""
+@contextlib.contextmanager
+def _searching(folders: Iterable[str | Path] | None):
+    """sys.path with `folders` (None: the current directory) after its entries, for one import only.
+
+    A plug-in next to the user's scenario is found as `python -m` would find it, and sys.path is as
+    it was afterwards (the imported module stays in sys.modules).
+    """
+    added = [str(Path(f).resolve()) for f in (folders if folders is not None else [Path.cwd()])]
+    added = [f for f in dict.fromkeys(added) if f not in sys.path]
+    sys.path.extend(added)
+    try:
+        yield
+    finally:
+        for f in added:
+            if f in sys.path:
+                sys.path.remove(f)
+
+
+def resolve(name: str, where: str = "estimator", plugin_path: Iterable[str | Path] | None = None) -> type:
+    """The estimator class for a registered name or 'package.module:ClassName'; plugin_path: folders
+    searched for a plug-in's module after the installed packages (None: the current directory)."""
     target = REGISTRY.get(name)
     if target is None and ":" not in name:
         near = difflib.get_close_matches(name, REGISTRY, n=1)
         hint = f" (did you mean '{near[0]}'?)" if near else f" (registered: {', '.join(REGISTRY)})"
         raise MagbenchInputError(f"{where}: unknown estimator '{name}'{hint}")
     module_name, _, attr = (target or name).partition(":")
-    if target is None and os.getcwd() not in sys.path:
-        sys.path.append(os.getcwd())  # plug-ins next to the user's scenario, as `python -m` would find them
     try:
-        module = importlib.import_module(module_name)
+        with _searching(plugin_path if target is None else ()):
+            module = importlib.import_module(module_name)
     except Exception as exc:
         raise MagbenchInputError(f"{where}: cannot import '{module_name}': {exc}") from None
     cls = getattr(module, attr, None)
@@ -54,9 +75,11 @@ def resolve(name: str, where: str = "estimator") -> type:
     return cls
 
 
-def make_estimator(name: str, options: dict | None = None, where: str = "estimator") -> Estimator:
-    """Instantiate an estimator; unknown or bad options give a one-line MagbenchInputError."""
-    cls = resolve(name, where)
+def make_estimator(name: str, options: dict | None = None, where: str = "estimator",
+                   plugin_path: Iterable[str | Path] | None = None) -> Estimator:
+    """Instantiate an estimator (a plug-in found as in `resolve`); unknown or bad options give a
+    one-line MagbenchInputError."""
+    cls = resolve(name, where, plugin_path)
     options = dict(options or {})
     params = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
     for key in options:

@@ -1,7 +1,7 @@
 """Real recordings: the data directory and the loaders of third-party files.
 
-Real-data scenarios name their files relative to a data directory: ``MAGBENCH_DATA`` (the
-CLI's ``--data-dir`` sets it). The files are never copied into this repository; a missing one
+Real-data scenarios name their files relative to a data directory, passed down from the top of
+a run (the CLI's ``--data-dir``, default ``MAGBENCH_DATA``). The files are never copied into this repository; a missing one
 gives a one-line error that says where to download it.
 
 Loaders (``scipy.io.loadmat``) return single-sensor ArrayData (K = 1, the sensor at the body
@@ -42,14 +42,14 @@ MAGNAV_SCALARS = ("mag_1_c", "mag_1_uc", "mag_1_c_d")
 
 
 def data_dir() -> Path | None:
-    """The data directory from MAGBENCH_DATA, or None when it is not set."""
+    """The data directory from MAGBENCH_DATA, or None when it is not set: the documented default,
+    read once at the top of a run (bench.options.RunOptions.from_env), then passed down."""
     value = os.environ.get(DATA_ENV)
     return Path(value).expanduser() if value else None
 
 
-def resolve(relative: str, where: str) -> Path:
-    """The path of a data file named relative to the data directory, or a one-line error."""
-    root = data_dir()
+def resolve(relative: str, where: str, root: Path | None) -> Path:
+    """The path of a data file named relative to the data directory `root`, or a one-line error."""
     kind = Path(relative).parts[0] if Path(relative).parts else ""
     how = DOWNLOAD.get(kind, "the recording's provider")
     if root is None:

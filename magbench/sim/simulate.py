@@ -7,6 +7,7 @@ a scenario (switching an error term off, say) leaves the other draws of the same
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -42,11 +43,11 @@ def draw_errors(spec: SensorErrorsSpec, n_sensors: int, seed: int) -> SensorErro
     return SensorErrors(**drawn)
 
 
-def simulate(scn: Scenario, seed: int) -> ArrayData:
-    """Simulate one trial of a scenario (or load its recording) with the given seed."""
+def simulate(scn: Scenario, seed: int, data_dir: Path | None = None) -> ArrayData:
+    """Simulate one trial of a scenario (or load its recording from `data_dir`) with the given seed."""
     if scn.recording is not None:
         where = f"{scn.source_file or '<scenario>'}: recording.file"
-        return _load_recording(scn.recording, resolve(scn.recording.file, where), scn.name)
+        return _load_recording(scn.recording, resolve(scn.recording.file, where, data_dir), scn.name)
     if scn.motion.protocol == "recorded":
         return read_recorded(scn.motion.path, scn.array.positions, scn.motion.truth, name=scn.name)
 
