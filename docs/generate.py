@@ -1,7 +1,7 @@
 """The docs' reference pages, generated from the code at every build (a Sphinx extension).
 
 On `builder-inited` it writes docs/generated/ (not committed): the scenario reference from
-magbench.io.scenario.json_schema(), a page per registered estimator from its declarations
+magbench.io.schema.json_schema(), a page per registered estimator from its declarations
 (model_summary, algorithm, library, uses, declared_options(), the docstrings and the works
 they cite), the metric reference from magbench.analysis.registry, and the results index from
 the committed results/ (each folder's run.json, and the efficiency tables the science page
@@ -20,7 +20,7 @@ import pandas as pd
 
 from magbench.analysis import registry
 from magbench.estimators import REGISTRY, resolve
-from magbench.io.scenario import json_schema
+from magbench.io.schema import json_schema
 from magbench.io.results import read_trials
 from magbench.report import markdown
 from magbench.report.summary import summary
@@ -113,7 +113,7 @@ def scenario_page() -> str:
     defs = schema["$defs"]
     tops = [q["$ref"].rsplit("/", 1)[1] for q in schema["oneOf"]]
     lines = ["# Scenario reference", "",
-             "Generated at build time from `magbench.io.scenario.json_schema()`, the JSON Schema of a scenario "
+             "Generated at build time from `magbench.io.schema.json_schema()`, the JSON Schema of a scenario "
              "file (the pydantic models that check every scenario on load). A scenario file is one of "
              + " or ".join(f"{{ref}}`{t} <{_label(t)}>`" for t in tops)
              + ". Units are part of each key's description; `scenarios/README.md` in the repository explains the "

@@ -20,6 +20,7 @@ from .analysis import registry, stats
 from .bench import provenance, runner
 from .errors import MagbenchInputError
 from .io import scenario as scenario_io
+from .io.estimator_spec import parse_estimator_list
 from .io.digest import scenario_digest
 from .report import document
 
@@ -110,7 +111,7 @@ def run(scenario: str | os.PathLike, seeds: int | None = None, estimators: list[
     scn = scenario_io.load(path)
     if isinstance(estimators, str):
         estimators = [estimators]
-    specs = scenario_io.parse_estimator_list(",".join(estimators), "estimators") if estimators else scn.estimators
+    specs = parse_estimator_list(",".join(estimators), "estimators") if estimators else scn.estimators
     n = seeds if seeds is not None else scn.trials
     if n < 1:
         raise MagbenchInputError(f"seeds: must be >= 1, got {n}")

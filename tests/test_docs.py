@@ -12,7 +12,7 @@ import pytest
 
 from magbench.analysis import registry
 from magbench.estimators import REGISTRY, resolve
-from magbench.io.scenario import json_schema
+from magbench.io.schema import json_schema
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout
 DOCS = ROOT / "docs"

@@ -43,7 +43,7 @@ from ..io.data import ArrayData
 from ..models import full_model as fm
 from ..models.identifiability import identifiability_gram
 from ..models.sensor_model import UPPER
-from ..sim.fields import Field
+from ..sim.fields import Field, geomagnetic_of
 
 RANK_RTOL = 1e-8  # singular values below this x the largest (unit-scaled columns) are the gauge
 CHUNK = 5000  # samples per block of Jacobians (5000 x 12 x 71 doubles = 34 MB)
@@ -252,7 +252,7 @@ def pair_crlb(m_other: np.ndarray, T: np.ndarray, sigma_nT: float) -> np.ndarray
 
 def scenario_crlb(scn, data: ArrayData, **kw) -> Bound:
     """full_crlb for a simulated scenario trial (its field, centre and noise)."""
-    field = Field(scn.field.geomagnetic_enu_nT, scn.field.sources)
+    field = Field(geomagnetic_of(scn.field.geomagnetic), scn.field.sources)
     return full_crlb(data, field, scn.array.center, scn.sensor_errors.noise_rms_nT, **kw)
 
 

@@ -12,7 +12,7 @@ import pandas as pd
 from ..analysis import stats
 from ..errors import MagbenchInputError
 from ..estimators import resolve
-from ..io.scenario import parse_estimator_list
+from ..io.estimator_spec import parse_estimator_list
 
 MEDIAN_NOTE = (f"Median over seeds [{stats.LEVEL:.0%} bootstrap interval of the median, seeds resampled "
                f"{stats.BOOTSTRAP_RESAMPLES} times]")
