@@ -133,9 +133,9 @@ def tts_section(tts: dict) -> None:
                 parts.append(f"{label} {tr / t:.3g}×" if t else f"{label} — (never reached it on some seed)")
         print(f"- Median over the seeds of the time to reach {test}; speed-up vs {ref} ({tr * 1e3:.4g} ms): "
               + "; ".join(parts) + ".")
-    over = [r["wrapper_overhead_s"] / r["total_s"] for s in tts["seeds"] for r in s["solvers"].values() if r["total_s"]]
+    over = [r.get("callback_overhead_s", r.get("wrapper_overhead_s")) / r["total_s"] for s in tts["seeds"] for r in s["solvers"].values() if r["total_s"]]
     scale = max(r["cost_rel_diff"] for s in tts["seeds"] for r in s["solvers"].values())
-    print(f"- Tracing overhead (time inside the wrappers, measured by them): at most {max(over) * 100:.2g} % of a "
+    print(f"- Tracing overhead (time inside the iteration callback, measured by it): at most {max(over) * 100:.2g} % of a "
           f"fit. Reported cost against the per-sample objective at the final point: within {scale:.1e} relative.")
     if tts.get("date"):
         print(f"- Measured {tts['date'][:10]}, SciPy {tts.get('scipy')}, CasADi {tts.get('casadi')}; ti-scipy's "

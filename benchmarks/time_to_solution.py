@@ -11,35 +11,25 @@ estimator's defaults (make_estimator), while a trace of (wall time since the fit
 is recorded. f* is the lowest cost any solver reaches on that data set; a solver's time to
 solution is the first time its best cost so far is <= f* (1 + 1e-9), or never.
 
-The traces come from wrappers installed by this script only (no package code changes):
-
-- ti-scipy: `least_squares` as imported in magbench.estimators.ti_scipy is replaced by a
-  wrapper that wraps the residual callable: every residual evaluation (trial points and, for
-  jac=2-point, the finite-difference probes too) is timed and its 0.5 ||r||^2 recorded.
-- ti-newton: `newton.minimize` is wrapped; it shadows the objective's `derivatives` on the
-  instance (its first return value is f) for the duration of the solve.
-- ti-casadi: `casadi.nlpsol` is wrapped while the traced solver is built (in a cache of its
-  own, so the estimator's cached solvers are untouched) to add an `iteration_callback`, a
-  ca.Callback that reads f at every IPOPT iteration (including iteration 0).
-
-Time zero is the start of the estimator's own timed interval (fit_s: what the benchmarks
-report; for ti-newton and ti-casadi it includes the start point and the data moments, for
-ti-scipy the start point and model set-up are in its build_s): the set-up before the solver
-call, fit_s minus the wrapped solver's duration, is added to the trace times. Solver
+The traces come from the estimators' iteration callback (magbench.solvers.callback, a
+Recorder): nothing is patched. Each fit is est.prepare(data) (start point, moments, residual
+functions, solver construction: build_s) then est.solve(recorder), whose wall time is the
+trace's time zero and its end (total_s, the runner's fit_s). The callback is called at the
+start point and at every accepted step (MINPACK: every residual evaluation that lowers the
+cost, finite-difference probes included; IPOPT: every iteration; Newton: every step). Solver
 construction is excluded: every solver first makes one untraced fit on the data set (warm-up,
-and the reference for the wrappers' overhead), and a ti-casadi traced solver is built by one
-more traced fit before the timed one. The plotted and judged cost is the best cost evaluated
-so far (for these monotone solvers, the current iterate's cost).
+and the reference for the callback's overhead) and one traced fit (ti-casadi builds its solver
+with an iteration callback then) before the timed one. The plotted and judged cost is the best
+cost so far (for these monotone solvers, the current iterate's cost).
 
 The trace's scale is checked: each solver's final point is evaluated in the per-sample
-objective (ti_model.sample_functions at the final z), against its reported extra["cost"] and
-the trace's last value.
+objective (ti_model.sample_functions at the final z), against its reported cost and the trace's
+last value.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime
 import inspect
 import json
@@ -58,203 +48,35 @@ STOPPED = {"not_converged": "stopped at its limit, not converged"}
 FLOOR = 1e-16  # the plot's floor for the relative gap (the best solver's own gap is 0)
 
 
-class Trace:
-    """(time, f) of every evaluation inside one solver call, and the wrapper's own time."""
-
-    def __init__(self):
-        self.t: list[float] = []
-        self.f: list[float] = []
-        self.t_start = math.nan
-        self.t_end = math.nan
-        self.overhead_s = 0.0  # time spent in the wrapper's bookkeeping (measured inside it)
-        self.solver_cost = math.nan  # what the wrapped solver itself returned as its cost, if known
-
-    def record(self, t_after_call: float, f: float) -> None:
-        self.t.append(t_after_call)
-        self.f.append(f)
-        self.overhead_s += time.perf_counter() - t_after_call
-
-
-# --- SciPy: wrap the residual callable handed to least_squares -------------------------------
-
-@contextlib.contextmanager
-def traced_scipy(trace: Trace):
-    from magbench.estimators import ti_scipy
-
-    if not hasattr(ti_scipy, "least_squares"):
-        raise RuntimeError("magbench.estimators.ti_scipy no longer imports least_squares by name: "
-                           "update traced_scipy in benchmarks/time_to_solution.py")
-    original = ti_scipy.least_squares
-
-    def least_squares(fun, x0, *args, **kwargs):
-        def traced_fun(x, *a, **k):
-            r = fun(x, *a, **k)
-            t = time.perf_counter()
-            r_flat = np.ravel(r)
-            trace.record(t, 0.5 * float(r_flat @ r_flat))
-            return r
-
-        trace.t_start = time.perf_counter()
-        res = original(traced_fun, x0, *args, **kwargs)
-        trace.t_end = time.perf_counter()
-        trace.solver_cost = float(res.cost)
-        return res
-
-    ti_scipy.least_squares = least_squares
-    try:
-        yield
-    finally:
-        ti_scipy.least_squares = original
-
-
-# --- ti-newton: wrap newton.minimize and the objective's derivatives -------------------------
-
-@contextlib.contextmanager
-def traced_newton(trace: Trace):
-    from magbench.solvers import newton
-
-    original = newton.minimize
-
-    def minimize(objective, w0, *args, **kwargs):
-        derivatives = objective.derivatives
-
-        def traced(w, *a, **k):
-            out = derivatives(w, *a, **k)
-            trace.record(time.perf_counter(), float(out[0]))
-            return out
-
-        objective.derivatives = traced  # instance attribute: shadows the method for this solve
-        trace.t_start = time.perf_counter()
-        try:
-            w, info = original(objective, w0, *args, **kwargs)
-        finally:
-            trace.t_end = time.perf_counter()
-            del objective.derivatives
-        return w, info
-
-    newton.minimize = minimize
-    try:
-        yield
-    finally:
-        newton.minimize = original
-
-
-# --- IPOPT through CasADi: an iteration_callback on a solver of its own ----------------------
-
-_CALLBACKS = []  # CasADi keeps a raw pointer: the callbacks must outlive their solvers
-_TRACED_SOLVERS: dict = {}  # ti_casadi's solver cache while tracing (the plain cache is untouched)
-
-
-def _ipopt_callback_class():
-    import casadi as ca
-
-    class IterationTrace(ca.Callback):
-        """Reads f at each IPOPT iteration; the other nlpsol outputs are declared empty, so
-        CasADi hands over no vectors (x, lam_p of 10^4 numbers would cost copies)."""
-
-        def __init__(self):
-            ca.Callback.__init__(self)
-            self.trace: Trace | None = None
-            self.construct("ti_iteration_trace", {})
-
-        def get_n_in(self):
-            return ca.nlpsol_n_out()
-
-        def get_n_out(self):
-            return 1
-
-        def get_name_in(self, i):
-            return ca.nlpsol_out(i)
-
-        def get_name_out(self, i):
-            return "ret"
-
-        def get_sparsity_in(self, i):
-            return ca.Sparsity.scalar() if ca.nlpsol_out(i) == "f" else ca.Sparsity(0, 0)
-
-        # Buffers, not DMs: CasADi hands over memoryviews (eval with DM arguments cost ~5x more a call).
-        def has_eval_buffer(self):
-            return True
-
-        def eval_buffer(self, arg, res):
-            t = time.perf_counter()
-            memoryview(res[0]).cast("d")[0] = 0.0  # 0: go on
-            if self.trace is not None:
-                self.trace.record(t, memoryview(arg[1]).cast("d")[0])
-            return 0
-
-    return IterationTrace
-
-
-class _TimedSolver:
-    """The nlpsol Function, its calls timed into the callback's current trace."""
-
-    def __init__(self, solver, callback):
-        self._solver, self._callback = solver, callback
-
-    def __call__(self, *args, **kwargs):
-        trace = self._callback.trace
-        trace.t_start = time.perf_counter()
-        out = self._solver(*args, **kwargs)
-        trace.t_end = time.perf_counter()
-        trace.solver_cost = float(out["f"])
-        return out
-
-    def __getattr__(self, name):
-        return getattr(self._solver, name)
-
-
-@contextlib.contextmanager
-def traced_casadi(trace: Trace):
-    import casadi as ca
-
-    from magbench.estimators import ti_casadi
-
-    original_nlpsol, plain_cache = ca.nlpsol, ti_casadi._SOLVERS
-    callback_class = _ipopt_callback_class()
-
-    def nlpsol(name, plugin, nlp, opts=None):
-        cb = callback_class()
-        cb.trace = trace
-        _CALLBACKS.append(cb)
-        return _TimedSolver(original_nlpsol(name, plugin, nlp, {**(opts or {}), "iteration_callback": cb}), cb)
-
-    ca.nlpsol, ti_casadi._SOLVERS = nlpsol, _TRACED_SOLVERS
-    for cb in _CALLBACKS:
-        cb.trace = trace
-    try:
-        yield
-    finally:
-        ca.nlpsol, ti_casadi._SOLVERS = original_nlpsol, plain_cache
-        for cb in _CALLBACKS:
-            cb.trace = None
-
-
 def ipopt_callback_cost(repeats: int = 60) -> float:
-    """Seconds per IPOPT iteration that the iteration callback adds, CasADi's call included (the
-    in-callback time the trace measures misses that part): a small NLP solved with and without
-    it, interleaved, median of the paired differences over the iterations."""
+    """Seconds per IPOPT iteration that an iteration callback adds (CasADi's call included): a
+    small NLP solved with and without ti_casadi's IterationCallback, interleaved, median of the
+    paired differences over the iterations."""
     import casadi as ca
+
+    from magbench.estimators.ti_casadi import IterationCallback
+    from magbench.solvers.callback import Monitor, Recorder
 
     x, p = ca.MX.sym("x", 21), ca.MX.sym("p", 100)
     nlp = {"x": x, "p": p, "f": ca.sumsqr(x - 1) ** 2 + ca.sum1(p)}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
-    cb = _ipopt_callback_class()()
-    _CALLBACKS.append(cb)
+    cb = IterationCallback("calibrate_iteration", 21)
     plain = ca.nlpsol("calibrate_plain", "ipopt", nlp, opts)
     traced = ca.nlpsol("calibrate_traced", "ipopt", nlp, {**opts, "iteration_callback": cb})
     P = np.zeros(100)
     diffs = []
     for _ in range(repeats):
+        cb.monitor = Monitor(Recorder())
         t0 = time.perf_counter()
         plain(x0=0, p=P)
         t1 = time.perf_counter()
         traced(x0=0, p=P)
         diffs.append((time.perf_counter() - t1) - (t1 - t0))
+    cb.monitor = None
     return max(float(np.median(diffs)), 0.0) / (traced.stats()["iter_count"] + 1)
 
 
-TRACERS = {"ti-scipy": traced_scipy, "ti-newton": traced_newton, "ti-casadi": traced_casadi}
+TRACED = ("ti-scipy", "ti-newton", "ti-casadi")  # the estimators of the same TI objective
 
 
 # --- one data set -----------------------------------------------------------------------------
@@ -269,46 +91,39 @@ def reference_cost(data, z: np.ndarray, d13: float, d24: float) -> float:
 
 
 def run_one(label: str, data, untraced: bool, callback_cost: float = 0.0) -> dict:
+    from magbench.bench.trial import fit_timed
     from magbench.estimators import make_estimator
     from magbench.io.scenario import parse_estimator_list
+    from magbench.solvers.callback import Recorder
 
     (spec,) = parse_estimator_list(label)
-    if spec.name not in TRACERS:
-        raise SystemExit(f"{label}: no tracer for {spec.name} (only {', '.join(TRACERS)})")
+    if spec.name not in TRACED:
+        raise SystemExit(f"{label}: not an estimator of the TI objective (only {', '.join(TRACED)})")
     est = make_estimator(spec.name, spec.options)
     d13, d24 = est.check_data(data)
-    plain = est.fit(data) if untraced else None  # warm-up (caches built) and the untraced reference
-    for _ in range(2):
-        trace = Trace()
-        with TRACERS[spec.name](trace):
-            res = est.fit(data)
-        if not (spec.name == "ti-casadi" and res.build_s > 0):
-            break  # else that fit built the traced solver: time the next one
-    if not trace.f:
-        raise RuntimeError(f"{label}: the wrapper saw no evaluation (did the estimator's code change?)")
-    solver_s = trace.t_end - trace.t_start
-    setup_s = max(res.fit_s - solver_s, 0.0)
-    t = setup_s + np.asarray(trace.t) - trace.t_start
-    f = np.asarray(trace.f)
-    reported = float(res.extra.get("cost", math.nan))
+    plain = fit_timed(est, data) if untraced else None  # warm-up (caches built) and the untraced reference
+    fit_timed(est, data, Recorder())  # warm-up of the traced path (ti-casadi: its solver with a callback)
+    t0 = time.perf_counter()
+    est.prepare(data)
+    trace = Recorder()
+    trace.start()  # time zero: the start of the solve phase
+    res = est.solve(trace)
+    res.fit_s, res.build_s = time.perf_counter() - trace.t0, trace.t0 - t0
+    if not trace.cost:
+        raise RuntimeError(f"{label}: the callback was never called")
+    t, f = np.asarray(trace.t), np.asarray(trace.cost)
+    reported = float(res.cost)
     ref = reference_cost(data, np.asarray(res.x, dtype=float), d13, d24) if res.x is not None else math.nan
-    # The trace is on the objective's scale if its last value is the reported cost; otherwise
-    # (a solver minimising a multiple of f) it is converted by the ratio at the end.
-    scale = reported / trace.solver_cost if math.isfinite(trace.solver_cost) and trace.solver_cost > 0 else 1.0
-    if abs(scale - 1) < 1e-12:
-        scale = 1.0
-    f = f * scale
-    # The time inside the wrapper, measured by it; for IPOPT also CasADi's side of each callback
-    # call (calibrated once per process, ipopt_callback_cost).
+    # The callback's own time: Recorder's bookkeeping; for IPOPT also CasADi's side of each call
+    # (calibrated once per process, ipopt_callback_cost).
     overhead = max(trace.overhead_s, callback_cost * len(f)) if spec.name == "ti-casadi" else trace.overhead_s
     return {
         "label": label, "status": res.status, "message": res.message, "iterations": int(res.iterations),
         "nfev": int(res.nfev), "total_s": float(res.fit_s), "untraced_total_s": float(plain.fit_s) if plain else None,
-        "untraced_status": plain.status if plain else None, "setup_s": setup_s, "solver_s": solver_s,
-        "build_s": float(res.build_s), "cost": reported, "cost_ref": ref,
-        "cost_rel_diff": abs(reported - ref) / ref if ref else math.nan, "trace_scale": scale,
-        "trace_solver_cost": trace.solver_cost, "n_evaluations": len(f), "wrapper_overhead_s": overhead,
-        "wrapper_overhead_inside_s": trace.overhead_s,
+        "untraced_status": plain.status if plain else None, "build_s": float(res.build_s), "cost": reported,
+        "cost_ref": ref, "cost_rel_diff": abs(reported - ref) / ref if ref else math.nan,
+        "trace_last_rel_diff": abs(f[-1] - reported) / reported if reported else math.nan,
+        "n_evaluations": len(f), "callback_overhead_s": overhead,
         "f0": float(f[0]), "f_final_eval": float(f[-1]), "f_best": float(f.min()),
         "_t": t, "_f": f,
     }
@@ -431,15 +246,15 @@ def main(argv=None) -> None:
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     defaults = {name: {k: (v.default if v.default is not inspect.Parameter.empty else None)
                        for k, v in inspect.signature(resolve(name).__init__).parameters.items() if k != "self"}
-                for name in TRACERS}
+                for name in TRACED}
     import casadi
 
     doc = {
         "what": "time to solution on the same TI objective: first wall time with best f <= f*(1+tol)",
         "tol": TOL, "looser_tols": list(LOOSER), "scenario": path, "solvers": labels,
-        "cost": "f = 0.5 sum_i ((I1_i - c)/RESIDUAL_SCALE)^2, the estimators' extra['cost']",
-        "trace": "best cost evaluated so far (= the current iterate's cost for these monotone solvers), "
-                 "at every decrease; time from the start of the estimator's fit_s interval",
+        "cost": "f = 0.5 sum_i ((I1_i - c)/RESIDUAL_SCALE)^2, the estimators' result.cost",
+        "trace": "best cost so far (= the current iterate's cost for these monotone solvers), from the "
+                 "iteration callback; time from the start of the solve phase (the runner's fit_s)",
         "date": datetime.datetime.now().isoformat(timespec="seconds"), "python": platform.python_version(),
         "machine": platform.processor() or platform.machine(), "scipy": scipy.__version__,
         "casadi": casadi.__version__, "defaults": defaults, "seeds": [],
@@ -475,7 +290,7 @@ def summary(doc: dict) -> str:
             tts = f"{r['tts_s'] * 1e3:10.1f}" if r["tts_s"] is not None else "     never"
             lines.append(f"  {lab:34s} tts {tts} ms  total {r['total_s'] * 1e3:10.1f} ms  it {r['iterations']:5d}  "
                          f"{STOPPED.get(r['status'], r['status']):13s} gap {r['final_gap']:.1e}  "
-                         f"overhead {r['wrapper_overhead_s'] * 1e3:.2f} ms "
+                         f"overhead {r['callback_overhead_s'] * 1e3:.2f} ms "
                          f"({r['n_evaluations']} evals)  cost vs ref {r['cost_rel_diff']:.1e}")
     return "\n".join(lines)
 

@@ -127,12 +127,12 @@ def fit(est, data) -> dict:
         return {"status": "error", "message": f"{type(exc).__name__}: {exc}", "iterations": 0, "nfev": 0,
                 "cost": float("nan"), "rms": float("nan"), "wall_s": time.perf_counter() - t0}
     return {"status": r.status, "message": r.message, "iterations": int(r.iterations), "nfev": int(r.nfev),
-            "cost": float(r.extra.get("cost", np.nan)), "rms": float(r.extra.get("residual_rms_nT", np.nan)),
+            "cost": float(r.cost if r.cost is not None else np.nan), "rms": float(r.extra.get("residual_rms_nT", np.nan)),
             "wall_s": time.perf_counter() - t0}
 
 
 def run_seed(scn, seed: int, parts: set, ml: bool, labels: dict) -> list[dict]:
-    from magbench.estimators import ml_joint
+    from magbench.solvers import block_lm
     from magbench.solvers import newton
 
     data = simulate(scn, seed)
@@ -165,7 +165,7 @@ def run_seed(scn, seed: int, parts: set, ml: bool, labels: dict) -> list[dict]:
                 add("sym", f"lm (max_nfev={cap})", {**lm, "wall_s": float("nan")})
     if ml:
         for variant, (consts, opts) in ML_SETTINGS.items():
-            with patched(ml_joint, **consts):
+            with patched(block_lm, **consts):
                 add("ml", variant, fit(make_estimator("ml-joint", opts), data))
     return rows
 

@@ -24,7 +24,7 @@ def test_a_15_ms_attitude_delay_is_recovered_to_1_ms():
         with_tau = make_estimator("attitude-fit").fit(data)
         without = make_estimator("attitude-fit", {"time_offset": False}).fit(data)
         assert with_tau.status == "converged"
-        assert abs(with_tau.extra["time_offset_s"][0] - 0.015) < 1e-3
+        assert abs(with_tau.time_offsets[0].tau_s - 0.015) < 1e-3
         err = np.linalg.norm(with_tau.sensors[0].o - data.truth.o[0])
         err_without = np.linalg.norm(without.sensors[0].o - data.truth.o[0])
         assert err < 10 and err_without > 10 * err, (err, err_without)
@@ -67,12 +67,12 @@ def test_the_world_gradient_and_tau_are_found_within_their_standard_errors(seed)
     data = _moving_sensor(seed, G_TRUE, tau=-0.012)
     res = make_estimator("attitude-fit", {"field_nT": float(np.hypot(20_000.0, 43_000.0))}).fit(data)  # |b0|
     assert res.status == "converged", res.message
-    G = np.array(res.extra["field_gradient_nT_per_m"][0])
-    se = np.array(res.extra["field_gradient_se_nT_per_m"][0])
+    G = res.world_fields[0].gradient_nT_per_m
+    se = res.world_fields[0].gradient_se_nT_per_m
     err = np.array([G[0, 0], G[0, 1], G[0, 2], G[1, 1], G[1, 2]]) - np.array([2000, 500, -300, -1000, 800])
     assert np.all(np.abs(err) <= 4 * se), (err, se)
     assert se.max() < 50  # nT/m: the data pin G down (|G| ~ 2000 nT/m)
-    tau, tau_se = res.extra["time_offset_s"][0], res.extra["time_offset_se_s"][0]
+    tau, tau_se = res.time_offsets[0].tau_s, res.time_offsets[0].se_s
     assert abs(tau + 0.012) <= max(4 * tau_se, 1e-4), (tau, tau_se)
     assert np.allclose(G, G.T) and abs(np.trace(G)) < 1e-9
 
@@ -83,7 +83,7 @@ def test_without_positions_the_model_is_uniform_and_linear_needs_them():
 
     bare = replace(data, trajectory=None)
     res = make_estimator("attitude-fit").fit(bare)
-    assert res.extra["field_gradient_nT_per_m"] == [None]
+    assert res.world_fields[0].gradient_nT_per_m is None
     with pytest.raises(ValueError, match="gradient 'linear' needs positions"):
         make_estimator("attitude-fit", {"gradient": "linear"}).fit(bare)
 
@@ -115,7 +115,7 @@ def test_ml_joint_reports_the_attitude_delay_and_keeps_its_minimum():
     late = simulate(scenario.from_dict(raw), 1)
     a, b = (make_estimator("ml-joint").fit(d) for d in (plain, late))
     assert b.status == "converged"
-    assert abs(b.extra["time_offset_s"] - 0.05) < 1e-3
+    assert abs(b.time_offsets[0].tau_s - 0.05) < 1e-3
     truth = late.truth.relative()
     err_a, err_b = (np.linalg.norm(r.params.E13 - truth.E13) for r in (a, b))
     assert abs(err_b - err_a) < 1e-4 * err_a

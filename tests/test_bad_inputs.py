@@ -47,8 +47,8 @@ CATALOGUE = [
     ("recording_with_field.yaml", 2, "field: not used with a recording"),
     ("recording_bad_window.yaml", 2, "recording.window_s: must be [start, end] s with 0 <= start < end"),
     ("recording_too_many_trials.yaml", 2, "trials: a recording has 4 distinct hold-out fold(s)"),
-    ("sensor_estimator_on_array.yaml", 0, "sphere-fit: calibrates each sensor on its own"),
-    ("array_estimator_on_one_sensor.yaml", 0, "vmf: calibrates a 4-sensor cross"),
+    ("sensor_estimator_on_array.yaml", 2, "'sphere-fit': calibrates each sensor on its own"),
+    ("array_estimator_on_one_sensor.yaml", 2, "'vmf': calibrates a 4-sensor cross"),
 ]
 
 

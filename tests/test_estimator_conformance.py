@@ -49,15 +49,15 @@ class Undeclared(VMF):
 
 
 class Biased(_Declared):
-    def _fit(self, data, d13, d24):
-        res = super()._fit(data, d13, d24)
+    def _fit(self, data):
+        res = super()._fit(data)
         res.params.E13[:] += 1.0  # nT
         return res
 
 
 class Unstable(_Declared):
-    def _fit(self, data, d13, d24):
-        res = super()._fit(data, d13, d24)
+    def _fit(self, data):
+        res = super()._fit(data)
         res.params.E13[:] += np.random.default_rng().normal(size=3) * 1e-12
         return res
 
@@ -87,8 +87,8 @@ class UndeclaredOption(_Declared):
 
 
 class WrongType(_Declared):
-    def _fit(self, data, d13, d24):
-        res = super()._fit(data, d13, d24)
+    def _fit(self, data):
+        res = super()._fit(data)
         res.iterations = 1.0
         return res
 

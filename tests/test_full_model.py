@@ -181,15 +181,15 @@ def test_ti_full_is_ti_sym_in_factors_and_finds_the_misalignment():
 
 
 def test_ml_joint_damping_rule_reaches_the_plain_rules_minimum_in_fewer_iterations(monkeypatch):
-    """The gain-ratio damping (ml_joint.LAM_DOWN on a well-predicted step) against the plain
+    """The gain-ratio damping (block_lm.LAM_DOWN on a well-predicted step) against the plain
     lam / 3 after every accepted step, both without the geodesic acceleration: same residual,
     fewer iterations (dipole.yaml seed 1)."""
-    from magbench.estimators import ml_joint
+    from magbench.solvers import block_lm
 
     data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
     fast = make_estimator("ml-joint", {"acceleration": False}).fit(data)
-    monkeypatch.setattr(ml_joint, "LAM_DOWN", 3.0)
-    monkeypatch.setattr(ml_joint, "LAM_DOWN_POOR", 3.0)
+    monkeypatch.setattr(block_lm, "LAM_DOWN", 3.0)
+    monkeypatch.setattr(block_lm, "LAM_DOWN_POOR", 3.0)
     plain = make_estimator("ml-joint", {"acceleration": False}).fit(data)
     assert fast.success and plain.success
     assert fast.extra["residual_rms_nT"] == pytest.approx(plain.extra["residual_rms_nT"], abs=1e-9)  # nT
@@ -240,7 +240,7 @@ def test_ml_joint_is_the_same_whatever_the_jacobian_block_size(monkeypatch):
         assert res.iterations == one.iterations
         assert res.extra["residual_rms_nT"] == pytest.approx(one.extra["residual_rms_nT"], abs=1e-12)  # nT
         np.testing.assert_allclose(res.params.E13, one.params.E13, rtol=0, atol=1e-9)  # nT
-        assert res.extra["jac_rank"] == one.extra["jac_rank"] == 71
+        assert res.identifiability.jac_rank == one.identifiability.jac_rank == 71
 
 
 def test_ml_joint_geodesic_acceleration_reaches_the_same_minimum_in_fewer_iterations():

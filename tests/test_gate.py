@@ -63,8 +63,8 @@ class WorsenedVMF(VMF):
 
     name = "worsened-vmf"
 
-    def _fit(self, data, d13, d24):
-        res = super()._fit(data, d13, d24)
+    def _fit(self, data):
+        res = super()._fit(data)
         f = float(os.environ.get("MAGBENCH_TEST_WORSEN", "1"))
         est, true = res.params.as_vector(), data.truth.relative().as_vector()
         res.params = RelativeCalibration.from_vector(true + f * (est - true))

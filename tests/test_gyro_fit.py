@@ -52,7 +52,7 @@ def errors(res, data) -> tuple[float, float, float]:
     M_true = np.linalg.inv(data.truth.A[0])
     return (float(np.linalg.norm(res.sensors[0].M - M_true) / np.linalg.norm(M_true)),
             float(np.linalg.norm(res.sensors[0].o - data.truth.o[0])),
-            float(np.linalg.norm(np.asarray(res.extra["gyro_bias_rad_s"]) - data.truth.gyro_bias)))
+            float(np.linalg.norm(res.gyro_bias_rad_s - data.truth.gyro_bias)))
 
 
 def test_recovers_calibration_and_gyro_bias():
@@ -61,7 +61,7 @@ def test_recovers_calibration_and_gyro_bias():
     assert res.status == "converged", res.message
     e_M, e_o, e_b = errors(res, data)
     assert e_M < M_REL_TOL and e_o < O_TOL_NT and e_b < BIAS_TOL_RAD_S, (e_M, e_o, e_b)
-    assert res.extra["jac_rank"] == res.extra["n_free"]
+    assert res.identifiability.jac_rank == res.identifiability.n_free
 
 
 def test_without_a_magnitude_the_scale_is_unit_gain():

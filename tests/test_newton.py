@@ -174,10 +174,10 @@ def test_ti_sym_newton_reaches_the_per_sample_minimum(dipole):
     data = simulate(dipole, 1)
     nw, lm = make_estimator("ti-sym").fit(data), make_estimator("ti-sym", {"solver": "lm"}).fit(data)
     assert nw.success and lm.success
-    assert nw.extra["cost"] <= lm.extra["cost"] * (1 + 1e-12)
-    assert nw.extra["cost"] == pytest.approx(lm.extra["cost"], rel=1e-10)
+    assert nw.cost <= lm.cost * (1 + 1e-12)
+    assert nw.cost == pytest.approx(lm.cost, rel=1e-10)
     assert np.allclose(nw.params.T13, lm.params.T13, atol=1e-7) and np.allclose(nw.params.E13, lm.params.E13, atol=1e-2)
-    assert nw.extra["jac_rank"] == lm.extra["jac_rank"] == 25
+    assert nw.identifiability.jac_rank == lm.identifiability.jac_rank == 25
 
 
 def test_ti_newton_reaches_ipopts_minimum_where_exact_newton_did_not(dipole):
@@ -187,5 +187,5 @@ def test_ti_newton_reaches_ipopts_minimum_where_exact_newton_did_not(dipole):
     nw, ip = make_estimator("ti-newton").fit(data), make_estimator("ti-casadi").fit(data)
     pure = make_estimator("ti-newton", {"gauss_newton_steps": 0}).fit(data)
     assert nw.success and ip.success
-    assert nw.extra["cost"] == pytest.approx(ip.extra["cost"], rel=1e-9)
-    assert pure.extra["cost"] > 1.01 * ip.extra["cost"]  # the other basin, as measured
+    assert nw.cost == pytest.approx(ip.cost, rel=1e-9)
+    assert pure.cost > 1.01 * ip.cost  # the other basin, as measured

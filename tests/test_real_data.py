@@ -50,7 +50,7 @@ def test_broad_quaternions_are_sensor_to_world(real_data):
     for att in (data.attitudes, data.attitudes.inv()):
         d = replace(data, attitudes=att)
         res = make_estimator("attitude-fit", {"time_offset": False, "gradient": "none"}).fit(d)
-        scores.append(world_rms(res.calibrated(d)[:, 0], att, np.array(res.extra["b_world_nT"][0])))
+        scores.append(world_rms(res.calibrated(d)[:, 0], att, res.world_fields[0].b0_nT))
     assert scores[0] < 1_200 and scores[1] > 20 * scores[0], scores
 
 

@@ -132,7 +132,7 @@ class OneBLASThread(Estimator):
 
         if os.environ.get("OPENBLAS_NUM_THREADS") != "1":
             raise RuntimeError(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')!r} in the worker")
-        return VMF()._fit(data, d13, d24)
+        return VMF().fit(data)
 
 
 def test_worker_processes_start_with_one_blas_thread(geomagnetic):

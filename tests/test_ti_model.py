@@ -68,11 +68,11 @@ def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     assert newton.message.startswith("Newton decrement")
     # One minimum. Measured on seeds 2-3: costs equal to 1e-11 relative, T13 to 3e-9, E13 to
     # 2.5e-4 nT (IPOPT's tolerance along the flat valley); JIT code is bit-identical.
-    assert ex.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
+    assert ex.cost == pytest.approx(gn.cost, rel=1e-9)
     assert np.allclose(ex.params.T13, gn.params.T13, atol=1e-7) and np.allclose(ex.params.E13, gn.params.E13, atol=1e-3)
     assert np.allclose(jit.params.as_vector(), gn.params.as_vector(), rtol=1e-12, atol=1e-12)
     for m in (mom, mom_ex, newton):
-        assert m.extra["cost"] == pytest.approx(gn.extra["cost"], rel=1e-9)
+        assert m.cost == pytest.approx(gn.cost, rel=1e-9)
         assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7) and np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
     # Newton stops at the working-precision minimum: never above IPOPT's cost by more than the
     # cost's round-off. Measured at seed 2 over 200 evaluations within 1e-15 of the minimum: the
@@ -81,9 +81,9 @@ def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     f_r, _ = sample_functions()
     q = [1 / d for d in pair_baselines(data.positions)]
     r = np.asarray(f_r.map(data.n_samples)(newton.x, ca.DM(data_matrix(data.measurements)), q)).ravel()
-    assert 0.5 * float(r @ r) <= gn.extra["cost"] * (1 + 1e-11)
-    assert newton.extra["jac_rank"] == gn.extra["jac_rank"] == 21
-    assert newton.extra["jac_cond"] == pytest.approx(gn.extra["jac_cond"], rel=1e-3)
+    assert 0.5 * float(r @ r) <= gn.cost * (1 + 1e-11)
+    assert newton.identifiability.jac_rank == gn.identifiability.jac_rank == 21
+    assert newton.identifiability.jac_cond == pytest.approx(gn.identifiability.jac_cond, rel=1e-3)
 
 
 def test_moment_objective_equals_the_per_sample_objective(dipole):

@@ -26,7 +26,7 @@ def test_lm_converges_to_the_newton_minimum_on_dipole(dipole, seed):
     # ~60-100 LM iterations on dipole.yaml (the paper's MATLAB LM: at most 91); the
     # unpreconditioned formulation needed 760-4400 on these seeds.
     assert res.iterations <= 150
-    assert res.extra["cost"] == pytest.approx(ref.extra["cost"], rel=1e-9)
+    assert res.cost == pytest.approx(ref.cost, rel=1e-9)
 
 
 def test_preconditioner_whitens_the_start_jacobian_and_survives_rank_deficiency():

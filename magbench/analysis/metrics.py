@@ -131,26 +131,21 @@ def field_rmse(B: np.ndarray, B_true: np.ndarray, align_rotation: bool) -> float
 GRADIENT_ENTRIES = {"xx": (0, 0), "xy": (0, 1), "xz": (0, 2), "yy": (1, 1), "yz": (1, 2)}  # the 5 of G
 
 
-def stream_fields(extra: dict, truth=None, per_sensor: bool = False) -> dict:
-    """The time offset (ms) and world gradient (nT/m) an estimator reports (of its first sensor
-    for per-sensor lists) as trials.csv columns: time_offset_ms, time_offset_se_ms, G_xx ...
-    G_yz, G_se_max; with a simulation's truth, err_time_offset_ms against its attitude delay.
-    per_sensor: the extras of a per-sensor estimator, whose values are lists (an item a sensor);
-    an array estimator reports one value."""
-    def first(key):
-        v = extra.get(key)
-        return v[0] if per_sensor and isinstance(v, list) else v
-
+def stream_fields(result, truth=None) -> dict:
+    """The time offset (ms) and world gradient (nT/m) a result reports (of its first sensor for
+    a per-sensor estimator) as trials.csv columns: time_offset_ms, time_offset_se_ms, G_xx ...
+    G_yz, G_se_max; with a simulation's truth, err_time_offset_ms against its attitude delay."""
+    offset = result.time_offsets[0] if result.time_offsets else None
+    world = result.world_fields[0] if result.world_fields else None
     out = {}
-    tau, se = first("time_offset_s"), first("time_offset_se_s")
-    if tau is not None:
-        out.update(time_offset_ms=1e3 * tau, time_offset_se_ms=1e3 * se)
+    if offset is not None:
+        out.update(time_offset_ms=1e3 * offset.tau_s, time_offset_se_ms=1e3 * offset.se_s)
         if truth is not None:
-            out["err_time_offset_ms"] = 1e3 * abs(tau - truth.attitude_delay_s)
-    G, G_se = first("field_gradient_nT_per_m"), first("field_gradient_se_nT_per_m")
-    if G is not None:
-        g = np.asarray(G)
-        out.update({f"G_{n}": float(g[i, j]) for n, (i, j) in GRADIENT_ENTRIES.items()}, G_se_max=max(G_se))
+            out["err_time_offset_ms"] = 1e3 * abs(offset.tau_s - truth.attitude_delay_s)
+    if world is not None and world.gradient_nT_per_m is not None:
+        g = np.asarray(world.gradient_nT_per_m)
+        out.update({f"G_{n}": float(g[i, j]) for n, (i, j) in GRADIENT_ENTRIES.items()},
+                   G_se_max=float(np.max(world.gradient_se_nT_per_m)))
     return out
 
 

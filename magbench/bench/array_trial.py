@@ -12,13 +12,11 @@ import numpy as np
 from ..analysis import registry
 from ..analysis.crlb import scenario_crlb
 from ..analysis.metrics import difference_tensor_rmse, evaluate, reference_ct, stream_fields, truth_tensor_rmse
-from ..errors import MagbenchInputError
-from ..estimators import make_estimator
 from ..io.scenario import EstimatorSpec, Scenario
 from ..models.tensor import array_tensor, c_t
 from ..sim.simulate import simulate
 from ..sim.survey import evaluate_survey, profile_metrics, simulate_survey, target_coordinate
-from .trial import failed_fields, label, result_fields
+from .trial import label, make_and_fit, result_fields
 
 KIND = "array"
 
@@ -52,31 +50,28 @@ def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, 
     for spec in specs:
         name = label(spec)
         row = {"scenario": scn.name, "estimator": name, "seed": seed, "n_samples": data.n_samples, **ref}
-        try:
-            est = make_estimator(spec.name, spec.options, spec.where or name)
-            if est.kind != KIND:
-                raise MagbenchInputError(f"{name}: calibrates each sensor on its own, not the array's T13/E13/T24/E24; "
-                                         "run it on a one-sensor scenario or a recording")
-            res = est.fit(data)
-            fields = result_fields(res, f"{scn.name}, seed {seed}, {name}", warn_unidentifiable=True)
-            finite, status = res.finite(), fields["status"]
-            row.update(fields, c=math.nan if res.c is None else res.c)
-            if finite:
-                row.update(evaluate(res, data))
-                row.update(registry.computed(KIND, res, data))
-            row.update(stream_fields(res.extra, data.truth))
-            estimates.append({"estimator": name, "seed": seed, "status": status, "params": res.params.as_dict(),
-                              "c": res.c})
-            if survey is not None and finite:
-                sm, sct = evaluate_survey(res, survey[0], survey[1], scn.survey)
-                row.update(sm)
-                if keep_series:
-                    series[f"survey:{name}"] = sct
-            if keep_series and finite:
-                series[name] = c_t(res.tensor(data))
-        except Exception as exc:  # one failing estimator must not end the run
-            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
-        rows.append(row)
+        where = f"{scn.name}, seed {seed}, {name}"
+        _, res, failed = make_and_fit(spec, data, where)
+        rows.append(row)  # filled in below
+        if failed is not None:
+            row.update(failed)
+            continue
+        fields = result_fields(res, where, warn_unidentifiable=True)
+        finite, status = res.finite(), fields["status"]
+        row.update(fields, c=math.nan if res.c is None else res.c)
+        if finite:
+            row.update(evaluate(res, data))
+            row.update(registry.computed(KIND, res, data))
+        row.update(stream_fields(res, data.truth))
+        estimates.append({"estimator": name, "seed": seed, "status": status, "params": res.params.as_dict(),
+                          "c": res.c})
+        if survey is not None and finite:
+            sm, sct = evaluate_survey(res, survey[0], survey[1], scn.survey)
+            row.update(sm)
+            if keep_series:
+                series[f"survey:{name}"] = sct
+        if keep_series and finite:
+            series[name] = c_t(res.tensor(data))
     return rows, estimates, series
 
 

@@ -78,10 +78,22 @@ class RunResult:
         return registry.run_kind(self.trials)
 
 
-def check_estimators(specs) -> None:
-    """Instantiate every estimator once so that a bad name or option stops the run up front."""
+WRONG_KIND = {
+    "array": "calibrates each sensor on its own, not the array's T13/E13/T24/E24; run it on a one-sensor "
+             "scenario or a recording",
+    "sensor": "calibrates a 4-sensor cross (T13/E13/T24/E24); this scenario calibrates each sensor on its own: "
+              "use a per-sensor estimator (sphere-fit, attitude-fit, scalar-fit, gyro-fit)",
+}
+
+
+def check_estimators(specs, kind: str | None = None) -> None:
+    """Instantiate every estimator once so that a bad name or option, or (kind given) an
+    estimator of another problem kind, stops the run up front, in one line."""
     for spec in specs:
-        make_estimator(spec.name, spec.options, spec.where or label(spec))
+        where = spec.where or label(spec)
+        est = make_estimator(spec.name, spec.options, where)
+        if kind is not None and est.kind != kind:
+            raise MagbenchInputError(f"{where}: {WRONG_KIND[kind]}")
 
 
 def run_trial(scn: Scenario, specs, seed: int, keep_series: bool = False):
@@ -235,8 +247,8 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
     not run again (resume). Warnings raised in workers are re-raised here, once per trial.
     """
     specs = tuple(estimators if estimators is not None else scn.estimators)
-    check_estimators(specs)
     prob = problem(scn)
+    check_estimators(specs, prob.kind)
     n = seeds if seeds is not None else scn.trials
     jr = Journal(Path(journal) if journal is not None else None)
     keys = [Journal.key(scn, specs, scn.seed + k) for k in range(n)]

@@ -30,11 +30,9 @@ import numpy as np
 from ..analysis import registry
 from ..analysis.crlb import magnitude_crlb
 from ..analysis.metrics import align_to_world, field_rmse, magnitude_rms, soft_iron_error, stream_fields, world_rms
-from ..errors import MagbenchInputError
-from ..estimators import make_estimator
 from ..sim.kinematics import Streams
 from ..sim.simulate import simulate
-from .trial import failed_fields, label, result_fields
+from .trial import label, make_and_fit, result_fields
 
 KIND = "sensor"
 NAN = math.nan
@@ -77,20 +75,18 @@ def _scores(B_fit, B_hold, ref_fit, ref_hold, world) -> dict:
     return out
 
 
-def world_model(data, fit_idx, hold_idx, extra: dict | None, k: int):
+def world_model(data, fit_idx, hold_idx, res, k: int):
     """The world in which sensor k's calibrated field is scored: (attitudes fit, hold-out,
-    b_w fit, hold-out), from the estimator's own time offset and field model in `extra`
-    (time_offset_s, b_world_nT, field_gradient_nT_per_m, trajectory_mean_m), else the recorded
-    attitudes at t and b_w None (the mean over the fitted samples). None without attitudes."""
+    b_w fit, hold-out), from the estimator's own time offset and world field (res.time_offsets,
+    res.world_fields: b0 + G (p - p_mean)), else the recorded attitudes at t and b_w None (the
+    mean over the fitted samples). None without attitudes; res None: no model of the estimator."""
     if data.attitudes is None:
         return None
-    extra = extra or {}
-
-    def get(key):
-        v = extra.get(key)
-        return None if v is None else v[k]
-
-    tau, b0, G = get("time_offset_s"), get("b_world_nT"), get("field_gradient_nT_per_m")
+    offset = res.time_offsets[k] if res is not None and res.time_offsets else None
+    world = res.world_fields[k] if res is not None and res.world_fields else None
+    tau = None if offset is None else offset.tau_s
+    b0 = None if world is None else world.b0_nT
+    G = None if world is None else world.gradient_nT_per_m
     if tau is None and G is None:
         att = data.attitudes
         b = None if b0 is None else np.broadcast_to(np.asarray(b0, dtype=float), (data.n_samples, 3))
@@ -98,21 +94,32 @@ def world_model(data, fit_idx, hold_idx, extra: dict | None, k: int):
         s = Streams(data.t, data.attitudes, data.trajectory).at(tau or 0.0)
         att, b = s.attitudes, np.broadcast_to(np.asarray(b0, dtype=float), (data.n_samples, 3))
         if G is not None:
-            b = b + (s.positions - np.asarray(get("trajectory_mean_m"))) @ np.asarray(G).T
+            b = b + (s.positions - np.asarray(world.trajectory_mean_m)) @ np.asarray(G).T
     return (att[fit_idx], att[hold_idx] if len(hold_idx) else None,
             None if b is None else b[fit_idx], None if b is None else b[hold_idx])
 
 
-def _evaluate(B_all, data, fit_idx, hold_idx, fixed_F, extra=None, align: bool = False) -> dict:
+def _world_estimates(worlds) -> dict:
+    """estimates.json's field_nT (and b_world_nT where fitted) per sensor, from the result's
+    world fields."""
+    if not worlds or any(w is None for w in worlds):
+        return {}
+    out = {"field_nT": [w.field_nT for w in worlds]}
+    if any(w.b0_nT is not None for w in worlds):
+        out["b_world_nT"] = [None if w.b0_nT is None else w.b0_nT.tolist() for w in worlds]
+    return out
+
+
+def _evaluate(B_all, data, fit_idx, hold_idx, fixed_F, res=None, align: bool = False) -> dict:
     """Scores over all sensors (RMS across sensors). B_all: (N, K, 3) nT calibrated (or raw).
-    fixed_F: per-sensor magnitude the estimator fixed, or None; extra: the estimator's result
-    extras (its world model, see world_model), or None. align: turn each sensor's calibrated
+    fixed_F: per-sensor magnitude the estimator fixed, or None; res: the estimator's result
+    (its world model, see world_model), or None. align: turn each sensor's calibrated
     frame by the rotation that best fits the fitted samples to one world vector (for
     calibrations blind to rotation) before the world scores."""
     per = []
     for k in range(B_all.shape[1]):
         Bf, Bh = B_all[fit_idx, k], B_all[hold_idx, k]
-        world = world_model(data, fit_idx, hold_idx, extra, k)
+        world = world_model(data, fit_idx, hold_idx, res, k)
         if align and world is not None:
             Q, _ = align_to_world(Bf, world[0])
             Bf, Bh = Q.apply(Bf), (Q.apply(Bh) if len(Bh) else Bh)
@@ -143,7 +150,7 @@ def _truth_errors(res, truth, blind: bool) -> dict:
     out = {"err_offset": _rms([np.linalg.norm(s.o - truth.o[k]) for k, s in enumerate(res.sensors)]),
            "err_soft_iron": _rms([100 * soft_iron_error(s.M, np.linalg.inv(truth.A[k]), blind)
                                   for k, s in enumerate(res.sensors)])}
-    bias = res.extra.get("gyro_bias_rad_s")
+    bias = res.gyro_bias_rad_s
     if bias is not None and truth.gyro_bias is not None:
         out["err_gyro_bias"] = float(np.linalg.norm(np.asarray(bias, dtype=float) - truth.gyro_bias))  # one gyro
     return out
@@ -196,32 +203,28 @@ def run_sensor_trial(scn, specs, seed: int, keep_series: bool = False):
     for spec in specs:
         name = label(spec)
         row = dict(base, estimator=name)
-        try:
-            est = make_estimator(spec.name, spec.options, spec.where or name)
-            if est.kind != KIND:
-                raise MagbenchInputError(f"{name}: calibrates a 4-sensor cross (T13/E13/T24/E24); this scenario has "
-                                         f"{data.n_sensors} sensor(s): use a per-sensor estimator (sphere-fit, "
-                                         "attitude-fit, scalar-fit)")
-            res = est.fit(fit)
-            fields = result_fields(res, f"{scn.name}, seed {seed}, {name}")
-            finite, status = res.finite(), fields["status"]
-            row.update(fields)
-            row.update(stream_fields(res.extra, data.truth if finite else None, per_sensor=True))
-            if finite:
-                B_all = res.calibrated(data)
-                blind = not getattr(est, "determines_rotation", False)
-                row.update(_evaluate(B_all, data, fit_idx, hold_idx, res.extra.get("field_nT"),
-                                     None if blind else res.extra, align=blind))
-                row.update(_truth_scores(B_all, data, blind))
-                if data.truth is not None:
-                    row.update(_truth_errors(res, data.truth, blind))
-                row.update(registry.computed(KIND, res, data))
-                if keep_series and status != "failed":
-                    series[name] = _series(data, B_all)
-            estimates.append({"estimator": name, "seed": seed, "status": status,
-                              "sensors": [s.as_dict() for s in res.sensors or ()],
-                              **{k: res.extra[k] for k in ("field_nT", "b_world_nT") if k in res.extra}})
-        except Exception as exc:  # one failing estimator must not end the run
-            row.update(failed_fields(exc, f"{scn.name}, seed {seed}, {name}"))
-        rows.append(row)
+        where = f"{scn.name}, seed {seed}, {name}"
+        est, res, failed = make_and_fit(spec, fit, where)
+        rows.append(row)  # filled in below
+        if failed is not None:
+            row.update(failed)
+            continue
+        fields = result_fields(res, where)
+        finite, status = res.finite(), fields["status"]
+        row.update(fields)
+        row.update(stream_fields(res, data.truth if finite else None))
+        worlds = res.world_fields or ()
+        if finite:
+            B_all = res.calibrated(data)
+            blind = not est.determines_rotation
+            fixed_F = [w.field_nT for w in worlds] if worlds and all(w is not None for w in worlds) else None
+            row.update(_evaluate(B_all, data, fit_idx, hold_idx, fixed_F, None if blind else res, align=blind))
+            row.update(_truth_scores(B_all, data, blind))
+            if data.truth is not None:
+                row.update(_truth_errors(res, data.truth, blind))
+            row.update(registry.computed(KIND, res, data))
+            if keep_series and status != "failed":
+                series[name] = _series(data, B_all)
+        estimates.append({"estimator": name, "seed": seed, "status": status,
+                          "sensors": [s.as_dict() for s in res.sensors or ()], **_world_estimates(worlds)})
     return rows, estimates, series

@@ -263,8 +263,8 @@ def check_truth_recovered(est, data, res) -> None:
         if est.determines_rotation:  # the full A, misalignment included
             a_err = np.abs(res.sensors[0].M @ data.truth.A[0] - np.eye(3)).max()
             assert a_err < 1e-9, f"{who}: max |M A - I| = {a_err:.3g} (limit 1e-9)"
-        if getattr(est, "needs_gyro", False) and "gyro_bias_rad_s" in res.extra:
-            b_err = np.linalg.norm(np.asarray(res.extra["gyro_bias_rad_s"]) - data.truth.gyro_bias)
+        if est.needs_gyro and res.gyro_bias_rad_s is not None:
+            b_err = np.linalg.norm(np.asarray(res.gyro_bias_rad_s) - data.truth.gyro_bias)
             assert b_err < 1e-9, f"{who}: gyro bias error {b_err:.3g} rad/s (limit 1e-9 rad/s)"
         return
     m = evaluate(res, data)
@@ -316,7 +316,7 @@ def check_missing_inputs(est, options: dict, data) -> None:
     if est.needs_scalar:
         _raises(EstimatorInputError, "needs a scalar magnetometer reference",
                 lambda: _fresh(est, options).fit(replace(data, scalar=None)), f"{who}: fit without a scalar")
-    if getattr(est, "needs_gyro", False):
+    if est.needs_gyro:
         _raises(EstimatorInputError, "needs gyro rates",
                 lambda: _fresh(est, options).fit(replace(data, gyro=None)), f"{who}: fit without gyro rates")
     if not (est.needs_attitudes or est.needs_scalar):
@@ -329,10 +329,10 @@ def check_single_axis_turn_flagged(est, options: dict) -> None:
     so, as a degenerate (failed) calibration or a rank-deficient Jacobian, never a clean success."""
     res = _fresh(est, options).fit(_sensor_data_for(est, motion={"protocol": "axis-turns", "axes": ["-z"],
                                                                   "samples_per_turn": 360}))
-    flagged = res.status == "failed" or res.extra.get("jac_rank", np.inf) < res.extra.get("n_free", -np.inf)
+    ident = res.identifiability
+    flagged = res.status == "failed" or (ident is not None and ident.jac_rank < ident.n_free)
     assert flagged, (f"{_who(est)}: a single-axis turn does not determine a calibration, yet the result is "
-                     f"{res.status} without a rank-deficient Jacobian (extra jac_rank / n_free: "
-                     f"{res.extra.get('jac_rank')} / {res.extra.get('n_free')})")
+                     f"{res.status} without a rank-deficient Jacobian (identifiability: {ident})")
 
 
 def check_estimator(cls_or_spec) -> None:

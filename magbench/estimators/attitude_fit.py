@@ -17,15 +17,13 @@ blocks: model errors make the residuals of neighbouring samples alike.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..analysis.stats import cluster_se
 from ..models.attitude_model import I_GRADIENT, I_TAU, N_UNKNOWNS, TimeShiftedProblem, gradient_matrix
-from ..models.sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, solve, unit_gain, world_field
+from ..models.sensor_model import O_SCALE, angles_of, attitude_start, reference_magnitude, unit_gain, world_field
 from ..sim.kinematics import Streams, is_continuous, tau_grid
-from .base import SensorCalibration, SensorEstimator
+from .base import SensorCalibration, SensorEstimator, StreamOffset, WorldField, sensor_solve
 from .options import FIELD_NT, MAX_NFEV, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 
 GRADIENTS = ("auto", "none", "linear")
@@ -86,13 +84,13 @@ class AttitudeFit(SensorEstimator):
         world = cls.uses[1] if options.get("gradient", "auto") != "none" else "uniform field (assumed)"
         return (attitudes, world, cls.uses[2])
 
-    def _fit_sensor(self, B_m, data, k):
+    def _prepare_sensor(self, B_m, data, k):
+        """The streams, the start (tau on its grid, then the linear start) and the problem."""
         F, free = reference_magnitude(data, self.field_nT)
         if self.gradient == "linear" and data.trajectory is None:
             raise ValueError("attitude-fit: gradient 'linear' needs positions (columns px, py, pz)")
         with_G = data.trajectory is not None and self.gradient != "none"
         with_tau = self.time_offset and is_continuous(data.attitudes)
-        t0 = time.perf_counter()
         streams = Streams(data.t, data.attitudes, data.trajectory)
         p_mean = data.trajectory.mean(axis=0) if with_G else np.zeros(3)
         tau0 = tau_grid_start(B_m, data.t, streams, self.max_time_offset_s) if with_tau else 0.0
@@ -102,13 +100,16 @@ class AttitudeFit(SensorEstimator):
             near_gap = np.any([streams.at(tau0 + h, data.t).in_gap for h in (-dt, 0.0, dt)], axis=0)
             weight = (~near_gap).astype(float)
         problem = TimeShiftedProblem(B_m, data.t, streams, p_mean, F, weight=weight)
-        build_s = time.perf_counter() - t0
         A0, o0, b0 = attitude_start(B_m, streams.at(tau0, data.t).attitudes.as_matrix(), F)
         x0 = np.zeros(N_UNKNOWNS)
         x0[:9], x0[9:12], x0[12:14], x0[I_TAU] = A0.ravel(), o0 / O_SCALE, angles_of(b0), tau0
         free_cols = list(range(14)) + (list(range(14, 19)) if with_G else []) + ([I_TAU] if with_tau else [])
+        return F, free, with_G, with_tau, p_mean, problem, x0, free_cols
+
+    def _solve_sensor(self, B_m, data, k, prepared, monitor):
+        F, free, with_G, with_tau, p_mean, problem, x0, free_cols = prepared
         S = np.eye(N_UNKNOWNS)[:, free_cols]
-        x, info = solve(problem, x0, max_nfev=self.max_nfev, basis=S)
+        x, info = sensor_solve(problem, x0, max_nfev=self.max_nfev, basis=S, monitor=monitor)
         A = x[:9].reshape(3, 3)
         b0 = world_field(F, x[12], x[13])
         G = gradient_matrix(x[I_GRADIENT])
@@ -123,10 +124,8 @@ class AttitudeFit(SensorEstimator):
             s = unit_gain(A)
             A, b0, G, F = A / s, b0 * s, G * s, F * s
             se_of = {c: v * s if c in range(14, 19) else v for c, v in se_of.items()}
-        info.update(build_s=build_s, field_nT=F, b_world_nT=b0.tolist(),
-                    time_offset_s=tau if with_tau else None,
-                    time_offset_se_s=float(se_of[I_TAU]) if with_tau else None,
-                    field_gradient_nT_per_m=G.tolist() if with_G else None,
-                    field_gradient_se_nT_per_m=[float(se_of[c]) for c in range(14, 19)] if with_G else None,
-                    trajectory_mean_m=p_mean.tolist() if with_G else None)
+        world = WorldField(F, np.asarray(b0, dtype=float), G if with_G else None,
+                           np.array([float(se_of[c]) for c in range(14, 19)]) if with_G else None,
+                           p_mean if with_G else None)
+        info.update(world=world, time_offset=StreamOffset(tau, float(se_of[I_TAU])) if with_tau else None)
         return SensorCalibration(np.linalg.inv(A), x[9:12] * O_SCALE), info

@@ -1,7 +1,16 @@
 """The estimator contract: one base class, one result type shared by every estimator.
 
-An estimator is a class with its options as explicit keyword arguments (with defaults) and a
-`fit(data: ArrayData) -> CalibrationResult`. It knows nothing about YAML, files or the runner.
+An estimator is a class with its options as explicit keyword arguments (with defaults) and two
+phases, as benchopt's solvers: `prepare(data)` (check the data, build caches, CasADi functions,
+data moments and the start point) and `solve(callback=None) -> CalibrationResult` (the
+iterations). The runner times each phase (build_s, fit_s); no estimator times itself.
+`fit(data)` is prepare then solve, for users. callback(iteration, x, cost) -> stop is
+magbench.solvers.callback's protocol; every iterative solver calls it. A subclass implements
+`_prepare(data) -> prepared` (default None) and `_solve(data, prepared, monitor)`, or, when it
+has nothing to prepare and no iterations, `_fit(data)`. The cross's geometry comes from the
+data (`baselines(data)`). Plug-ins written before (an overridden `fit(data)`, or
+`_fit(data, d13, d24)`) run unchanged through an adapter (Estimator.solve).
+It knows nothing about YAML, files or the runner.
 Metadata are class attributes (benchopt style):
 
 - name: the CLI name ('vmf', 'ti-scipy', ...)
@@ -11,6 +20,8 @@ Metadata are class attributes (benchopt style):
 - kind: 'array' (calibrates the 4-sensor cross: T13, E13, T24, E24) or 'sensor' (calibrates
   each sensor on its own, B_cal = M (B_m - o); any number of sensors, e.g. a one-sensor
   recording). Sensor estimators subclass SensorEstimator.
+- needs_attitudes, needs_scalar, needs_gyro: the data must carry recorded attitudes, a scalar
+  reference, gyro rates (check_data refuses data without them, in one line).
 - determines_rotation (sensor estimators): False when the data fix M only up to a rotation
   (a magnitude constraint); the metrics then compare fields after the best rotation.
 - model_summary, algorithm, library: what is fitted, by which algorithm, and which library does
@@ -38,10 +49,13 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..analysis.metrics import identifiability
 from ..errors import MagbenchInputError
 from ..io.data import ArrayData
 from ..models.tensor import RelativeCalibration, array_tensor
 from ..sim.array import pair_baselines
+from ..solvers import minpack
+from ..solvers.callback import Callback, Monitor
 from .options import Option, with_parameters
 
 STATUSES = ("converged", "not_converged", "failed")
@@ -70,22 +84,63 @@ class EstimatorInputError(MagbenchInputError):
     """The data cannot be used by this estimator (too few samples, wrong array, ...)."""
 
 
+@dataclass(frozen=True)
+class Identifiability:
+    """Numerical rank and condition number of an estimator's Jacobian at its estimate, and the
+    number of free unknowns (jac_rank < n_free: some combination does not change the residuals;
+    the worst sensor for a per-sensor estimator)."""
+
+    jac_rank: int
+    jac_cond: float
+    n_free: int
+
+    @classmethod
+    def of(cls, d: dict) -> "Identifiability":
+        """From analysis.metrics.identifiability's dict."""
+        return cls(d["jac_rank"], d["jac_cond"], d["n_free"])
+
+
+@dataclass(frozen=True)
+class StreamOffset:
+    """The delay tau (s) of the attitude stream against the readings, and its standard error (s)."""
+
+    tau_s: float
+    se_s: float
+
+
+@dataclass(frozen=True)
+class WorldField:
+    """An estimator's model of the field in the world frame: its magnitude |b0| (nT, fixed or
+    fitted), and where it has them the vector b0 (3,) nT, the gradient G (3, 3) nT/m with the
+    standard errors of its 5 free entries (xx, xy, xz, yy, yz; nT/m) about the mean recorded
+    position p_mean (3,) m: b_w(p) = b0 + G (p - p_mean)."""
+
+    field_nT: float
+    b0_nT: np.ndarray | None = None
+    gradient_nT_per_m: np.ndarray | None = None
+    gradient_se_nT_per_m: np.ndarray | None = None
+    trajectory_mean_m: np.ndarray | None = None
+
+
 @dataclass
 class CalibrationResult:
     """What every estimator returns (after scipy's OptimizeResult).
 
     params: the paper's T13, E13 (nT), T24, E24 (nT), or None for a sensor estimator;
     sensors: per-sensor calibrations (SensorCalibration), or None; c: the TI constant I1
-    (nT^2/m^2), or None;
-    success: True when status == 'converged'; status: one of STATUSES; message: the solver's
-    words; iterations / nfev: solver iterations and residual evaluations; fit_s: solve wall
-    time (s); build_s: one-off construction time in this call (s; 0 when a cached solver was
-    reused); x: the solver's own parameter vector; extra: method-specific numbers.
+    (nT^2/m^2), or None; status: one of STATUSES (success is status == 'converged'); message:
+    the solver's words; iterations / nfev: solver iterations and residual evaluations; fit_s,
+    build_s: the solve and the prepare phase's wall time (s), set by whoever timed them (the
+    runner; 0 when untimed); x: the solver's own parameter vector; cost: the objective at the
+    estimate (the solver's units); identifiability: of the Jacobian at the estimate;
+    time_offsets: the attitude stream's delay per sensor (one item for an array estimator),
+    None where not fitted; world_fields: per sensor, the estimator's world field model, None
+    where it has none; gyro_bias_rad_s (3,): the gyro's fitted bias; extra: diagnostics that
+    no other module reads. A legacy `success=` keyword is accepted and ignored.
     """
 
     estimator: str
     params: RelativeCalibration | None
-    success: bool
     status: str
     message: str
     iterations: int = 0
@@ -100,6 +155,16 @@ class CalibrationResult:
     # it has one (ml-joint: R_i^T G R_i at the centre). tensor(data) is the estimate from the
     # readings alone, for any data; metrics score both.
     fitted_tensor: np.ndarray | None = None
+    cost: float | None = None
+    identifiability: Identifiability | None = None
+    time_offsets: tuple[StreamOffset | None, ...] | None = None
+    world_fields: tuple[WorldField | None, ...] | None = None
+    gyro_bias_rad_s: np.ndarray | None = None
+
+    @property
+    def success(self) -> bool:
+        """True when status == 'converged'."""
+        return self.status == "converged"
 
     def __post_init__(self):
         if self.status not in STATUSES:
@@ -130,13 +195,42 @@ class CalibrationResult:
         return bool(all(np.all(np.isfinite(p)) for p in parts))
 
 
+_dataclass_init = CalibrationResult.__init__
+
+
+def _result_init(self, *args, success=None, **kwargs):
+    """The dataclass __init__, taking (and ignoring) the `success` of plug-ins written when it
+    was a field, by keyword or as the third positional argument: success is status ==
+    'converged'."""
+    if len(args) >= 3 and isinstance(args[2], (bool, np.bool_)):
+        args = args[:2] + args[3:]
+    _dataclass_init(self, *args, **kwargs)
+
+
+CalibrationResult.__init__ = _result_init
+
+
+def baselines(data: ArrayData, who: str = "estimator") -> tuple[float, float]:
+    """The 4-sensor cross's pair baselines (d13, d24) in m, from the data's sensor positions;
+    EstimatorInputError naming `who` when the array is not that cross."""
+    try:
+        return pair_baselines(data.positions)
+    except ValueError as exc:
+        raise EstimatorInputError(f"{who}: {exc}") from None
+
+
 class Estimator:
-    """Base class. Subclasses set the class attributes and implement `_fit`."""
+    """Base class. Subclasses set the class attributes and implement `_prepare` and `_solve`
+    (or `_fit(data)`)."""
 
     name: ClassVar[str] = ""
     n_unknowns: ClassVar[int] = 24
     assumes_uniform_field: ClassVar[bool] = False
     kind: ClassVar[str] = "array"
+    needs_attitudes: ClassVar[bool] = False
+    needs_scalar: ClassVar[bool] = False
+    needs_gyro: ClassVar[bool] = False
+    determines_rotation: ClassVar[bool] = False  # sensor estimators: the data fix M's rotation too
     model_summary: ClassVar[str] = "not declared"
     algorithm: ClassVar[str] = "not declared"
     library: ClassVar[str] = "not declared"
@@ -181,25 +275,71 @@ class Estimator:
         opts = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"{type(self).__name__}({opts})"
 
-    def check_data(self, data: ArrayData) -> tuple[float, float]:
-        """Refuse data this estimator cannot use; returns the pair baselines (d13, d24) in m."""
-        try:
-            d13, d24 = pair_baselines(data.positions)
-        except ValueError as exc:
-            raise EstimatorInputError(f"{self.name}: {exc}") from None
+    def check_data(self, data: ArrayData):
+        """Refuse data this estimator cannot use (EstimatorInputError, one line): too few
+        samples, non-finite readings, an input a needs_* flag asks for and the data lack; an
+        array estimator also needs the 4-sensor cross. Returns its pair baselines (d13, d24) in
+        m for an array estimator, (None, None) for a sensor estimator."""
+        geometry = baselines(data, self.name) if self.kind == "array" else (None, None)
         if data.n_samples <= self.n_unknowns:
             raise EstimatorInputError(
                 f"{self.name}: needs more samples than its {self.n_unknowns} unknowns, got {data.n_samples}")
         if not np.all(np.isfinite(data.measurements)):
             raise EstimatorInputError(f"{self.name}: measurements contain NaN or Inf")
-        return d13, d24
+        if self.needs_attitudes and data.attitudes is None:
+            raise EstimatorInputError(f"{self.name}: needs recorded attitudes (the data has none)")
+        if self.needs_scalar and data.scalar is None:
+            raise EstimatorInputError(f"{self.name}: needs a scalar magnetometer reference (the data has none)")
+        if self.needs_gyro:
+            if data.gyro is None:
+                raise EstimatorInputError(f"{self.name}: needs gyro rates (columns gx, gy, gz)")
+            if not np.all(np.isfinite(data.gyro)):
+                raise EstimatorInputError(f"{self.name}: the gyro rates contain NaN or Inf")
+            if not np.all(np.diff(data.t) > 0):
+                raise EstimatorInputError(f"{self.name}: the sample times t must increase strictly")
+        return geometry
+
+    def prepare(self, data: ArrayData) -> "Estimator":
+        """Phase 1 (the runner's build_s): check the data and build what the solve needs."""
+        self.check_data(data)
+        self._prepared = (data, self._prepare(data))
+        return self
+
+    def solve(self, callback: Callback | None = None) -> CalibrationResult:
+        """Phase 2 (the runner's fit_s): the iterations on the prepared data. callback(iteration,
+        x, cost) -> stop (magbench.solvers.callback) is called by the solver; a True return
+        stops it (status not_converged, message 'stopped by callback')."""
+        prepared = getattr(self, "_prepared", None)
+        if prepared is None:
+            raise RuntimeError(f"{self.name}: call prepare(data) before solve()")
+        data, state = prepared
+        if type(self).fit is not Estimator.fit and not getattr(self, "_in_legacy_fit", False):
+            # A plug-in that overrides fit(data) (the contract before prepare/solve): its fit
+            # is the solve; a super().fit inside it runs the phases below.
+            self._in_legacy_fit = True
+            try:
+                return type(self).fit(self, data)
+            finally:
+                self._in_legacy_fit = False
+        return self._solve(data, state, Monitor(callback))
 
     def fit(self, data: ArrayData) -> CalibrationResult:
-        d13, d24 = self.check_data(data)
-        return self._fit(data, d13, d24)
+        """prepare(data) then solve(): the estimate, untimed (fit_s and build_s 0)."""
+        return self.prepare(data).solve()
 
-    def _fit(self, data: ArrayData, d13: float, d24: float) -> CalibrationResult:
-        raise NotImplementedError
+    def _prepare(self, data: ArrayData):
+        """What the solve needs (caches, start point, ...), any object; None by default."""
+        return None
+
+    def _solve(self, data: ArrayData, prepared, monitor: Monitor) -> CalibrationResult:
+        """The solve from `prepared`, calling `monitor(x, cost)` at every iteration. Default:
+        `_fit(data)`, or a plug-in's `_fit(data, d13, d24)` with the baselines of the data."""
+        if len(inspect.signature(self._fit).parameters) >= 3:
+            return self._fit(data, *baselines(data, self.name))
+        return self._fit(data)
+
+    def _fit(self, data: ArrayData) -> CalibrationResult:
+        raise NotImplementedError(f"{type(self).__name__}: implement _prepare/_solve or _fit(data)")
 
 
 def _checked_init(init):
@@ -232,45 +372,47 @@ def _checked_init(init):
 MAX_AXIS_RATIO = 3.0
 
 
+# Per-sensor info keys that become the result's typed fields (SensorEstimator._solve).
+_IDENT = ("jac_rank", "jac_cond", "n_free")
+_TYPED = ("status", "message", "iterations", "nfev", "time_offset", "world", "gyro_bias_rad_s") + _IDENT
+
+
 class SensorEstimator(Estimator):
     """Base class of the per-sensor estimators: each sensor of the data calibrated on its own.
 
     n_unknowns counts one sensor's unknowns; fit refuses N <= n_unknowns samples. Subclasses
-    implement `_fit_sensor(B_m (N, 3) nT, data, k) -> (SensorCalibration, info dict)` where
-    info holds iterations, nfev, status, message and method-specific extras; `_fit` puts the
-    sensors together.
+    implement `_prepare_sensor(B_m (N, 3) nT, data, k) -> prepared` (default None) and
+    `_solve_sensor(B_m, data, k, prepared, monitor) -> (SensorCalibration, info dict)` (default:
+    `_fit_sensor(B_m, data, k)`), where info holds status, message, iterations, nfev, the
+    identifiability (jac_rank, jac_cond, n_free), optionally 'time_offset' (StreamOffset or
+    None), 'world' (WorldField or None), 'gyro_bias_rad_s', and method-specific diagnostics
+    (into extra, one list item a sensor); `_solve` puts the sensors together and `_finish`
+    may amend the result.
     """
 
     kind: ClassVar[str] = "sensor"
-    determines_rotation: ClassVar[bool] = False
-    needs_attitudes: ClassVar[bool] = False
-    needs_scalar: ClassVar[bool] = False
 
     def check_data(self, data: ArrayData):
-        if data.n_samples <= self.n_unknowns:
-            raise EstimatorInputError(
-                f"{self.name}: needs more samples than its {self.n_unknowns} unknowns, got {data.n_samples}")
-        if not np.all(np.isfinite(data.measurements)):
-            raise EstimatorInputError(f"{self.name}: measurements contain NaN or Inf")
-        if self.needs_attitudes and data.attitudes is None:
-            raise EstimatorInputError(f"{self.name}: needs recorded attitudes (the data has none)")
-        if self.needs_scalar and data.scalar is None:
-            raise EstimatorInputError(f"{self.name}: needs a scalar magnetometer reference (the data has none)")
+        out = super().check_data(data)
         if data.scalar is not None and not np.all(np.isfinite(data.scalar)):
             raise EstimatorInputError(f"{self.name}: the scalar reference contains NaN or Inf")
-        return None, None
+        return out
 
-    def fit(self, data: ArrayData) -> CalibrationResult:
-        import time
+    def _prepare(self, data: ArrayData):
+        return [self._prepare_sensor(data.measurements[:, k], data, k) for k in range(data.n_sensors)]
 
-        self.check_data(data)
-        t0 = time.perf_counter()
+    def _prepare_sensor(self, B_m: np.ndarray, data: ArrayData, k: int):
+        return None
+
+    def _solve_sensor(self, B_m: np.ndarray, data: ArrayData, k: int, prepared, monitor: Monitor):
+        return self._fit_sensor(B_m, data, k)
+
+    def _solve(self, data: ArrayData, prepared, monitor: Monitor) -> CalibrationResult:
         cals, infos = [], []
         for k in range(data.n_sensors):
-            cal, info = self._fit_sensor(data.measurements[:, k], data, k)
+            cal, info = self._solve_sensor(data.measurements[:, k], data, k, prepared[k], monitor)
             cals.append(cal)
             infos.append(info)
-        fit_s = time.perf_counter() - t0
         for cal, info in zip(cals, infos):
             sv = np.linalg.svd(cal.M, compute_uv=False)
             if not sv[-1] > 0 or sv[0] / sv[-1] > MAX_AXIS_RATIO:
@@ -280,17 +422,53 @@ class SensorEstimator(Estimator):
                                    "readings do not pin down an ellipsoid (too little of the sphere covered, or a "
                                    "field that is not uniform)")
         worst = max(infos, key=lambda i: STATUSES.index(i["status"]))
-        extra = {key: [i[key] for i in infos] for key in infos[0] if key not in ("status", "message",
-                                                                                 "iterations", "nfev", "build_s")}
-        for key in ("jac_rank", "jac_cond", "n_free"):  # identifiability: the worst sensor
-            if key in extra:
-                extra[key] = (min if key == "jac_rank" else max)(extra[key])
-        return CalibrationResult(self.name, None, worst["status"] == "converged", worst["status"], worst["message"],
-                                 iterations=int(sum(i["iterations"] for i in infos)),
-                                 nfev=int(sum(i["nfev"] for i in infos)),
-                                 fit_s=fit_s - sum(i.get("build_s", 0.0) for i in infos),
-                                 build_s=float(sum(i.get("build_s", 0.0) for i in infos)),
-                                 sensors=tuple(cals), extra=extra)
+        ident = None
+        if all(key in i for i in infos for key in _IDENT):  # the worst sensor
+            ident = Identifiability(min(i["jac_rank"] for i in infos), max(i["jac_cond"] for i in infos),
+                                    max(i["n_free"] for i in infos))
+        bias = [i["gyro_bias_rad_s"] for i in infos if i.get("gyro_bias_rad_s") is not None]
+        extra = {key: [i[key] for i in infos] for key in infos[0] if key not in _TYPED}
+        if len(bias) > 1:
+            extra["gyro_bias_per_sensor_rad_s"] = [b.tolist() for b in bias]
+        res = CalibrationResult(self.name, None, worst["status"], worst["message"],
+                                iterations=int(sum(i["iterations"] for i in infos)),
+                                nfev=int(sum(i["nfev"] for i in infos)), sensors=tuple(cals), extra=extra,
+                                identifiability=ident,
+                                time_offsets=tuple(i.get("time_offset") for i in infos),
+                                world_fields=tuple(i.get("world") for i in infos),
+                                # one gyro: the sensors' mean
+                                gyro_bias_rad_s=np.mean(bias, axis=0) if bias else None)
+        return self._finish(res, data)
+
+    def _finish(self, res: CalibrationResult, data: ArrayData) -> CalibrationResult:
+        """Amend the assembled result (e.g. a note in the message); the result by default."""
+        return res
 
     def _fit_sensor(self, B_m: np.ndarray, data: ArrayData, k: int):
         raise NotImplementedError
+
+
+def sensor_solve(problem, x0: np.ndarray, *, max_nfev: int, basis: np.ndarray | None = None, xtol: float = 1e-10,
+          ftol: float = 1e-10, monitor: Monitor | None = None):
+    """The sensor estimators' solve: MINPACK LM on a per-sample LeastSquares problem
+    (models.sensor_model), moving x = x0 + basis z, the monitor called at every iteration ->
+    (x, info dict: status, message, iterations, nfev, residual_rms_nT and the identifiability
+    at the estimate)."""
+    S = np.eye(len(x0)) if basis is None else basis
+
+    def r(z):
+        return problem.residual(x0 + S @ z)
+
+    def J(z):
+        return problem.jacobian(x0 + S @ z) @ S
+
+    sol = minpack.lm(r, np.zeros(S.shape[1]), J, monitor, x_scale="jac", xtol=xtol, ftol=ftol, gtol=1e-12,
+                     max_nfev=max_nfev)
+    x = x0 + S @ sol.x
+    status = "converged" if sol.status > 0 else "not_converged"  # a limit, or stopped by the callback
+    if not np.all(np.isfinite(x)):
+        status = "failed"
+    info = {"status": status, "message": sol.message, "iterations": int(sol.njev or 0), "nfev": int(sol.nfev),
+            "residual_rms_nT": float(np.sqrt(np.mean(sol.fun ** 2)))}
+    info.update(identifiability(J(sol.x)))
+    return x, info

@@ -27,8 +27,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..analysis.metrics import identifiability
-from ..models.sensor_model import O_SCALE, reference_magnitude, solve, unit_gain
-from .base import MAX_AXIS_RATIO, EstimatorInputError, SensorCalibration, SensorEstimator
+from ..models.sensor_model import O_SCALE, reference_magnitude, unit_gain
+from .base import MAX_AXIS_RATIO, SensorCalibration, SensorEstimator, WorldField, sensor_solve
 from .options import FIELD_NT, MAX_NFEV, Option
 
 G_SCALE = 1e-3  # rad/s per internal unit of the gyro bias: the solver sees b_g in mrad/s
@@ -257,47 +257,36 @@ class GyroFit(SensorEstimator):
         self.window = window
         self.max_nfev = max_nfev
 
-    def check_data(self, data):
-        super().check_data(data)
-        if data.gyro is None:
-            raise EstimatorInputError(f"{self.name}: needs gyro rates (columns gx, gy, gz)")
-        if not np.all(np.isfinite(data.gyro)):
-            raise EstimatorInputError(f"{self.name}: the gyro rates contain NaN or Inf")
-        if not np.all(np.diff(data.t) > 0):
-            raise EstimatorInputError(f"{self.name}: the sample times t must increase strictly")
-        return None, None
-
     def _window(self, problem: Kinematics, n: int) -> int:
         longest = max(1, n // 4)  # at least 3/4 of the samples start a pair
         if self.window is not None:
             return min(self.window, longest)
         return auto_window(problem.rotations(np.zeros(3))[0], np.radians(WINDOW_ANGLE_DEG), longest)
 
-    def fit(self, data):
-        res = super().fit(data)
-        per_sensor = res.extra.pop("gyro_bias_rad_s")
-        res.extra["gyro_bias_rad_s"] = np.mean(per_sensor, axis=0).tolist()  # one gyro: the sensors' mean
-        if len(per_sensor) > 1:
-            res.extra["gyro_bias_per_sensor_rad_s"] = per_sensor
-        return res
-
-    def _fit_sensor(self, B_m, data, k):
+    def _prepare_sensor(self, B_m, data, k):
+        """The problem with its window, and the linear start."""
         F, free = reference_magnitude(data, self.field_nT)
         problem = Kinematics(B_m, data.gyro, np.diff(data.t), 1)
         L = problem.L = self._window(problem, data.n_samples)
         P0, _ = problem.rotations(np.zeros(3))
         M0, o0 = linear_start(B_m, P0, L, START_RTOL)
         x0 = np.concatenate([M0.ravel(), o0 / O_SCALE, np.zeros(3)])
+        return F, free, problem, x0
+
+    def _solve_sensor(self, B_m, data, k, prepared, monitor):
+        F, free, problem, x0 = prepared
+        L = problem.L
+        M0 = x0[:9].reshape(3, 3)
         # Gauge: M moves only orthogonally to its start (the residual is homogeneous in M).
         m0 = M0.ravel() / np.linalg.norm(M0)
         S = np.zeros((15, 14))
         S[:9, :8], S[9:, 8:] = np.linalg.svd(m0[:, None], full_matrices=True)[0][:, 1:], np.eye(6)
-        x, info = solve(problem, x0, max_nfev=self.max_nfev, basis=S)
+        x, info = sensor_solve(problem, x0, max_nfev=self.max_nfev, basis=S, monitor=monitor)
         _, Wz, Sz, held = weak_directions(fitted_jacobian(problem, x0), S, WEAK_RTOL)
-        if Wz.shape[1] and not _proper(x):
+        if Wz.shape[1] and not _proper(x) and not monitor.stopped:
             # Along directions the motion leaves undetermined LM can wander to singular M (a turn
             # about one axis fits M = e_n m^T with |o| -> inf): fit again with them held at the start.
-            x, info = solve(problem, x0, max_nfev=self.max_nfev, basis=S @ Sz)
+            x, info = sensor_solve(problem, x0, max_nfev=self.max_nfev, basis=S @ Sz, monitor=monitor)
         else:
             held = []
         Jf = fitted_jacobian(problem, x)
@@ -319,5 +308,5 @@ class GyroFit(SensorEstimator):
             info["message"] = (f"the motion does not determine {', '.join(names)} (Jacobian directions below "
                                f"{WEAK_RTOL:g} of the strongest, column-equilibrated: smallest {rel[-1]:.2g}; "
                                "turn about more than one axis)")
-        info.update(field_nT=F, window=L, gyro_bias_rad_s=b_g.tolist(), jac_min_rel_sv=float(rel[-1]))
+        info.update(world=WorldField(F), window=L, gyro_bias_rad_s=b_g, jac_min_rel_sv=float(rel[-1]))
         return SensorCalibration(M, o), info

@@ -21,7 +21,7 @@ iteration forms the normal equations from the Jacobian's nonzero blocks (full_mo
 normal_equations, in chunks of CHUNK samples: a 71 x 71 global block, per sample a 3 x 3
 attitude block and their coupling), eliminates the attitude blocks by their Schur complements
 (3 x 3 inverses, O(N)), solves the 71 x 71 damped reduced system and back-substitutes the
-attitudes (solvers/block_lm.py); the iteration loop and its damping rule are here; the step gets a geodesic acceleration (its second-order correction along the step,
+attitudes; the iteration loop, its damping rule and the step's geodesic acceleration are in solvers/block_lm.py (the step gets a geodesic acceleration (its second-order correction along the step,
 from two more model evaluations: 7 iterations instead of 8-22 here). Nothing is dense in N; only
 the model's second derivative along the step is differenced.
 
@@ -39,8 +39,6 @@ on the fitted data (the maximum-likelihood estimate, free of truncation).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..analysis.crlb import reduced_identifiability
@@ -48,8 +46,9 @@ from ..models import full_model as fm
 from ..models.tensor import RelativeCalibration, array_tensor, invariants
 from ..models.ti_model import SCALES, gauge_rows
 from ..sim.kinematics import is_continuous, stream_offset
+from ..solvers import block_lm
 from ..solvers.block_lm import DampedSystem
-from .base import CalibrationResult, Estimator, EstimatorInputError, SensorCalibration
+from .base import CalibrationResult, Estimator, EstimatorInputError, Identifiability, SensorCalibration, StreamOffset, baselines
 from .options import FIELD_NT, FTOL, MAX_ITER, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 from .ti_newton import TINewton
 
@@ -57,17 +56,6 @@ ATTITUDES = ("estimate", "fixed")
 STARTS = ("auto", "attitudes", "readings")
 CHUNK = 2048  # samples per block of the Jacobian: ~5 MB blocks stay in cache (20000 took 2x longer per sample)
 KEEP_BYTES = 512 * 2**20  # the blocks of all samples are kept for J^T w up to this size (~2e5 samples)
-# Marquardt damping: start at LAM0 times the diagonal; after an accepted step divide by LAM_DOWN
-# if the linear model predicted the decrease well (gain ratio > RHO_GOOD) and the first lam
-# tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step
-# (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
-LAM0, LAM_DOWN, LAM_UP = 1e-3, 100.0, 4.0
-RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
-# Geodesic acceleration (Transtrum & Sethna, arXiv:1201.5885): the second-order correction a of
-# the LM step v, (J^T J + lam D) a = -J^T m''(v, v), with m'' from central differences of the
-# model at +-ACCEL_H v; the step becomes v + a/2 if |a| <= ACCEL_ALPHA |v| / 2 (D-norms), else
-# stays v; two more model evaluations a step (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
-ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
 
 
 def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
@@ -126,9 +114,8 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
 class MLJoint(Estimator):
     """Joint maximum likelihood of all sensors, the field and the attitudes.
 
-    result.extra['start'] says where the attitudes started, extra['start_s'] that start's time
-    (s). With time_offset, recorded attitudes of a continuous motion are compared with the
-    fitted ones (kinematics.stream_offset; extra['time_offset_s'] and its standard error): the
+    result.extra['start'] says where the attitudes started. With time_offset, recorded attitudes of a continuous motion are compared with the
+    fitted ones (kinematics.stream_offset; result.time_offsets): the
     attitudes are unknowns here, so a late attitude stream only moves the start, and τ is what
     the fit says of the recorder.
     """
@@ -178,23 +165,18 @@ class MLJoint(Estimator):
             raise ValueError("start='readings' needs attitudes='estimate' (attitudes from the readings are a start, "
                              "not exact)")
 
-    def _fit(self, data, d13, d24):
-        from scipy.spatial.transform import Rotation
-
-        t0 = time.perf_counter()
+    def _prepare(self, data):
+        """The start: attitudes (recorded, or from the readings), |b0|, b0, A = I, o = 0."""
         if self.start == "readings" or (self.start == "auto" and data.attitudes is None):
             if self.attitudes == "fixed":
                 raise EstimatorInputError(f"{self.name}: attitudes='fixed' needs recorded attitudes "
                                           "(the data has none)")
-            start, (R, G_world) = "readings", start_from_readings(data, d13, d24)
+            start, (R, G_world) = "readings", start_from_readings(data, *baselines(data, self.name))
         elif data.attitudes is None:
             raise EstimatorInputError(f"{self.name}: start='attitudes' needs recorded attitudes (the data has none)")
         else:
             start, R = "attitudes", data.attitudes.as_matrix()
-        start_s = time.perf_counter() - t0
-        order, local = self.field_order, self.attitudes == "estimate"
-        y = data.measurements.reshape(data.n_samples, 12)
-        P = data.positions
+        order = self.field_order
         F = (self.field_nT if self.field_nT is not None else
              float(np.mean(data.scalar)) if data.scalar is not None else
              float(np.mean(np.linalg.norm(data.measurements[:, 0], axis=1))))
@@ -205,6 +187,15 @@ class MLJoint(Estimator):
         coeffs = np.zeros(fm.n_field(order) - 2)
         if start == "readings":  # the gradient too (see the module docstring)
             coeffs[:5] = fm.project_tensors([G_world])
+        return start, (A, o, b0, coeffs, R)
+
+    def _solve(self, data, prepared, monitor):
+        from scipy.spatial.transform import Rotation
+
+        start, state = prepared
+        local = self.attitudes == "estimate"
+        y = data.measurements.reshape(data.n_samples, 12)
+        P = data.positions
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
             m, Rs = np.empty((data.n_samples, 12)), state[4]
@@ -216,68 +207,38 @@ class MLJoint(Estimator):
             r = y - model(state)
             return 0.5 * float(np.sum(r * r)), r
 
-        state = (A, o, b0, coeffs, R)
-        cost, r = cost_of(state)
-        # Start damped: undamped Gauss-Newton from A = I (lam = 1e-9) took 6 iterations on
-        # dipole.yaml but fell into a local minimum (residual 0.22 nT instead of
-        # the noise's 0.087 nT) on seed 2 of dipole-random.
-        lam, nfev, it, status, message = LAM0, 1, 0, "not_converged", "iteration limit reached"
         loc = None  # the per-sample blocks' arrays, refilled by every linearisation
-        for it in range(1, self.max_iter + 1):
+
+        def linearise(state, r):
+            nonlocal loc
             system, gg, gl, jt = self._linearise(state, P, r, local, loc)
             if local:
                 loc = (system.Hll, system.Hlg, gl)
-            accepted, lam_tried = False, lam
-            while lam < 1e12:
-                solve = system.solver(lam)
-                dg, dl = solve(gg, gl)
-                predicted = system.predicted(lam, dg, dl, gg, gl)
-                if predicted <= self.ftol * cost:  # even the model's decrease is below ftol
-                    break
-                if self.acceleration:
-                    h = ACCEL_H
-                    ahead, behind = (model(self._update(*state, dg, dl, c)) for c in (h, -h))
-                    m2 = (ahead - 2 * (y - r) + behind) / h**2
-                    nfev += 2
-                    ag, al = solve(*jt(-m2))  # (J^T J + lam D) a = -J^T m''(v, v)
-                    if 2 * np.sqrt(system.dnorm2(ag, al) / system.dnorm2(dg, dl)) <= ACCEL_ALPHA:
-                        dg, dl = dg + 0.5 * ag, None if dl is None else dl + 0.5 * al
-                cand = self._update(*state, dg, dl)
-                c_new, r_new = cost_of(cand)
-                nfev += 1
-                if c_new < cost:
-                    accepted = True
-                    break
-                lam *= LAM_UP
-            if not accepted:
-                status, message = "converged", "no step lowers the cost by ftol (at the noise floor)"
-                break
-            drop = (cost - c_new) / max(cost, 1e-300)
-            rho = (cost - c_new) / predicted  # gain ratio: actual over predicted decrease (of v)
-            state = cand
-            cost, r = c_new, r_new
-            fast = rho > RHO_GOOD and lam == lam_tried  # well predicted, and no rejection this time
-            lam = max(lam / (LAM_DOWN if fast else LAM_DOWN_POOR), 1e-12)
-            if drop < self.ftol:
-                status, message = "converged", f"relative cost decrease {drop:.2g} < ftol"
-                break
+            return system, gg, gl, jt
+
+        def update(state, dg, dl, scale=1.0):
+            return self._update(*state, dg, dl, scale)
+
+        state, cost, r, it, nfev, status, message = block_lm.minimize(
+            state, y, model, cost_of, linearise, update, max_iter=self.max_iter, ftol=self.ftol,
+            acceleration=self.acceleration, monitor=monitor,
+            vector=lambda st: np.concatenate([np.ravel(v) for v in st]))
         A, o, b0, coeffs, R = state
-        offset = {}
+        offsets = None
         if self.time_offset and local and start == "attitudes" and is_continuous(data.attitudes):
             tau, tau_se = stream_offset(data.t, data.attitudes, Rotation.from_matrix(R), self.max_time_offset_s)
-            offset = {"time_offset_s": tau, "time_offset_se_s": tau_se}
-        fit_s = time.perf_counter() - t0
+            offsets = (StreamOffset(tau, tau_se),)
         cal = RelativeCalibration.from_sensors(A, o)
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(4))
         ident = self._identifiability(A, o, b0, coeffs, R, P, local)
         G_model = fm.centre_gradient(coeffs, R)
         rms = float(np.sqrt(2 * cost / y.size))
         return CalibrationResult(
-            estimator=self.name, params=cal, success=status == "converged", status=status, message=message,
-            iterations=it, nfev=nfev, fit_s=fit_s, build_s=0.0, sensors=sensors, fitted_tensor=G_model,
+            estimator=self.name, params=cal, status=status, message=message,
+            iterations=it, nfev=nfev, sensors=sensors, fitted_tensor=G_model, cost=cost,
+            identifiability=Identifiability.of(ident), time_offsets=offsets,
             extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
-                   "start": start, "start_s": start_s, **offset,
-                   "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True), **ident})
+                   "start": start, "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
 
     @staticmethod
     def _linearise(state, P, r, local, loc=None):

@@ -8,8 +8,8 @@ parameters). From that one declaration the base class (estimators.base.Estimator
 - renders the numpydoc `Parameters` section of the class docstring (`parameters_section`);
 - and magbench.estimators.option_table() renders the README's option table.
 
-Options shared by several estimators are declared here (or, for the TI start point and gauge,
-in ti_model) and reused, with `Option.but(...)` where only the default or the wording differs.
+Options shared by several estimators (the TI start point and gauge among them) are declared
+here and reused, with `Option.but(...)` where only the default or the wording differs.
 A plug-in that declares nothing (`options = None`, the base default) is not checked, and its
 options are listed as 'not declared'.
 """
@@ -21,6 +21,8 @@ import numbers
 from dataclasses import dataclass, replace
 
 import numpy as np
+
+from ..models.ti_model import GAUGES, INITS
 
 TYPES = (str, int, float, bool)
 
@@ -161,3 +163,10 @@ TIME_OFFSET = Option("time_offset", bool, True, "fit the offset τ between the a
                      "τ = 0")
 MAX_TIME_OFFSET_S = Option("max_time_offset_s", float, 0.2, "bound on |τ|: τ is searched within it", unit="s",
                            gt=0)
+
+# The TI estimators' start point and gauge (ti_model.start_point, ti_model.gauge_rows).
+INIT = Option("init", str, "vmf", "start point: the uniform-field least squares (VMF) or T = I, E = 0 nT",
+              allowed=INITS)
+GAUGE = Option("gauge", str, "bxy-split", "directions TI cannot see, held at the start point: 'exact' the one "
+               "offset combination I1 cannot see at all, 'bxy-split' also the split of the B_xy calibration "
+               "between the pairs (gauge_rows)", allowed=GAUGES)

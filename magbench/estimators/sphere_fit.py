@@ -21,15 +21,13 @@ reduced model they do determine (extra 'undetermined', 'suggested_model', 'stand
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..analysis.metrics import RANK_RTOL
 from ..models.sensor_model import (MAGNITUDE_MODELS, MAGNITUDE_PARAMETERS, O_SCALE, UPPER, LeastSquares, distance_function,
-                           ellipsoid_specific_start, magnitude_basis, reference_magnitude, solve, sphere_start,
-                           unit_gain, upper_from_vector)
-from .base import SensorCalibration, SensorEstimator
+                                   ellipsoid_specific_start, magnitude_basis, reference_magnitude, sphere_start,
+                                   unit_gain, upper_from_vector)
+from .base import SensorCalibration, SensorEstimator, WorldField, sensor_solve
 from .options import FIELD_NT, MAX_NFEV, Option
 
 # Physical bounds of a calibration. Scale errors of %, non-orthogonality of tenths of a degree
@@ -138,12 +136,12 @@ class SphereFit(SensorEstimator):
         F, free = reference_magnitude(data, self.field_nT)
         return np.full(data.n_samples, F), free
 
-    def _solve(self, problem, B_m, F_nT: float, free: bool, model: str):
+    def _solve_model(self, problem, B_m, F_nT: float, free: bool, model: str, monitor):
         """LM of one model from its start -> (x, x0, info, determination or None when failed)."""
         M0, o0 = ellipsoid_specific_start(B_m, F_nT) if model == "full" else sphere_start(B_m, F_nT)
         x0 = np.concatenate([[M0[i, j] for i, j in UPPER], o0 / O_SCALE])
         basis = magnitude_basis(model)
-        x, info = solve(problem, x0, max_nfev=self.max_nfev, basis=basis)
+        x, info = sensor_solve(problem, x0, max_nfev=self.max_nfev, basis=basis, monitor=monitor)
         if info["status"] == "failed":
             return x, x0, info, None
         det = determination(problem, x, basis, F_nT, gain_known=not free)
@@ -151,18 +149,19 @@ class SphereFit(SensorEstimator):
             det["reasons"].append(f"Jacobian rank {info['jac_rank']} of {info['n_free']}")
         return x, x0, info, det
 
-    def _fit_sensor(self, B_m, data, k):
+    def _prepare_sensor(self, B_m, data, k):
         F, free = self._reference(data)
+        return F, free, LeastSquares(distance_function(), np.vstack([B_m.T, F]))
+
+    def _solve_sensor(self, B_m, data, k, prepared, monitor):
+        F, free, problem = prepared
         F_nT = float(np.mean(F))
-        t0 = time.perf_counter()
-        problem = LeastSquares(distance_function(), np.vstack([B_m.T, F]))
-        build_s = time.perf_counter() - t0
-        x, x0, info, det = self._solve(problem, B_m, F_nT, free, self.model)
+        x, x0, info, det = self._solve_model(problem, B_m, F_nT, free, self.model, monitor)
         suggested, note = None, ""
         if det is not None and not _determined(det):
             x_sub = None
             for smaller in MAGNITUDE_MODELS[MAGNITUDE_MODELS.index(self.model) + 1:]:
-                x_sub, _, sub_info, sub = self._solve(problem, B_m, F_nT, free, smaller)
+                x_sub, _, sub_info, sub = self._solve_model(problem, B_m, F_nT, free, smaller, None)
                 if sub is not None and sub_info["status"] == "converged" and _determined(sub):
                     suggested = smaller
                     break
@@ -191,15 +190,14 @@ class SphereFit(SensorEstimator):
         if free and np.linalg.det(M) > 0:
             s = unit_gain(M)
             M, F_nT = M / s, F_nT / s
-        info.update(build_s=build_s, field_nT=F_nT, undetermined=det["undetermined"] if det else None,
+        info.update(world=WorldField(F_nT), undetermined=det["undetermined"] if det else None,
                     suggested_model=suggested, standard_error=det["standard_error"] if det else None,
                     determination=note)
         return SensorCalibration(M, x[6:9] * O_SCALE), info
 
-    def fit(self, data):
-        """SensorEstimator.fit, keeping the determination note when the base marks the result
-        failed (a calibration of axis ratio > MAX_AXIS_RATIO): which parameters, which model."""
-        res = super().fit(data)
+    def _finish(self, res, data):
+        """The determination note kept when the base marks the result failed (a calibration of
+        axis ratio > MAX_AXIS_RATIO): which parameters, which model."""
         notes = [(k, n) for k, n in enumerate(res.extra.get("determination", [])) if n]
         if res.status == "failed" and notes:
             res.message += "; " + "; ".join(n if data.n_sensors == 1 else f"sensor {k + 1}: {n}" for k, n in notes)

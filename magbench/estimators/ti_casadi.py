@@ -23,16 +23,16 @@ The Hessian is handed to IPOPT through nlpsol's `hess_lag`:
 
 from __future__ import annotations
 
-import time
-
 import casadi as ca
 import numpy as np
 
 from ..models import ti_moments
-from ..models.ti_model import (GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis,
-                       sample_functions, start_point)
-from .base import Estimator
-from .options import MAX_ITER, Option
+from ..models.ti_model import (N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis, sample_functions,
+                               start_point)
+from ..solvers.callback import STOPPED
+from .base import Estimator, baselines
+from .options import GAUGE, INIT, MAX_ITER, Option
+from .ti_newton import moment_result
 
 HESSIANS = ("gauss-newton", "exact")
 FORMULATIONS = ("moments", "samples")
@@ -42,7 +42,7 @@ _SOLVERS: dict[tuple, ca.Function] = {}
 
 
 def _build(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float, max_iter: int,
-           jit: bool) -> ca.Function:
+           jit: bool, iteration=None) -> ca.Function:
     _, f_rj = sample_functions()
     w = ca.MX.sym("w", n_free)  # free coordinates: z = z0 + B w
     D = ca.MX.sym("D", 12, n)
@@ -83,10 +83,12 @@ def _build(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float
         "ipopt.acceptable_iter": 0,  # no early stop at the 'acceptable' level: the valley is flat
         **fopts,
     }
+    if iteration is not None:
+        opts["iteration_callback"] = iteration
     return ca.nlpsol(f"ti_ipopt_{n}", "ipopt", {"x": w, "p": p, "f": f}, opts)
 
 
-def _build_moments(n_free: int, hessian: str, tol: float, max_iter: int, jit: bool) -> ca.Function:
+def _build_moments(n_free: int, hessian: str, tol: float, max_iter: int, jit: bool, iteration=None) -> ca.Function:
     """IPOPT on the moment form (ti_moments): N-independent, 92 pseudo-residuals."""
     w, p, f, grad_f, H = ti_moments.nlp_functions(n_free, hessian)
     fopts = dict(JIT_OPTIONS) if jit else {}
@@ -96,30 +98,77 @@ def _build_moments(n_free: int, hessian: str, tol: float, max_iter: int, jit: bo
     grad = ca.Function("ti_moment_grad", [w, p], [f, grad_f], ["x", "p"], ["f", "grad_f_x"], fopts)
     opts = {"hess_lag": hess, "grad_f": grad, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
             "ipopt.tol": tol, "ipopt.max_iter": max_iter, "ipopt.acceptable_iter": 0, **fopts}
+    if iteration is not None:
+        opts["iteration_callback"] = iteration
     return ca.nlpsol(f"ti_moments_ipopt_{n_free}", "ipopt", {"x": w, "p": p, "f": f}, opts)
 
 
-def _cached(key: tuple, build) -> tuple[ca.Function, float, bool]:
-    """(solver, build seconds now or 0 if cached, compiled); JIT falls back to the interpreter."""
-    if key in _SOLVERS:
-        return _SOLVERS[key][0], 0.0, _SOLVERS[key][1]
-    t0 = time.perf_counter()
+class IterationCallback(ca.Callback):
+    """IPOPT's iteration_callback: hands (x, f) of every IPOPT iteration to the solve's monitor
+    (solvers.callback), and stops IPOPT (a nonzero return) when it asks to. Only x and f are
+    declared as inputs, so CasADi copies no other vector (lam_p has 12 N numbers)."""
+
+    def __init__(self, name: str, n_x: int):
+        ca.Callback.__init__(self)
+        self.monitor = None
+        self.n_x = n_x
+        self._ix, self._if = ca.nlpsol_out().index("x"), ca.nlpsol_out().index("f")
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        return ca.Sparsity.dense(self.n_x, 1) if name == "x" else ca.Sparsity(0, 0)
+
+    def has_eval_buffer(self):
+        return True
+
+    def eval_buffer(self, arg, res):
+        x = np.frombuffer(arg[self._ix], dtype=float)
+        f = memoryview(arg[self._if]).cast("d")[0]
+        stop = self.monitor is not None and self.monitor(x, f)
+        memoryview(res[0]).cast("d")[0] = 1.0 if stop else 0.0
+        return 0
+
+
+def _cached(key: tuple, build, traced: bool = False) -> tuple[ca.Function, bool, IterationCallback | None]:
+    """(solver, compiled, its iteration callback or None); JIT falls back to the interpreter.
+    traced: the solver with an iteration callback (built on first use, cached apart)."""
+    full = key + (traced,)
+    if full in _SOLVERS:
+        return _SOLVERS[full]
     jit = key[-1]
+    iteration = None
+    if traced:
+        iteration = IterationCallback(f"ti_iteration_{len(_SOLVERS)}", key[2] if key[0] == "samples" else key[1])
     try:
-        S, compiled = build(*key[1:]), jit
-    except Exception:
+        S, compiled = build(*key[1:], iteration=iteration), jit
+    except RuntimeError:  # no working C compiler: the interpreter (compiled False says so)
         if not jit:
             raise
-        S, compiled = build(*key[1:-1], False), False  # no working C compiler
-    _SOLVERS[key] = (S, compiled)
-    return S, time.perf_counter() - t0, compiled
+        S, compiled = build(*key[1:-1], False, iteration=iteration), False
+    _SOLVERS[full] = (S, compiled, iteration)  # the callback must outlive its solver (CasADi keeps a pointer)
+    return _SOLVERS[full]
 
 
 def solver(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float, max_iter: int,
-           jit: bool) -> tuple[ca.Function, float, bool]:
-    """The cached solver for N samples, the time spent building it now (0 if cached), and
-    whether it is JIT-compiled (False when jit was asked for but no compiler worked)."""
-    return _cached(("samples", n, n_free, d13, d24, hessian, tol, max_iter, jit), _build)
+           jit: bool, traced: bool = False) -> tuple[ca.Function, bool, IterationCallback | None]:
+    """The cached solver for N samples, whether it is JIT-compiled (False when jit was asked for
+    but no compiler worked), and its iteration callback (traced) or None."""
+    return _cached(("samples", n, n_free, d13, d24, hessian, tol, max_iter, jit), _build, traced)
 
 
 class TICasadi(Estimator):
@@ -158,37 +207,51 @@ class TICasadi(Estimator):
         if self.jit and self.formulation == "moments":
             raise ValueError("jit applies to formulation=samples (the moment NLP is N-independent and small)")
 
-    def _fit(self, data, d13, d24):
+    def _key(self, data, d13, d24, n_free):
+        if self.formulation == "moments":
+            return ("moments", n_free, self.hessian, self.tol, self.max_iter, self.jit), _build_moments
+        return ("samples", data.n_samples, n_free, d13, d24, self.hessian, self.tol, self.max_iter, self.jit), _build
+
+    def _prepare(self, data):
+        """The solver (built once per process and key), the start point and the NLP's parameters."""
+        d13, d24 = baselines(data, self.name)
         B = free_basis(d13, d24, self.gauge)
-        if self.formulation == "moments":
-            S, build_s, compiled = _cached(("moments", B.shape[1], self.hessian, self.tol, self.max_iter, self.jit),
-                                           _build_moments)
-        else:
-            S, build_s, compiled = solver(data.n_samples, B.shape[1], d13, d24, self.hessian, self.tol,
-                                          self.max_iter, self.jit)
-        t0 = time.perf_counter()
+        key, build = self._key(data, d13, d24, B.shape[1])
+        _, compiled, _ = _cached(key, build)
         z0 = start_point(data, self.init, d13, d24)
+        mom = ti_moments.moments(data.measurements, z0)
         if self.formulation == "moments":
-            mom = ti_moments.moments(data.measurements, z0)
             p = ti_moments.parameters(mom, d13, d24, z0, B)
         else:
             p = np.concatenate([data_matrix(data.measurements).ravel(order="F"), [1 / d13, 1 / d24],
                                 B.ravel(order="F"), z0])
-        sol = S(x0=np.zeros(B.shape[1]), p=p)
-        fit_s = time.perf_counter() - t0
+        obj = ti_moments.MomentObjective(mom, d13, d24, z0, B, scale=RESIDUAL_SCALE**2)  # for the identifiability
+        return key, build, compiled, z0, B, p, obj
+
+    def _solve(self, data, prepared, monitor):
+        key, build, compiled, z0, B, p, obj = prepared
+        # With a callback, the solver built with an iteration callback (on first use: its build
+        # falls in this phase; the benchmarks warm it up).
+        S, _, iteration = _cached(key, build, traced=bool(monitor))
+        if iteration is not None:
+            iteration.monitor = monitor
+        try:
+            sol = S(x0=np.zeros(B.shape[1]), p=p)
+        finally:
+            if iteration is not None:
+                iteration.monitor = None
         stats = S.stats()
         w = np.asarray(sol["x"]).ravel()
         ret = stats.get("return_status", "")
+        message = f"IPOPT: {ret}"
         if stats.get("success", False) and np.all(np.isfinite(w)):
             status = "converged"
         elif ret in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Solved_To_Acceptable_Level"):
             status = "not_converged"
+        elif monitor.stopped:
+            status, message = "not_converged", f"{message}, {STOPPED}"
         else:
             status = "failed"
-        if self.formulation != "moments":  # for the identifiability, outside the timed solve
-            mom = ti_moments.moments(data.measurements, z0)
-        obj = ti_moments.MomentObjective(mom, d13, d24, z0, B, scale=RESIDUAL_SCALE**2)
-        return ti_moments.result(self.name, z0 + B @ w, obj, w, status, f"IPOPT: {ret}", int(stats.get("iter_count", 0)),
-                                 int(stats.get("n_call_nlp_f", 0)), fit_s, build_s,
-                                 {"cost": float(sol["f"]), "jit": compiled, "solver": "ipopt",
-                                  "ipopt_status": ret})
+        return moment_result(self.name, z0 + B @ w, obj, w, status, message, int(stats.get("iter_count", 0)),
+                             int(stats.get("n_call_nlp_f", 0)), float(sol["f"]),
+                             {"jit": compiled, "solver": "ipopt", "ipopt_status": ret})

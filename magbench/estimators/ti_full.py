@@ -14,7 +14,6 @@ merged (E13 = o1 - T13 o3): TI sees only their combination.
 
 from __future__ import annotations
 
-import time
 from functools import lru_cache
 
 import casadi as ca
@@ -24,9 +23,10 @@ from scipy.spatial.transform import Rotation
 from ..analysis.metrics import identifiability
 from ..models.sensor_model import LeastSquares
 from ..models.tensor import RelativeCalibration
-from ..models.ti_model import INIT, E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical
-from .base import CalibrationResult, Estimator
-from .options import MAX_NFEV
+from ..models.ti_model import E_SCALE, N_UNKNOWNS, _I1_of_columns, start_point, to_physical
+from ..solvers import minpack
+from .base import CalibrationResult, Estimator, Identifiability, baselines
+from .options import INIT, MAX_NFEV
 from .ti_sym import sym_data
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
@@ -110,25 +110,22 @@ class TIFull(Estimator):
         self.init = init
         self.max_nfev = max_nfev
 
-    def _fit(self, data, d13, d24):
-        from scipy.optimize import least_squares
-
-        t0 = time.perf_counter()
+    def _prepare(self, data):
+        d13, d24 = baselines(data, self.name)
         z0 = start_point(data, self.init, d13, d24)
         cal0, c0 = to_physical(z0)
-        problem = LeastSquares(full_function(), sym_data(data, z0, d13, d24))
-        build_s = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        sol = least_squares(problem.residual, _to_x(cal0, c0), jac=problem.jacobian, method="lm", x_scale="jac",
-                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=self.max_nfev)
-        fit_s = time.perf_counter() - t1
+        return _to_x(cal0, c0), LeastSquares(full_function(), sym_data(data, z0, d13, d24))
+
+    def _solve(self, data, prepared, monitor):
+        x0, problem = prepared
+        sol = minpack.lm(problem.residual, x0, problem.jacobian, monitor, x_scale="jac",
+                         xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=self.max_nfev)
         cal, (R13, P3, R24, P4), c = _from_x(sol.x)
-        finite = bool(np.all(np.isfinite(sol.x)))
-        status = "converged" if sol.status > 0 and finite else ("not_converged" if sol.status == 0 else "failed")
+        status = minpack.status_of(sol, bool(np.all(np.isfinite(sol.x))))
         extra = {"misalignment13_deg": np.degrees(Rotation.from_matrix(R13).as_rotvec()).tolist(),
                  "misalignment24_deg": np.degrees(Rotation.from_matrix(R24).as_rotvec()).tolist(),
-                 "P3": P3.tolist(), "P4": P4.tolist(), "cost": float(sol.cost),
-                 **identifiability(problem.jacobian(sol.x))}
-        return CalibrationResult(estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
-                                 message=sol.message, iterations=int(sol.njev or 0), nfev=problem.nfev, fit_s=fit_s,
-                                 build_s=build_s, x=sol.x, extra=extra)
+                 "P3": P3.tolist(), "P4": P4.tolist()}
+        return CalibrationResult(estimator=self.name, params=cal, c=c, status=status, message=sol.message,
+                                 iterations=int(sol.njev or 0), nfev=problem.nfev, x=sol.x, cost=float(sol.cost),
+                                 identifiability=Identifiability.of(identifiability(problem.jacobian(sol.x))),
+                                 extra=extra)

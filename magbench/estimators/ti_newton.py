@@ -10,15 +10,14 @@ moment coefficient tables; it does not solve.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..models import ti_moments
-from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point
+from ..analysis.metrics import identifiability_gram
+from ..models.ti_model import N_UNKNOWNS, RESIDUAL_SCALE, free_basis, start_point, to_physical
 from ..solvers import newton
-from .base import Estimator
-from .options import MAX_ITER, Option
+from .base import CalibrationResult, Estimator, Identifiability, baselines
+from .options import GAUGE, INIT, MAX_ITER, Option
 
 
 class TINewton(Estimator):
@@ -47,14 +46,31 @@ class TINewton(Estimator):
         self.max_iter = max_iter
         self.gauss_newton_steps = gauss_newton_steps
 
-    def _fit(self, data, d13, d24):
+    def _prepare(self, data):
+        d13, d24 = baselines(data, self.name)
         B = free_basis(d13, d24, self.gauge)
-        t0 = time.perf_counter()
         z0 = start_point(data, self.init, d13, d24)
         obj = ti_moments.MomentObjective(ti_moments.moments(data.measurements, z0), d13, d24, z0, B,
                                          scale=RESIDUAL_SCALE**2)
+        return z0, B, obj
+
+    def _solve(self, data, prepared, monitor):
+        z0, B, obj = prepared
         w, info = newton.minimize(obj, np.zeros(B.shape[1]), max_iter=self.max_iter,
-                                  gauss_newton_steps=self.gauss_newton_steps)
-        fit_s = time.perf_counter() - t0
-        return ti_moments.result(self.name, z0 + B @ w, obj, w, info.status, info.message, info.iterations, info.nfev,
-                                 fit_s, 0.0, {"cost": obj.value(w), "newton_decrement": info.decrement})
+                                  gauss_newton_steps=self.gauss_newton_steps, monitor=monitor)
+        return moment_result(self.name, z0 + B @ w, obj, w, info.status, info.message, info.iterations, info.nfev,
+                             obj.value(w), {"newton_decrement": info.decrement})
+
+
+def moment_result(name: str, z: np.ndarray, obj, w: np.ndarray, status: str, message: str, iterations: int,
+                  nfev: int, cost: float, extra: dict) -> CalibrationResult:
+    """The CalibrationResult of a TI fit (ti-newton, ti-casadi, ti-sym) in the free coordinates w of the moment objective obj
+    (ti_moments.MomentObjective): z (25) internal; non-finite numbers mark it failed;
+    identifiability from the exact per-sample J^T J of the moment form."""
+    cal, c = to_physical(z)
+    finite = bool(np.all(np.isfinite(z)))
+    if not finite:
+        status = "failed"
+    ident = Identifiability.of(identifiability_gram(obj.derivatives(w, gauss_newton=True)[2])) if finite else None
+    return CalibrationResult(estimator=name, params=cal, c=c, status=status, message=message, iterations=iterations,
+                             nfev=nfev, x=z, cost=cost, identifiability=ident, extra=extra)

@@ -17,16 +17,14 @@ those three in internal units (whitened, they turn LM's first steps into changes
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from scipy.linalg import null_space, solve_triangular
-from scipy.optimize import least_squares
 
 from ..analysis.metrics import identifiability
-from ..models.ti_model import GAUGE, INIT, N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
-from .base import CalibrationResult, Estimator
-from .options import FTOL, GTOL, MAX_NFEV, XTOL, Option
+from ..models.ti_model import N_UNKNOWNS, NumpyResidual, free_basis, start_point, to_physical
+from ..solvers import minpack
+from .base import CalibrationResult, Estimator, Identifiability, baselines
+from .options import FTOL, GAUGE, GTOL, INIT, MAX_NFEV, XTOL, Option
 
 JAC_CHOICES = ("analytic", "2-point", "3-point")
 
@@ -89,34 +87,34 @@ class TIScipy(Estimator):
         self.gtol = gtol
         self.max_nfev = max_nfev
 
-    def _fit(self, data, d13, d24):
-        t0 = time.perf_counter()
+    def _prepare(self, data):
+        """The start point, the residual and the preconditioner from the start Jacobian."""
+        d13, d24 = baselines(data, self.name)
         z0 = start_point(data, self.init, d13, d24)
         model = NumpyResidual(data, d13, d24, z0, self.gauge)
-        build_s = time.perf_counter() - t0
-        t1 = time.perf_counter()
         n = model.B.shape[1]
-        analytic = self.jac == "analytic"
-        J0 = model.jacobian(np.zeros(n)) if analytic else difference_jacobian(model.residual, n, self.jac)
+        J0 = model.jacobian(np.zeros(n)) if self.jac == "analytic" else difference_jacobian(model.residual, n, self.jac)
         # gauge 'exact': whiten bxy-split's free directions only (module docstring)
         P = preconditioner(J0, None if self.gauge == "bxy-split" else model.B.T @ free_basis(d13, d24, "bxy-split"))
-        res = least_squares(
-            lambda u: model.residual(P @ u), np.zeros(n),
-            jac=(lambda u: model.jacobian(P @ u) @ P) if analytic else self.jac,
-            method="lm", x_scale="jac", xtol=self.xtol, ftol=self.ftol, gtol=self.gtol, max_nfev=self.max_nfev,
+        return model, P
+
+    def _solve(self, data, prepared, monitor):
+        model, P = prepared
+        analytic = self.jac == "analytic"
+        res = minpack.lm(
+            lambda u: model.residual(P @ u), np.zeros(P.shape[1]),
+            (lambda u: model.jacobian(P @ u) @ P) if analytic else self.jac, monitor,
+            x_scale="jac", xtol=self.xtol, ftol=self.ftol, gtol=self.gtol, max_nfev=self.max_nfev,
         )
-        fit_s = time.perf_counter() - t1
         w = P @ res.x
         z = model.z(w)
         cal, c = to_physical(z)
-        finite = bool(np.all(np.isfinite(z)))
-        status = "converged" if res.status > 0 and finite else ("not_converged" if res.status == 0 else "failed")
+        status = minpack.status_of(res, bool(np.all(np.isfinite(z))))
         return CalibrationResult(
-            estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
+            estimator=self.name, params=cal, c=c, status=status,
             # MINPACK evaluates the Jacobian once per outer iteration; with finite differences
             # scipy does not report that count, and nfev includes the difference evaluations.
             message=res.message, iterations=int(res.njev) if res.njev is not None else -1,
-            nfev=model.nfev, fit_s=fit_s,
-            build_s=build_s, x=z,
-            extra={"cost": float(res.cost), "njev": model.njev, **identifiability(model.jacobian(w))},
+            nfev=model.nfev, x=z, cost=float(res.cost), extra={"njev": model.njev},
+            identifiability=Identifiability.of(identifiability(model.jacobian(w))),
         )

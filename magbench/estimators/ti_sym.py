@@ -21,7 +21,6 @@ Jacobian, Levenberg-Marquardt (MINPACK). Tests check they reach the same minimum
 
 from __future__ import annotations
 
-import time
 from functools import lru_cache
 
 import casadi as ca
@@ -30,11 +29,12 @@ import numpy as np
 from ..analysis.metrics import identifiability
 from ..models import ti_moments
 from ..models.sensor_model import LeastSquares
-from ..models.ti_model import (INIT, N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,
+from ..models.ti_model import (N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,
                        to_physical)
-from ..solvers import newton
-from .base import CalibrationResult, Estimator
-from .options import FTOL, MAX_ITER, MAX_NFEV, XTOL, Option
+from ..solvers import minpack, newton
+from .base import CalibrationResult, Estimator, Identifiability, baselines
+from .options import FTOL, INIT, MAX_ITER, MAX_NFEV, XTOL, Option
+from .ti_newton import moment_result
 
 
 @lru_cache(maxsize=None)
@@ -112,34 +112,29 @@ class TISym(Estimator):
         self.xtol = xtol
         self.ftol = ftol
 
-    def _fit(self, data, d13, d24):
+    def _prepare(self, data):
+        d13, d24 = baselines(data, self.name)
         if self.solver == "newton":
-            return self._fit_newton(data, d13, d24)
-        from scipy.optimize import least_squares
-
-        t0 = time.perf_counter()
+            z0, dI = start_point(data, self.init, d13, d24, slopes=True)
+            w_I, w_s = slope_weights(dI, d13, d24)
+            mom = ti_moments.moments(data.measurements, z0, weights=w_I / RESIDUAL_SCALE)
+            return z0, ti_moments.MomentObjective(mom, d13, d24, z0, np.eye(N_UNKNOWNS), sym_weight=w_s)
         z0 = start_point(data, self.init, d13, d24)
-        problem = LeastSquares(sym_function(), sym_data(data, z0, d13, d24))
-        build_s = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        sol = least_squares(problem.residual, z0, jac=problem.jacobian, method="lm", x_scale="jac",
-                            xtol=self.xtol, ftol=self.ftol, gtol=1e-12, max_nfev=self.max_nfev)
-        fit_s = time.perf_counter() - t1
-        cal, c = to_physical(sol.x)
-        finite = bool(np.all(np.isfinite(sol.x)))
-        status = "converged" if sol.status > 0 and finite else ("not_converged" if sol.status == 0 else "failed")
-        return CalibrationResult(
-            estimator=self.name, params=cal, c=c, success=status == "converged", status=status,
-            message=sol.message, iterations=int(sol.njev or 0), nfev=problem.nfev, fit_s=fit_s, build_s=build_s,
-            x=sol.x, extra={"cost": float(sol.cost), **identifiability(problem.jacobian(sol.x))})
+        return z0, LeastSquares(sym_function(), sym_data(data, z0, d13, d24))
 
-    def _fit_newton(self, data, d13, d24):
-        t0 = time.perf_counter()
-        z0, dI = start_point(data, self.init, d13, d24, slopes=True)
-        w_I, w_s = slope_weights(dI, d13, d24)
-        mom = ti_moments.moments(data.measurements, z0, weights=w_I / RESIDUAL_SCALE)
-        obj = ti_moments.MomentObjective(mom, d13, d24, z0, np.eye(N_UNKNOWNS), sym_weight=w_s)
-        w, info = newton.minimize(obj, np.zeros(N_UNKNOWNS), max_iter=self.max_iter, accelerate=True)
-        fit_s = time.perf_counter() - t0
-        return ti_moments.result(self.name, z0 + w, obj, w, info.status, info.message, info.iterations, info.nfev,
-                                 fit_s, 0.0, {"cost": obj.value(w), "newton_decrement": info.decrement})
+    def _solve(self, data, prepared, monitor):
+        if self.solver == "newton":
+            z0, obj = prepared
+            w, info = newton.minimize(obj, np.zeros(N_UNKNOWNS), max_iter=self.max_iter, accelerate=True,
+                                      monitor=monitor)
+            return moment_result(self.name, z0 + w, obj, w, info.status, info.message, info.iterations, info.nfev,
+                                 obj.value(w), {"newton_decrement": info.decrement})
+        z0, problem = prepared
+        sol = minpack.lm(problem.residual, z0, problem.jacobian, monitor, x_scale="jac",
+                         xtol=self.xtol, ftol=self.ftol, gtol=1e-12, max_nfev=self.max_nfev)
+        cal, c = to_physical(sol.x)
+        status = minpack.status_of(sol, bool(np.all(np.isfinite(sol.x))))
+        return CalibrationResult(
+            estimator=self.name, params=cal, c=c, status=status,
+            message=sol.message, iterations=int(sol.njev or 0), nfev=problem.nfev, x=sol.x, cost=float(sol.cost),
+            identifiability=Identifiability.of(identifiability(problem.jacobian(sol.x))))

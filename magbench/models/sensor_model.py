@@ -25,7 +25,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..analysis.metrics import identifiability
 
 O_SCALE = 1000.0  # nT per internal unit of the offset o: the solver sees o in µT
 
@@ -157,31 +156,6 @@ def magnitude_basis(model: str) -> np.ndarray:
         S[[3, 5], 0] = 1.0  # m11 = m22 = m33
         return S
     raise ValueError(f"model must be one of {MAGNITUDE_MODELS}, got {model!r}")
-
-
-def solve(problem: LeastSquares, x0: np.ndarray, *, max_nfev: int, basis: np.ndarray | None = None,
-          xtol: float = 1e-10, ftol: float = 1e-10):
-    """MINPACK LM on a LeastSquares problem, moving x = x0 + basis z -> (x, info dict)."""
-    from scipy.optimize import least_squares
-
-    S = np.eye(len(x0)) if basis is None else basis
-
-    def r(z):
-        return problem.residual(x0 + S @ z)
-
-    def J(z):
-        return problem.jacobian(x0 + S @ z) @ S
-
-    sol = least_squares(r, np.zeros(S.shape[1]), jac=J, method="lm", x_scale="jac",
-                        xtol=xtol, ftol=ftol, gtol=1e-12, max_nfev=max_nfev)
-    x = x0 + S @ sol.x
-    status = "converged" if sol.status > 0 else "not_converged"
-    if not np.all(np.isfinite(x)):
-        status = "failed"
-    info = {"status": status, "message": sol.message, "iterations": int(sol.njev or 0), "nfev": int(sol.nfev),
-            "residual_rms_nT": float(np.sqrt(np.mean(sol.fun ** 2)))}
-    info.update(identifiability(J(sol.x)))
-    return x, info
 
 
 # ----------------------------------------------------------------------------- start values

@@ -24,8 +24,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..estimators.options import Option
-from ..estimators.vmf import pair_least_squares
 from .tensor import RelativeCalibration, gradient_columns
 
 N_UNKNOWNS = 25
@@ -49,12 +47,6 @@ def to_internal(cal: RelativeCalibration, c: float) -> np.ndarray:
 GAUGES = ("bxy-split", "exact")
 INITS = ("vmf", "identity")
 
-# The options of the TI estimators' start point and gauge (declared once, see estimators/options.py).
-INIT = Option("init", str, "vmf", "start point: the uniform-field least squares (VMF) or T = I, E = 0 nT",
-              allowed=INITS)
-GAUGE = Option("gauge", str, "bxy-split", "directions TI cannot see, held at the start point: 'exact' the one "
-               "offset combination I1 cannot see at all, 'bxy-split' also the split of the B_xy calibration "
-               "between the pairs (gauge_rows)", allowed=GAUGES)
 
 
 def gauge_rows(d13: float, d24: float, gauge: str) -> np.ndarray:
@@ -181,6 +173,14 @@ def curvature_map(d13: float, d24: float) -> np.ndarray:
                     L[p_idx, q_idx, 4 * P + j, 4 * Q + jj] += C[k, l] * p_coef * q_coef / RESIDUAL_SCALE
     # Column-major vec on both sides, as casadi's vec/reshape use.
     return L.transpose(1, 0, 3, 2).reshape(N_UNKNOWNS * N_UNKNOWNS, 64)
+
+
+def pair_least_squares(ref: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Least squares for ref ~ T other + E (eq. 15, one pair in a uniform field); ref, other:
+    (N, 3) nT. Returns T, E (nT), the design's rank."""
+    X = np.hstack([other, np.ones((other.shape[0], 1))])
+    sol, _, rank, _ = np.linalg.lstsq(X, ref, rcond=None)
+    return sol[:3].T, sol[3], int(rank)
 
 
 def start_point(data, init: str, d13: float, d24: float, slopes: bool = False):

@@ -27,8 +27,6 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from ..analysis.metrics import identifiability_gram
-from ..estimators.base import CalibrationResult
 from .ti_model import N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, to_physical
 
 N_FEATURES = 13
@@ -493,17 +491,3 @@ class MomentObjective:
         F = RW[:, :nr] @ RW[:, nr:].T
         return tuple((F.ravel() @ _ANTI_SUM[n]).tolist())
 
-
-def result(name: str, z: np.ndarray, obj: MomentObjective, w: np.ndarray, status: str, message: str,
-           iterations: int, nfev: int, fit_s: float, build_s: float, extra: dict):
-    """The CalibrationResult of a TI estimator that solved in the free coordinates w of obj:
-    z (25) internal; non-finite numbers mark it failed; identifiability from the exact
-    per-sample J^T J of the moment form."""
-    cal, c = to_physical(z)
-    finite = bool(np.all(np.isfinite(z)))
-    if not finite:
-        status = "failed"
-    ident = identifiability_gram(obj.derivatives(w, gauss_newton=True)[2]) if finite else {}
-    return CalibrationResult(estimator=name, params=cal, c=c, success=status == "converged", status=status,
-                             message=message, iterations=iterations, nfev=nfev, fit_s=fit_s, build_s=build_s, x=z,
-                             extra={**extra, **ident})

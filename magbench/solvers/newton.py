@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from .callback import STOPPED, Monitor
+
 AVMAX = 0.75  # largest |t^2/2 acc| / |t d| at the curved step's t (0.75: GSL multifit_nlinear's default avmax)
 SHIFT_MAX = 1e16  # relative Hessian shift beyond which the direction is hopeless: failed
 FLOOR = 1e-14  # of the starting cost: below it, f is round-off (a zero-residual problem)
@@ -130,7 +132,8 @@ def curve_minimum(coeffs) -> float | None:
 
 
 def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e-12,
-             gauss_newton_steps: int = 0, accelerate: bool = False) -> tuple[np.ndarray, NewtonInfo]:
+             gauss_newton_steps: int = 0, accelerate: bool = False,
+             monitor: Monitor | None = None) -> tuple[np.ndarray, NewtonInfo]:
     """Minimise a quartic objective from w0.
 
     objective.derivatives(w, gauss_newton=False) -> (f, g, H) with H the exact Hessian (or
@@ -145,7 +148,8 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
     degree-8 coefficients) when, at the t of its minimum, |t^2/2 acc| <= AVMAX |t d|, along the
     straight line otherwise or when the curve gives no decrease; and, after the first curved
     step, where the Hessian is indefinite, along Gauss-Newton (objective.derivatives(w,
-    gauss_newton=True)).
+    gauss_newton=True)). monitor: called with (w, f) at w0 and after every step (solvers.callback);
+    when it asks to stop, the iterate is returned, not_converged.
     """
     w = np.asarray(w0, dtype=float).copy()
     m = len(w)
@@ -155,6 +159,9 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
     f0 = abs(f)
     steps, nfev, dec = 0, 1, np.inf
     curved = False  # a curved step has been taken: the iterate is in the valley
+    monitor = monitor or Monitor()
+    if monitor(w, f):
+        return w, NewtonInfo("not_converged", STOPPED, steps, nfev, dec)
     while True:
         if not (math.isfinite(f) and math.isfinite(float(g @ g))):  # a non-finite H fails below
             return w, NewtonInfo("failed", "the objective is not finite", steps, nfev, dec)
@@ -215,3 +222,5 @@ def minimize(objective, w0: np.ndarray, *, max_iter: int = 300, dtol: float = 1e
                                  dec)
         w, f, g, H = w_new, f_new, g_new, H_new
         steps += 1
+        if monitor(w, f):
+            return w, NewtonInfo("not_converged", STOPPED, steps, nfev, dec)
