@@ -47,7 +47,7 @@ def resolve(name: str, where: str = "estimator") -> type:
     try:
         module = importlib.import_module(module_name)
     except Exception as exc:
-        raise MagbenchInputError(f"{where}: cannot import '{module_name}': {exc}") from None
+        raise MagbenchInputError(f"{where}: cannot import '{module_name}': {type(exc).__name__}: {exc}") from None
     cls = getattr(module, attr, None)
     if not (inspect.isclass(cls) and issubclass(cls, Estimator)):
         raise MagbenchInputError(f"{where}: '{name}' is not a magbench Estimator class")
