@@ -321,7 +321,7 @@ def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None,
     if len(specs) != 1:
         raise MagbenchInputError(f"SPEC: one estimator to compare, got {len(specs)} in '{spec_text}'")
     spec = specs[0]
-    runner.check_estimators(specs, options.plugin_path)  # a bad name or option stops here, in one line
+    runner.check_estimators(specs, plugin_path=options.plugin_path)  # a bad name or option stops here, in one line
     cls = resolve(spec.name, spec.where, options.plugin_path)
     if seeds is not None and seeds < 1:
         raise MagbenchInputError(f"--seeds: must be >= 1, got {seeds}")
