@@ -15,6 +15,7 @@ from magbench.errors import MagbenchInputError
 from magbench.estimators import make_estimator
 from magbench.estimators.base import CalibrationResult, Estimator
 from magbench.io import scenario
+from magbench.io.estimator_spec import parse_estimator_list
 from magbench.models.tensor import RelativeCalibration
 from magbench.sim.simulate import simulate
 from magbench.solvers.callback import STOPPED, Recorder
@@ -32,7 +33,7 @@ def dipole():
 
 
 def _make(label: str):
-    (spec,) = scenario.parse_estimator_list(label)
+    (spec,) = parse_estimator_list(label)
     return make_estimator(spec.name, spec.options)
 
 
@@ -59,7 +60,7 @@ def test_the_callback_is_called_and_stops_the_solver(label, dipole):
 def test_a_wrong_kind_estimator_is_rejected_once_up_front(capsys, tmp_path):
     vehicle = scenario.load(SCENARIOS / "vehicle.yaml")
     with pytest.raises(MagbenchInputError, match="calibrates a 4-sensor cross") as err:
-        runner.run(vehicle, seeds=2, estimators=scenario.parse_estimator_list("sphere-fit,vmf"))
+        runner.run(vehicle, seeds=2, estimators=parse_estimator_list("sphere-fit,vmf"))
     assert "\n" not in str(err.value)
     assert main(["run", str(SCENARIOS / "vehicle.yaml"), "--estimators", "vmf", "--seeds", "3", "--quiet",
                  "--out", str(tmp_path)]) == 2
@@ -74,7 +75,7 @@ def test_a_bug_in_the_metrics_raises_instead_of_failing_the_estimator(monkeypatc
     monkeypatch.setattr(array_trial, "evaluate", broken)
     scn = scenario.load(SCENARIOS / "geomagnetic.yaml")
     with pytest.raises(ZeroDivisionError, match="scoring"):
-        runner.run(scn, seeds=1, estimators=scenario.parse_estimator_list("vmf"))
+        runner.run(scn, seeds=1, estimators=parse_estimator_list("vmf"))
 
 
 class OldFit(Estimator):
@@ -97,7 +98,7 @@ def test_old_contract_plugins_run_through_the_adapter():
     """examples/my_estimator.py (_fit(data, d13, d24), success=..., its own clock) and a plug-in
     overriding fit: rows as before, timed by the runner (its fit_s, not the plug-in's own)."""
     scn = scenario.load(SCENARIOS / "geomagnetic.yaml")
-    specs = scenario.parse_estimator_list(f"examples.my_estimator:RobustVMF,{__name__}:OldFit,vmf")
+    specs = parse_estimator_list(f"examples.my_estimator:RobustVMF,{__name__}:OldFit,vmf")
     t = runner.run(scn, seeds=2, estimators=specs).trials
     assert (t.status == "converged").all(), t.message.tolist()
     assert (t.fit_s < 100).all() and (t.fit_s > 0).all() and (t.build_s >= 0).all()
