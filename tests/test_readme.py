@@ -39,3 +39,13 @@ def test_every_registered_estimator_declares_what_it_runs_and_uses():
     # The solver each TI name promises: CasADi/IPOPT, SciPy's MINPACK, magbench's Newton.
     assert "IPOPT" in resolve("ti-casadi").library and "SciPy" in resolve("ti-scipy").library
     assert "magbench" in resolve("ti-newton").library
+
+
+def test_the_diagram_names_every_module_of_every_layer():
+    """README's "What it does" diagram is the layout: each role package's modules appear in it
+    (a module added or moved without the diagram following fails here)."""
+    text = (ROOT / "README.md").read_text()
+    diagram = text.split("## What it does", 1)[1].split("```", 2)[1]
+    missing = [f"{p.parent.name}/{p.name}" for p in sorted((ROOT / "magbench").glob("*/*.py"))
+               if p.name != "__init__.py" and p.name not in diagram]
+    assert not missing, f"README's diagram lacks {missing}"
