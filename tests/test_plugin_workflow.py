@@ -1,8 +1,10 @@
 """`magbench new-estimator`: the generated plug-in installs in a fresh venv and passes its own tests
 there (magbench and its dependencies come from this environment: no downloads)."""
 
+import site
 import subprocess
 import sys
+import sysconfig
 
 from magbench import scaffold
 from magbench.cli import main
@@ -19,9 +21,18 @@ def test_scaffold_installs_and_passes_its_own_tests_in_a_fresh_venv(tmp_path):
     source = (pkg / "my_estimator" / "estimator.py").read_text()
     assert "options = (Option(" in source and "----------" not in source  # declared once, rendered by the base
 
+    # A fresh venv that sees the packages of the environment running this test, as a layer under
+    # its own: `--system-site-packages` would give the *base* interpreter's (when this one is itself
+    # a venv, its setuptools, wheel and magbench are not there). addsitedir also reads their .pth
+    # files (an editable magbench install is one).
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python = venv / "bin" / "python"
+    venv_site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    ours = dict.fromkeys([*site.getsitepackages(), site.getusersitepackages(), sysconfig.get_path("purelib")])
+    with open(f"{venv_site}/_running_env.pth", "w") as pth:
+        pth.write("".join(f"import site; site.addsitedir({d!r})\n" for d in ours if d != venv_site))
 
     def run(*args, cwd=None):
         r = subprocess.run([str(python), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
@@ -30,8 +41,12 @@ def test_scaffold_installs_and_passes_its_own_tests_in_a_fresh_venv(tmp_path):
 
     # pip, setuptools and wheel (the test extra) and magbench from this environment; nothing fetched.
     run("-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-e", str(pkg))
-    prefix, module = run("-c", "import my_estimator, sys; print(sys.prefix); print(my_estimator.__file__)").split()
+    prefix, module, setuptools = run("-c", "import my_estimator, setuptools, sys; print(sys.prefix); "
+                                     "print(my_estimator.__file__); print(setuptools.__file__)").split()
     assert prefix == str(venv) and module == str(pkg / "my_estimator" / "__init__.py")
+    import setuptools as ours_setuptools  # the build used this environment's setuptools, not the base's
+
+    assert setuptools == ours_setuptools.__file__, (setuptools, ours_setuptools.__file__)
     out = run("-m", "pytest", "-q", "-p", "no:cacheprovider", "tests", cwd=pkg)
     assert "2 passed" in out, out
     out = run("-c", "from my_estimator import MyEstimator as E\nprint(E.__doc__)\ntry:\n    E(decimate=0)\n"
