@@ -2,6 +2,15 @@
 
 Data flow: scenario (YAML) -> simulate (field, sensors, array, motion) -> ArrayData ->
 estimators -> metrics -> runner -> report / CLI. Units: nT, nT/m, m, deg, A m^2.
+
+__version__ is the installed distribution's (setuptools-scm derives it from git at install
+time); a source tree on PYTHONPATH that was never installed reports "0+unknown".
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("magbench")
+except PackageNotFoundError:
+    __version__ = "0+unknown"
+del PackageNotFoundError, version

@@ -52,10 +52,11 @@ def _jobs(text: str) -> int:
 
 def cmd_run(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
-    from .bench import gate, provenance, runner, suite
+    from .bench import gate, locations, provenance, runner, suite
     from .io import scenario
     from .report import markdown
 
+    args.scenario = locations.scenario_path(args.scenario)  # a bundled scenario by name: `magbench run dipole`
     if suite.is_suite(args.scenario):
         return _run_suite(args)
     scn = scenario.load(args.scenario)
@@ -304,8 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "(default: the MAGBENCH_DATA environment variable)")
 
     r = sub.add_parser("run", parents=[data], help="run a scenario's Monte Carlo trials and print the tables")
-    r.add_argument("scenario", help="scenario YAML file, or a suite file (top-level key 'suite', e.g. "
-                   "scenarios/suite.yaml): each of its scenarios with its seeds")
+    r.add_argument("scenario", help="scenario YAML file or a bundled scenario's name (e.g. dipole), or a suite "
+                   "file (top-level key 'suite'; 'suite': the standard one): each of its scenarios with its seeds")
     r.add_argument("--seeds", type=int, help="number of trials (overrides the scenario's 'trials' and a suite's seeds)")
     r.add_argument("--estimators", help='e.g. "vmf,ti-scipy[jac=2-point],ti-casadi" or "pkg.mod:Class"')
     r.add_argument("--out", default="results", help="output directory (default: results)")

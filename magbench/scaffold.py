@@ -178,7 +178,8 @@ def write(name: str, target: str | Path | None = None) -> list[Path]:
     root = Path(target) if target is not None else Path(name)
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
         raise MagbenchInputError(f"--dir: {root} exists and is not an empty folder (choose a new one)")
-    fill = {"name": name, "pkg": pkg, "cls": cls, "version": __version__}
+    # the floor is this magbench's public version: a local label (+g<commit>) is not allowed after >=
+    fill = {"name": name, "pkg": pkg, "cls": cls, "version": __version__.split("+")[0]}
     files = {"pyproject.toml": PYPROJECT, f"{pkg}/__init__.py": INIT, f"{pkg}/estimator.py": ESTIMATOR,
              "tests/test_estimator.py": TEST, "ci.sh": CI, "README.md": README}
     written = []

@@ -97,10 +97,11 @@ def test_package_data_names_packages_with_the_files():
     HTML report's templates must ship in the wheel)."""
     import tomllib  # stdlib; only this test needs it
 
-    data = tomllib.loads((ROOT.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    setuptools = tomllib.loads((ROOT.parent / "pyproject.toml").read_text())["tool"]["setuptools"]
+    data, mapped = setuptools["package-data"], setuptools.get("package-dir", {})
     assert "magbench.report" in data
     for package, globs in data.items():
-        folder = ROOT.parent.joinpath(*package.split("."))
+        folder = ROOT.parent.joinpath(*mapped.get(package, package.replace(".", "/")).split("/"))
         assert (folder / "__init__.py").exists(), f"package-data: {package} is not a package"
         for g in globs:
             assert list(folder.glob(g)), f"package-data: {package}: {g} matches no file"

@@ -16,9 +16,9 @@ import yaml
 
 from ..errors import ScenarioError
 from ..io.scenario import Scenario, load
-from .testing import SCENARIOS
+from .locations import SUITE
 
-DEFAULT = SCENARIOS / "suite.yaml"
+DEFAULT = SUITE
 ENTRY_KEYS = ("file", "seeds")
 
 

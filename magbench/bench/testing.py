@@ -39,9 +39,9 @@ from ..io.scenario import SourceSpec, parse_estimator_list
 from ..models.tensor import array_tensor
 from ..sim.fields import Field
 from ..sim.simulate import simulate
+from .locations import SCENARIOS, checkout
 
-ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = ROOT / "scenarios"
+ROOT = checkout()  # the source checkout (README.md, results/) for magbench's own tests; None when installed
 METADATA = ("name", "kind", "n_unknowns", "uses", "model_summary", "algorithm", "library")
 
 
