@@ -41,12 +41,14 @@ def test_scaffold_installs_and_passes_its_own_tests_in_a_fresh_venv(tmp_path):
 
     # pip, setuptools and wheel (the test extra) and magbench from this environment; nothing fetched.
     run("-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-e", str(pkg))
-    prefix, module, setuptools = run("-c", "import my_estimator, setuptools, sys; print(sys.prefix); "
-                                     "print(my_estimator.__file__); print(setuptools.__file__)").split()
+    prefix, module, *used = run("-c", "import magbench, my_estimator, setuptools, sys; print(sys.prefix); "
+                                "print(my_estimator.__file__); print(magbench.__file__); print(setuptools.__file__)"
+                                ).split()
     assert prefix == str(venv) and module == str(pkg / "my_estimator" / "__init__.py")
-    import setuptools as ours_setuptools  # the build used this environment's setuptools, not the base's
+    import magbench
+    import setuptools  # the build used this environment's setuptools, not the base interpreter's
 
-    assert setuptools == ours_setuptools.__file__, (setuptools, ours_setuptools.__file__)
+    assert used == [magbench.__file__, setuptools.__file__], used
     out = run("-m", "pytest", "-q", "-p", "no:cacheprovider", "tests", cwd=pkg)
     assert "2 passed" in out, out
     out = run("-c", "from my_estimator import MyEstimator as E\nprint(E.__doc__)\ntry:\n    E(decimate=0)\n"
