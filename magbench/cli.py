@@ -84,7 +84,7 @@ def cmd_run(args) -> int:
     if result.resumed:
         print(f"resumed {result.resumed} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
     run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=gate.scenario_digest(scn.raw),
-                                 started=started, resumed=result.resumed)
+                                 started=started, resumed=result.resumed, out=out_dir)
     out = markdown.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
     tables, timing = markdown.render(result, seeds, provenance=run_doc)
     if not args.quiet:
@@ -255,12 +255,11 @@ def cmd_report(args) -> int:
 
 def cmd_compare(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
-    from .bench import compare, suite
-    from .bench.testing import ROOT
+    from .bench import compare, locations, suite
     from .report import html_pages
 
     path = compare.compare(args.spec, suite_path=args.suite or suite.DEFAULT, seeds=args.seeds, out=args.out,
-                           results=args.results or ROOT / "results", jobs=args.jobs)
+                           results=args.results or locations.results(), cache=locations.cache(), jobs=args.jobs)
     print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
     try:
         print(f"wrote {html_pages.write_report(path.parent)[0]}", file=sys.stderr)
@@ -367,7 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--seeds", type=int, metavar="N", help="only the first N seeds of each scenario (default: the suite's)")
     k.add_argument("--out", metavar="DIR", help="output folder (default: compare-<estimator name>)")
     k.add_argument("--results", metavar="DIR", help="committed runs whose built-in rows are reused where their "
-                   "run.json matches (digest, version, seeds); default: results/ of this magbench")
+                   "run.json matches (scenario digest, source hash, package versions, seeds); default: results/ of "
+                   "this checkout, and the user cache where none matches")
     k.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     k.set_defaults(func=cmd_compare)
 

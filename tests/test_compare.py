@@ -1,5 +1,6 @@
-"""`magbench compare` and the standard suite: a plug-in beside the built-ins, committed built-in
-rows reused only when their run.json matches, scenarios it cannot run listed with the reason."""
+"""`magbench compare` and the standard suite: a plug-in beside the built-ins, committed or cached
+built-in rows reused only when their run.json matches (scenario digest, source hash, library
+versions, seeds), scenarios it cannot run listed with the reason."""
 
 import json
 import shutil
@@ -8,7 +9,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from magbench.bench import compare, suite
+from magbench.bench import compare, provenance, suite
 from magbench.bench.testing import ROOT, SCENARIOS
 from magbench.cli import main
 from magbench.errors import MagbenchInputError, ScenarioError
@@ -28,24 +29,47 @@ def small_suite(tmp_path_factory):
     return path
 
 
-def _compare(small_suite, out, results):
-    code = main(["compare", PLUGIN, "--suite", str(small_suite), "--seeds", "3", "--results", str(results),
+def _compare(small_suite, out, results, cache=None, seeds=3):
+    code = main(["compare", PLUGIN, "--suite", str(small_suite), "--seeds", str(seeds), "--results", str(results),
                  "--out", str(out), "--jobs", "1"])
     assert code == 0
     return (out / "comparison.md").read_text()
 
 
+def as_if_made_here(folder):
+    """A copy of a committed run whose run.json records this code's source hash and library
+    versions, as regenerating it from this tree writes them (the committed ones may predate the
+    last source change)."""
+    run_json = folder / "run.json"
+    doc = json.loads(run_json.read_text())
+    key = compare.code_key()
+    doc["magbench"]["source_hash"], doc["packages"] = key["source_hash"], key["packages"]
+    run_json.write_text(json.dumps(doc))
+
+
+@pytest.fixture(autouse=True)
+def no_user_cache(tmp_path, monkeypatch):
+    """The CLI's cache in a temporary folder, never the user's."""
+    monkeypatch.setenv("MAGBENCH_CACHE", str(tmp_path / "cache"))
+
+
 @pytest.fixture(scope="module")
 def reused(small_suite, tmp_path_factory):
+    results = tmp_path_factory.mktemp("results")
+    shutil.copytree(RESULTS / "geomagnetic", results / "geomagnetic")
+    as_if_made_here(results / "geomagnetic")
     out = tmp_path_factory.mktemp("cmp") / "out"
-    return out, _compare(small_suite, out, RESULTS)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MAGBENCH_CACHE", str(tmp_path_factory.mktemp("cache")))
+        return out, _compare(small_suite, out, results)
 
 
 def test_compare_reuses_matching_committed_builtins(reused):
     out, text = reused
     digest = json.loads((RESULTS / "geomagnetic" / "run.json").read_text())["scenario_digest"]
     line = next(x for x in text.splitlines() if x.startswith("- geomagnetic:"))
-    assert line.startswith("- geomagnetic: reused ") and f"results/geomagnetic (digest {digest}, magbench" in line, line
+    assert line.startswith("- geomagnetic: reused ") and (
+        f"/geomagnetic (digest {digest}, source {provenance.source_hash()})" in line), line
     assert "## Scenarios it cannot run" in text
     line = next(x for x in text.splitlines() if x.startswith("- sensor-random:"))
     assert "kind 'array'" in line and "each sensor on its own" in line
@@ -70,6 +94,7 @@ def test_compare_reuses_matching_committed_builtins(reused):
 def test_compare_recomputes_when_the_committed_run_differs(small_suite, reused, tmp_path):
     results = tmp_path / "results"
     shutil.copytree(RESULTS / "geomagnetic", results / "geomagnetic")
+    as_if_made_here(results / "geomagnetic")
     doc = json.loads((results / "geomagnetic" / "run.json").read_text())
     doc["scenario_digest"] = "0" * 16
     (results / "geomagnetic" / "run.json").write_text(json.dumps(doc))
@@ -82,16 +107,23 @@ def test_compare_recomputes_when_the_committed_run_differs(small_suite, reused, 
     pd.testing.assert_series_equal(again.err_E13.sort_index(), before.err_E13.sort_index(), rtol=1e-6)
 
 
-def test_reuse_needs_digest_version_and_seeds(tmp_path):
+def test_reuse_needs_digest_source_libraries_and_seeds(tmp_path):
     scn = load(SCENARIOS / "geomagnetic.yaml")
     shutil.copytree(RESULTS / "geomagnetic", tmp_path / "geomagnetic")
+    as_if_made_here(tmp_path / "geomagnetic")
     run_json = tmp_path / "geomagnetic" / "run.json"
     doc = json.loads(run_json.read_text())
     trials, _ = compare.reusable(scn, BUILTINS, [1, 2, 3], tmp_path)
     assert len(trials) == 3 * len(BUILTINS)
     assert "lacks seed(s) 21–22" in compare.reusable(scn, BUILTINS, list(range(1, 23)), tmp_path)
-    run_json.write_text(json.dumps({**doc, "magbench": {**doc["magbench"], "version": "0.0.1"}}))
-    assert "made by magbench 0.0.1" in compare.reusable(scn, BUILTINS, [1, 2, 3], tmp_path)
+    # The version string and the commit are recorded, not matched: another version, same source, reused.
+    run_json.write_text(json.dumps({**doc, "magbench": {**doc["magbench"], "version": "0.0.1", "commit": "0" * 40}}))
+    assert not isinstance(compare.reusable(scn, BUILTINS, [1, 2, 3], tmp_path), str)
+    run_json.write_text(json.dumps({**doc, "magbench": {**doc["magbench"], "source_hash": "f" * 16}}))
+    assert f"made by magbench source {'f' * 16}, this is {provenance.source_hash()}" in \
+        compare.reusable(scn, BUILTINS, [1, 2, 3], tmp_path)
+    run_json.write_text(json.dumps({**doc, "packages": {**doc["packages"], "numpy": "1.0"}}))
+    assert "other library versions: numpy 1.0 (this: " in compare.reusable(scn, BUILTINS, [1, 2, 3], tmp_path)
     run_json.unlink()
     assert compare.reusable(scn, BUILTINS, [1, 2, 3], tmp_path).startswith("no ")
 

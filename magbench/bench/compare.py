@@ -2,9 +2,12 @@
 
 Per suite scenario: does the estimator apply (its kind against the scenario's trials, the data
 it needs)? If so it runs on the scenario's first N seeds, and the built-ins' rows for the same
-seeds come from a committed results folder when its run.json says it was made from the same
-scenario (digest), by the same magbench version, with those seeds; otherwise the built-ins are
-recomputed, and the comparison says why. Per scenario the comparison gives the headline medians
+seeds come from a committed results folder (a checkout's results/) or from the user's cache when
+its run.json says it was made from the same scenario (digest) by the same code (the hash of
+magbench's source, provenance.source_hash) with the same library versions, on those seeds; the
+commit and the version string are recorded, not matched (results are committed after their run).
+Otherwise the built-ins are recomputed, the comparison says why, and their rows go to the cache
+(cache/compare/<scenario>/, replaced when the code or the seeds change). Per scenario the comparison gives the headline medians
 (markdown._med), paired tests new vs each built-in (markdown.paired_difference: the tables' rule),
 CRLB efficiency (markdown.efficiency_table) and what each estimator uses; then a summary over the
 suite. Each scenario's combined run is written as `magbench run` writes one, so the HTML report
@@ -17,6 +20,7 @@ import json
 import math
 import os
 import re
+import shutil
 import sys
 import warnings
 from dataclasses import dataclass, field
@@ -93,10 +97,18 @@ def cannot_run(cls: type, scn: Scenario) -> str | None:
     return None
 
 
-def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path):
+def code_key() -> dict:
+    """What must match for a stored row to be this magbench's: the source hash and the versions
+    of the libraries the numbers depend on."""
+    return {"source_hash": provenance.source_hash(), "packages": provenance.packages()}
+
+
+def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path, key: dict | None = None):
     """(trials, estimates) of the built-ins `labels` on `seeds` from results/<scenario>/, or the
     reason they cannot be reused (a str). Reused only when run.json has the scenario's digest,
-    this magbench version and every requested seed, and trials.csv has every row."""
+    the source hash and package versions of `key` (default: this magbench's, code_key) and every
+    requested seed, and trials.csv has every row."""
+    key = code_key() if key is None else key
     folder = results / scn.name
     run_json = folder / "run.json"
     if not run_json.is_file():
@@ -108,9 +120,14 @@ def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path):
     digest = gate.scenario_digest(scn.raw)
     if doc.get("scenario_digest") != digest:
         return f"{_shown(run_json)} has scenario digest {doc.get('scenario_digest')}, the suite's file {digest}"
-    version = (doc.get("magbench") or {}).get("version")
-    if version != __version__:
-        return f"{_shown(run_json)} was made by magbench {version}, this is {__version__}"
+    made = (doc.get("magbench") or {}).get("source_hash")
+    if made != key["source_hash"]:
+        return (f"{_shown(run_json)} was made by magbench source {made or '(no source hash)'}, this is "
+                f"{key['source_hash']} (version {__version__})")
+    changed = [f"{k} {v} (this: {key['packages'].get(k)})" for k, v in (doc.get("packages") or {}).items()
+               if key["packages"].get(k) != v]
+    if changed or not doc.get("packages"):
+        return f"{_shown(run_json)} was made with other library versions: {', '.join(changed) or 'none recorded'}"
     have = set(doc.get("seeds") or [])
     missing = [s for s in seeds if s not in have]
     if missing:
@@ -223,8 +240,32 @@ def default_out(cls: type, spec: EstimatorSpec) -> Path:
     return Path(f"compare-{_slug(cls.name or cls.__name__)}" + (f"-{_slug(opts)}" if opts else ""))
 
 
-def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | None, results: Path, jobs: int,
-                      log) -> Outcome:
+def _store(folder: Path, trials: pd.DataFrame, estimates: list, doc: dict) -> None:
+    """Write the built-ins' rows as a results folder (trials.csv, estimates.json, run.json), whole
+    or not at all: a temporary folder beside it, renamed into place."""
+    tmp = folder.with_name(f".{folder.name}.{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    trials.to_csv(tmp / "trials.csv", index=False)
+    (tmp / "estimates.json").write_text(json.dumps(estimates, indent=1))
+    (tmp / "run.json").write_text(json.dumps(doc, indent=1))
+    shutil.rmtree(folder, ignore_errors=True)
+    os.replace(tmp, folder)
+
+
+def _builtin_rows(scn: Scenario, labels: list[str], seeds: list[int], stores: list[Path], key: dict):
+    """(trials, estimates, where) from the first store that can be reused, or (None, None, why not)."""
+    reasons = []
+    for store in stores:
+        got = reusable(scn, labels, seeds, store, key)
+        if not isinstance(got, str):
+            return (*got, store / scn.name)
+        reasons.append(got)
+    return None, None, "; ".join(reasons) or "no results folder and no cache"
+
+
+def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | None, stores: list[Path],
+                      cache: Path | None, key: dict, jobs: int, log) -> Outcome:
     scn = entry.scenario
     count = min(n, entry.seeds) if n is not None else entry.seeds
     seeds = [scn.seed + k for k in range(count)]
@@ -236,15 +277,22 @@ def _scenario_outcome(entry: Entry, cls: type, spec: EstimatorSpec, n: int | Non
     new = runner.label(spec)
     builtins = [s for s in scn.estimators if runner.label(s) != new]
     labels = [runner.label(s) for s in builtins]
-    reuse = reusable(scn, labels, seeds, results) if builtins else "the scenario lists no built-in"
-    if isinstance(reuse, str):
-        out.builtins = f"recomputed: {reuse}"
+    old, old_estimates, where = (_builtin_rows(scn, labels, seeds, stores, key) if builtins
+                                 else (None, None, "the scenario lists no built-in"))
+    if old is None:
+        started = provenance.now()
+        out.builtins = f"recomputed: {where}"
         res = runner.run_sweep(scn, seeds=count, estimators=(spec, *builtins), jobs=jobs)
         trials, estimates = res.trials, res.estimates
+        if cache is not None and builtins:
+            doc = provenance.collect(seeds=seeds, digest=gate.scenario_digest(scn.raw), started=started)
+            _store(cache / scn.name, trials[trials.estimator.isin(labels)],
+                   [e for e in estimates if e.get("estimator") in labels], doc)
+            out.builtins += f" (stored in {_shown(cache / scn.name)})"
     else:
-        old, old_estimates = reuse
         out.reused = True
-        out.builtins = f"reused {_shown(results / scn.name)} (digest {gate.scenario_digest(scn.raw)}, magbench {__version__})"
+        out.builtins = (f"reused {_shown(where)} (digest {gate.scenario_digest(scn.raw)}, "
+                        f"source {key['source_hash']})")
         res = runner.run_sweep(scn, seeds=count, estimators=(spec,), jobs=jobs)
         # the built-ins' rows of a table written before the kind column get the run's kind
         old = old.reindex(columns=res.trials.columns).assign(kind=res.kind)
@@ -297,9 +345,12 @@ def render(outcomes: list[Outcome], new: str, cls: type, suite_path: Path, n: in
 
 
 def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None, out: str | Path | None = None,
-            results: str | Path, jobs: int = 0, log=lambda line: print(line, file=sys.stderr)) -> Path:
+            results: str | Path | None, cache: str | Path | None = None, jobs: int = 0,
+            log=lambda line: print(line, file=sys.stderr)) -> Path:
     """Run the comparison and write OUT/comparison.md and OUT/<scenario>/ (the combined runs);
-    returns the comparison's path."""
+    returns the comparison's path. Built-in rows are reused from `results` (committed runs), then
+    from `cache` (its compare/ folder), where they match; recomputed rows are stored in the cache
+    (None: no cache)."""
     specs = parse_estimator_list(spec_text, "SPEC")
     if len(specs) != 1:
         raise MagbenchInputError(f"SPEC: one estimator to compare, got {len(specs)} in '{spec_text}'")
@@ -310,16 +361,18 @@ def compare(spec_text: str, *, suite_path: str | Path, seeds: int | None = None,
         raise MagbenchInputError(f"--seeds: must be >= 1, got {seeds}")
     entries = load_suite(suite_path)
     out_dir = Path(out) if out is not None else default_out(cls, spec)
-    results = Path(results)
+    cache = Path(cache) / "compare" if cache is not None else None
+    stores = [Path(p) for p in (results, cache) if p is not None]
+    key = code_key()
     started = provenance.now()
     log(f"comparing {runner.label(spec)} on {len(entries)} scenario(s) of {suite_path}")
-    outcomes = [_scenario_outcome(e, cls, spec, seeds, results, jobs, log) for e in entries]
+    outcomes = [_scenario_outcome(e, cls, spec, seeds, stores, cache, key, jobs, log) for e in entries]
     out_dir.mkdir(parents=True, exist_ok=True)
     for o in outcomes:
         if o.result is None:
             continue
         scn = o.entry.scenario
-        doc = provenance.collect(seeds=o.seeds, digest=gate.scenario_digest(scn.raw), started=started)
+        doc = provenance.collect(seeds=o.seeds, digest=gate.scenario_digest(scn.raw), started=started, out=out_dir)
         doc["compare"] = {"estimator": runner.label(spec), "built_ins": o.builtins}
         markdown.write(o.result, out_dir, len(o.seeds), provenance=doc)
     path = out_dir / "comparison.md"
