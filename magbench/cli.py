@@ -56,12 +56,13 @@ def _jobs(text: str) -> int:
 
 def cmd_run(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
-    from .bench import provenance, runner, suite
+    from .bench import locations, provenance, runner, suite
     from .io import scenario
     from .io.digest import scenario_digest
     from .report import document, html_pages, terminal
     from .io.estimator_spec import parse_estimator_list
 
+    args.scenario = locations.scenario_path(args.scenario)  # a bundled scenario by name: `magbench run dipole`
     if suite.is_suite(args.scenario):
         return _run_suite(args)
     scn = scenario.load(args.scenario)
@@ -90,7 +91,7 @@ def cmd_run(args) -> int:
     if result.resumed:
         print(f"resumed {result.resumed} trial(s) from {journal} (--force recomputes)", file=sys.stderr)
     run_doc = provenance.collect(seeds=[scn.seed + k for k in range(seeds)], digest=scenario_digest(scn.raw),
-                                 started=started, resumed=result.resumed)
+                                 started=started, resumed=result.resumed, out=out_dir)
     out = document.write(result, args.out, seeds, plots=args.plots, provenance=run_doc)
     page = html_pages.write_scenario_page(out, scenario_file=args.scenario) if args.html else None
     if args.quiet:
@@ -263,12 +264,12 @@ def cmd_report(args) -> int:
 
 def cmd_compare(args) -> int:
     # lazy: CLI start-up time (see the module docstring)
-    from .bench import compare, suite
-    from .bench.testing import ROOT
+    from .bench import compare, locations, suite
     from .report import html_index
 
     path = compare.compare(args.spec, suite_path=args.suite or suite.DEFAULT, seeds=args.seeds, out=args.out,
-                           results=args.results or ROOT / "results", jobs=args.jobs, options=args.options)
+                           results=args.results or locations.results(), cache=locations.cache(), jobs=args.jobs,
+                           options=args.options)
     print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
     try:
         print(f"wrote {html_index.write_report(path.parent)[0]}", file=sys.stderr)
@@ -313,8 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "(default: the MAGBENCH_DATA environment variable)")
 
     r = sub.add_parser("run", parents=[data], help="run a scenario's Monte Carlo trials and print the tables")
-    r.add_argument("scenario", help="scenario YAML file, or a suite file (top-level key 'suite', e.g. "
-                   "scenarios/suite.yaml): each of its scenarios with its seeds")
+    r.add_argument("scenario", help="scenario YAML file or a bundled scenario's name (e.g. dipole), or a suite "
+                   "file (top-level key 'suite'; 'suite': the standard one): each of its scenarios with its seeds")
     r.add_argument("--seeds", type=int, help="number of trials (overrides the scenario's 'trials' and a suite's seeds)")
     r.add_argument("--estimators", help='e.g. "vmf,ti-scipy[jac=2-point],ti-casadi" or "pkg.mod:Class"')
     r.add_argument("--out", default="results", help="output directory (default: results)")
@@ -375,7 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--seeds", type=int, metavar="N", help="only the first N seeds of each scenario (default: the suite's)")
     k.add_argument("--out", metavar="DIR", help="output folder (default: compare-<estimator name>)")
     k.add_argument("--results", metavar="DIR", help="committed runs whose built-in rows are reused where their "
-                   "run.json matches (digest, version, seeds); default: results/ of this magbench")
+                   "run.json matches (scenario digest, source hash, package versions, seeds); default: results/ of "
+                   "this checkout, and the user cache where none matches")
     k.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     k.set_defaults(func=cmd_compare)
 

@@ -17,9 +17,9 @@ import yaml
 from ..errors import ScenarioError
 from ..io.scenario import load
 from ..io.schema import Scenario
-from .testing import SCENARIOS
+from .locations import SUITE
 
-DEFAULT = SCENARIOS / "suite.yaml"
+DEFAULT = SUITE
 ENTRY_KEYS = ("file", "seeds")
 
 
