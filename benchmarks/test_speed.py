@@ -74,9 +74,9 @@ def test_scaling_ml_joint(benchmark, n):
 @pytest.mark.parametrize("label", ["sphere-fit", "attitude-fit", "scalar-fit", "sphere-fit[model=scale-offset]"])
 def test_fit_one_sensor_1080(benchmark, label):
     """Per-sensor estimators on sensor-random.yaml's first seed (one sensor, N = 1080)."""
+    from magbench.bench.testing import SCENARIOS
     from magbench.io import scenario
     from magbench.sim.simulate import simulate
-    from magbench.bench.testing import SCENARIOS
 
     scn = scenario.load(SCENARIOS / "sensor-random.yaml")
     data = simulate(scn, scn.seed)

@@ -234,10 +234,10 @@ def main(argv=None) -> None:
 
     import scipy
 
-    from magbench.io import scenario
-    from magbench.estimators import resolve
-    from magbench.io.estimator_spec import parse_estimator_list
     from magbench.bench.testing import SCENARIOS
+    from magbench.estimators import resolve
+    from magbench.io import scenario
+    from magbench.io.estimator_spec import parse_estimator_list
 
     path = args.scenario or str(SCENARIOS / "dipole.yaml")
     scn = scenario.load(path)

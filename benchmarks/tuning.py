@@ -132,8 +132,7 @@ def fit(est, data) -> dict:
 
 
 def run_seed(scn, seed: int, parts: set, ml: bool, labels: dict) -> list[dict]:
-    from magbench.solvers import block_lm
-    from magbench.solvers import newton
+    from magbench.solvers import block_lm, newton
 
     data = simulate(scn, seed)
     rows = []

@@ -20,8 +20,8 @@ import pandas as pd
 
 from magbench.analysis import registry
 from magbench.estimators import REGISTRY, resolve
-from magbench.io.schema import json_schema
 from magbench.io.results import read_trials
+from magbench.io.schema import json_schema
 from magbench.report import markdown
 from magbench.report.summary import summary
 from magbench.report.tables import efficiency_table

@@ -19,7 +19,6 @@ from magbench.estimators.options import Option
 from magbench.estimators.vmf import pair_least_squares
 from magbench.models.tensor import RelativeCalibration
 
-
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.least_squares
 
 

@@ -20,8 +20,8 @@ from .analysis import registry, stats
 from .bench import provenance, runner
 from .errors import MagbenchInputError
 from .io import scenario as scenario_io
-from .io.estimator_spec import parse_estimator_list
 from .io.digest import scenario_digest
+from .io.estimator_spec import parse_estimator_list
 from .report import document
 
 CHECKOUT_SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"

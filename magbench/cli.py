@@ -59,8 +59,8 @@ def cmd_run(args) -> int:
     from .bench import provenance, runner, suite
     from .io import scenario
     from .io.digest import scenario_digest
-    from .report import document, html_pages, terminal
     from .io.estimator_spec import parse_estimator_list
+    from .report import document, html_pages, terminal
 
     if suite.is_suite(args.scenario):
         return _run_suite(args)

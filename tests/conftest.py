@@ -24,8 +24,8 @@ def real_data():
     import os
     from pathlib import Path
 
-    from magbench.io.recordings import DATA_ENV, DOWNLOAD, REQUIRE_ENV
     from magbench.bench.testing import ROOT
+    from magbench.io.recordings import DATA_ENV, DOWNLOAD, REQUIRE_ENV
 
     folder = Path(os.environ.get(DATA_ENV) or ROOT.parent / "shared" / "data")
     need = ["broad/01_undisturbed_slow_rotation_A.mat", "broad/06_undisturbed_fast_rotation_A.mat",

@@ -105,8 +105,8 @@ def test_vmf_reaches_the_bound_of_its_own_model_in_a_uniform_field():
 
 
 def test_runner_reports_the_bound_and_the_efficiency(tmp_path):
-    from magbench.report import document
     from magbench.bench import runner
+    from magbench.report import document
 
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
     r = runner.run(scn, seeds=2, estimators=parse_estimator_list("ti-sym"))

@@ -7,7 +7,6 @@ import pytest
 
 from magbench.bench.testing import check_estimator
 from magbench.estimators import REGISTRY, make_estimator, option_table
-from magbench.estimators.base import Estimator
 from magbench.estimators.options import Option
 from magbench.estimators.vmf import VMF
 

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from magbench.io.schema import DipoleSource
-from magbench.models.tensor import full_tensor, invariants, c_t
+from magbench.models.tensor import c_t, full_tensor, invariants
 from magbench.sim import sensors
 from magbench.sim.fields import Field, dipole_field_closed_form, geomagnetic_enu, igrf_enu
 

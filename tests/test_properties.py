@@ -4,15 +4,14 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
 from magbench.bench import runner
 from magbench.errors import ScenarioError
 from magbench.io import scenario
-from magbench.io.estimator_spec import parse_estimator_list
 from magbench.io.data import ArrayData, read_recorded, write_recorded
+from magbench.io.estimator_spec import parse_estimator_list
 
 SETTINGS = settings(max_examples=int(__import__("os").environ.get("MAGBENCH_HYPOTHESIS_EXAMPLES", 15)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 SPECS = parse_estimator_list("vmf,ti-scipy[max_nfev=200],ti-casadi[max_iter=100]")

@@ -42,8 +42,8 @@ def test_broad_quaternions_are_sensor_to_world(real_data):
     inverse reading leaves no consistent field at all (measured 1.07 µT against 216 µT)."""
     from dataclasses import replace
 
-    from magbench.estimators import make_estimator
     from magbench.analysis.metrics import world_rms
+    from magbench.estimators import make_estimator
 
     data = recordings.load("broad", real_data / BROAD01, stride=4)
     scores = []

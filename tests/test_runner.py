@@ -11,8 +11,8 @@ from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.estimators.base import Estimator
 from magbench.io import scenario
-from magbench.io.results import read_estimates
 from magbench.io.estimator_spec import parse_estimator_list
+from magbench.io.results import read_estimates
 from magbench.io.schema import RandomMotion
 from magbench.sim.simulate import simulate
 

@@ -7,15 +7,14 @@ import numpy as np
 import pytest
 import yaml
 
+from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.errors import DataFileError, ScenarioError
 from magbench.io import scenario
-from magbench.io.schema import MOTION_PROTOCOLS, RandomMotion, Recording, json_schema
 from magbench.io.data import read_recorded, write_recorded
+from magbench.io.schema import MOTION_PROTOCOLS, RandomMotion, Recording, json_schema
 from magbench.sim.fields import geomagnetic_of
 from magbench.sim.simulate import simulate
-
-from magbench.bench.testing import SCENARIOS, with_changes
 
 
 def write_yaml(tmp_path, raw, name="s.yaml"):

@@ -11,11 +11,19 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from magbench.analysis import crlb
+from magbench.estimators.base import sensor_solve as solve
 from magbench.estimators.sphere_fit import SphereFit, out_of_bounds
 from magbench.io.data import ArrayData, Truth
-from magbench.estimators.base import sensor_solve as solve
-from magbench.models.sensor_model import (O_SCALE, UPPER, LeastSquares, distance_function, ellipsoid_specific_start,
-                                              ellipsoid_start, magnitude_function, upper_from_vector)
+from magbench.models.sensor_model import (
+    O_SCALE,
+    UPPER,
+    LeastSquares,
+    distance_function,
+    ellipsoid_specific_start,
+    ellipsoid_start,
+    magnitude_function,
+    upper_from_vector,
+)
 
 F_NT = 50_000.0  # nT
 INCLINATION_DEG = 60.0

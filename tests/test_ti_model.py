@@ -5,10 +5,19 @@ import numpy as np
 import pytest
 
 from magbench.estimators import make_estimator
-from magbench.models.tensor import array_tensor, invariants
-from magbench.models.ti_model import (curvature_map, data_matrix, features, free_basis, gauge_rows,
-                                          sample_functions, sample_hessian, start_point, to_physical)
 from magbench.models.geometry import pair_baselines
+from magbench.models.tensor import array_tensor, invariants
+from magbench.models.ti_model import (
+    curvature_map,
+    data_matrix,
+    features,
+    free_basis,
+    gauge_rows,
+    sample_functions,
+    sample_hessian,
+    start_point,
+    to_physical,
+)
 from magbench.sim.simulate import simulate
 
 

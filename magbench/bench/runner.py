@@ -28,7 +28,6 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
-from . import array_trial, sensor_trial
 from .. import __version__
 from ..analysis import registry
 from ..errors import MagbenchInputError
@@ -38,6 +37,7 @@ from ..io.results import TRIALS_FORMAT
 from ..io.schema import Scenario
 from ..io.sweep import sweep_points
 from ..sim.simulate import simulate
+from . import array_trial, sensor_trial
 from .options import RunOptions
 from .trial import label
 

@@ -49,11 +49,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..models.identifiability import identifiability
 from ..errors import MagbenchInputError
 from ..io.data import ArrayData
-from ..models.tensor import RelativeCalibration, array_tensor
 from ..models.geometry import pair_baselines
+from ..models.identifiability import identifiability
+from ..models.tensor import RelativeCalibration, array_tensor
 from ..solvers import minpack
 from ..solvers.callback import Callback, Monitor
 from .options import Option, with_parameters

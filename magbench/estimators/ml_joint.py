@@ -42,14 +42,22 @@ from __future__ import annotations
 import numpy as np
 
 from ..analysis.crlb import reduced_identifiability
+from ..analysis.streams import stream_offset
 from ..models import full_model as fm
+from ..models.kinematics import is_continuous
 from ..models.tensor import RelativeCalibration, array_tensor, invariants
 from ..models.ti_model import SCALES, gauge_rows
-from ..analysis.streams import stream_offset
-from ..models.kinematics import is_continuous
 from ..solvers import block_lm
 from ..solvers.block_lm import DampedSystem
-from .base import CalibrationResult, Estimator, EstimatorInputError, Identifiability, SensorCalibration, StreamOffset, baselines
+from .base import (
+    CalibrationResult,
+    Estimator,
+    EstimatorInputError,
+    Identifiability,
+    SensorCalibration,
+    StreamOffset,
+    baselines,
+)
 from .options import FIELD_NT, FTOL, MAX_ITER, MAX_TIME_OFFSET_S, TIME_OFFSET, Option
 from .ti_newton import TINewton
 

@@ -24,9 +24,20 @@ from __future__ import annotations
 import numpy as np
 
 from ..models.identifiability import RANK_RTOL
-from ..models.sensor_model import (MAGNITUDE_MODELS, MAGNITUDE_PARAMETERS, O_SCALE, UPPER, LeastSquares, distance_function,
-                                   ellipsoid_specific_start, magnitude_basis, reference_magnitude, sphere_start,
-                                   unit_gain, upper_from_vector)
+from ..models.sensor_model import (
+    MAGNITUDE_MODELS,
+    MAGNITUDE_PARAMETERS,
+    O_SCALE,
+    UPPER,
+    LeastSquares,
+    distance_function,
+    ellipsoid_specific_start,
+    magnitude_basis,
+    reference_magnitude,
+    sphere_start,
+    unit_gain,
+    upper_from_vector,
+)
 from .base import SensorCalibration, SensorEstimator, WorldField, sensor_solve
 from .options import FIELD_NT, MAX_NFEV, Option
 

@@ -27,8 +27,15 @@ import casadi as ca
 import numpy as np
 
 from ..models import ti_moments
-from ..models.ti_model import (N_UNKNOWNS, RESIDUAL_SCALE, curvature_map, data_matrix, free_basis, sample_functions,
-                               start_point)
+from ..models.ti_model import (
+    N_UNKNOWNS,
+    RESIDUAL_SCALE,
+    curvature_map,
+    data_matrix,
+    free_basis,
+    sample_functions,
+    start_point,
+)
 from ..solvers.callback import STOPPED
 from .base import Estimator, baselines
 from .options import GAUGE, INIT, MAX_ITER, Option

@@ -26,11 +26,19 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..models.identifiability import identifiability
 from ..models import ti_moments
+from ..models.identifiability import identifiability
 from ..models.sensor_model import LeastSquares
-from ..models.ti_model import (N_UNKNOWNS, RESIDUAL_SCALE, SCALES, I1_hessian, _I1_of_columns, data_matrix, start_point,
-                       to_physical)
+from ..models.ti_model import (
+    N_UNKNOWNS,
+    RESIDUAL_SCALE,
+    SCALES,
+    I1_hessian,
+    _I1_of_columns,
+    data_matrix,
+    start_point,
+    to_physical,
+)
 from ..solvers import minpack, newton
 from .base import CalibrationResult, Estimator, Identifiability, baselines
 from .options import FTOL, INIT, MAX_ITER, MAX_NFEV, XTOL, Option

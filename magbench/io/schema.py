@@ -14,8 +14,20 @@ from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import (AfterValidator, BeforeValidator, Discriminator, Field, PlainValidator, PrivateAttr, StrictBool,
-                      StrictStr, Tag, TypeAdapter, WithJsonSchema, model_validator)
+from pydantic import (
+    AfterValidator,
+    BeforeValidator,
+    Discriminator,
+    Field,
+    PlainValidator,
+    PrivateAttr,
+    StrictBool,
+    StrictStr,
+    Tag,
+    TypeAdapter,
+    WithJsonSchema,
+    model_validator,
+)
 
 from ..errors import show
 from ..models.geometry import cross_positions

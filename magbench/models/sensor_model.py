@@ -25,7 +25,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-
 O_SCALE = 1000.0  # nT per internal unit of the offset o: the solver sees o in µT
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]  # entries of the upper-triangular M

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from ..io.data import ArrayData, Truth, read_recorded
-from ..io.recordings import load, resolve
 from ..io.error_terms import ERROR_TERMS
+from ..io.recordings import load, resolve
 from ..io.schema import Scenario, SensorErrors as SensorErrorsSpec
 from ..models.kinematics import Streams, delayed
 from .fields import Field, geomagnetic_of
