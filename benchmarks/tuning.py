@@ -123,7 +123,7 @@ def fit(est, data) -> dict:
     t0 = time.perf_counter()
     try:
         r = est.fit(data)
-    except Exception as exc:  # one failing fit must not end the run
+    except Exception as exc:  # noqa: BLE001 -- one failing fit must not end the run; recorded in its row
         return {"status": "error", "message": f"{type(exc).__name__}: {exc}", "iterations": 0, "nfev": 0,
                 "cost": float("nan"), "rms": float("nan"), "wall_s": time.perf_counter() - t0}
     return {"status": r.status, "message": r.message, "iterations": int(r.iterations), "nfev": int(r.nfev),

@@ -12,7 +12,9 @@ LOG = logging.getLogger(__name__)
 def _mathml(node, latex: str, display: str) -> str:
     try:
         return convert(latex, display=display)
-    except Exception as exc:  # latex2mathml raises its own exception types for bad or unknown TeX
+    # latex2mathml raises a dozen unrelated types (and IndexError, KeyError) for bad or unknown TeX;
+    # the warning names the equation, and sphinx -W turns it into a failed build
+    except Exception as exc:  # noqa: BLE001 -- no common base class to catch; the warning records it
         LOG.warning("cannot convert the math %r to MathML: %s", latex, exc, location=node)
         return latex
 

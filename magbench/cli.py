@@ -272,7 +272,7 @@ def cmd_compare(args) -> int:
     print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
     try:
         print(f"wrote {html_index.write_report(path.parent)[0]}", file=sys.stderr)
-    except Exception as exc:  # the Markdown comparison stands without the HTML report
+    except Exception as exc:  # noqa: BLE001 -- the Markdown comparison stands without the HTML report; warned
         print(f"magbench: warning: no HTML report ({type(exc).__name__}: {exc}); {path} is complete", file=sys.stderr)
     return 0
 

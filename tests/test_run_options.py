@@ -92,9 +92,13 @@ def test_a_stop_requested_for_one_run_does_not_stop_another(geomagnetic):
     assert stopped.stop.is_set()  # it stays requested for its own run only
 
 
+def _boom():
+    raise RuntimeError("boom")
+
+
 def test_debug_prints_a_failed_estimators_traceback_only_when_asked(capsys):
     try:
-        raise RuntimeError("boom")
+        _boom()
     except RuntimeError as exc:
         quiet, loud = failed_fields(exc, "here"), failed_fields(exc, "here", debug=True)
     assert quiet == loud and quiet["message"] == "RuntimeError: boom"

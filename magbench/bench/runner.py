@@ -309,8 +309,8 @@ def run(scn: Scenario, *, seeds: int | None = None, estimators: tuple[EstimatorS
             warnings.simplefilter("ignore")
             first = simulate(scn, scn.seed, options.data_dir)
         truth = first.truth.relative() if first.truth is not None and first.n_sensors == 4 else None
-    except Exception:
-        truth = None
+    except MagbenchInputError as exc:  # e.g. every trial resumed from the journal and the data moved
+        warnings.warn(f"{scn.name}: the report goes without the first seed's truth: {exc}", stacklevel=2)
     return RunResult(scn, trials, estimates, series, resumed=n - len(todo), truth_first_seed=truth)
 
 
@@ -329,7 +329,7 @@ def _run_dask(address: str, workers: int, batches: list, finished) -> None:
             try:
                 client = Client(address, timeout="10s")
             except Exception as exc:
-                raise MagbenchInputError(f"--dask: cannot reach the scheduler at {address}: {exc}") from None
+                raise MagbenchInputError(f"--dask: cannot reach the scheduler at {address}: {exc}") from exc
     try:
         futures = client.map(_batch_worker, batches, pure=False)
         for fut in dask_completed(futures):

@@ -68,7 +68,7 @@ def resolve(name: str, where: str = "estimator", plugin_path: Iterable[str | Pat
         with _searching(plugin_path if target is None else ()):
             module = importlib.import_module(module_name)
     except Exception as exc:
-        raise MagbenchInputError(f"{where}: cannot import '{module_name}': {type(exc).__name__}: {exc}") from None
+        raise MagbenchInputError(f"{where}: cannot import '{module_name}': {type(exc).__name__}: {exc}") from exc
     cls = getattr(module, attr, None)
     if not (inspect.isclass(cls) and issubclass(cls, Estimator)):
         raise MagbenchInputError(f"{where}: '{name}' is not a magbench Estimator class")

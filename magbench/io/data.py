@@ -322,9 +322,9 @@ def _assemble(csv_path: Path, table: np.ndarray, groups: dict, K: int, positions
 def _is_float(s: str) -> bool:
     try:
         float(s)
-        return True
     except ValueError:
         return False
+    return True
 
 
 def _kept_rows(n_rows: int, bad_lines: list[int], rows) -> np.ndarray:

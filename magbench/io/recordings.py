@@ -89,7 +89,7 @@ def _loadmat(path: Path, **kw) -> dict:
     try:
         return loadmat(path, **kw)
     except Exception as exc:  # scipy raises many kinds (IndexError on a short file, ValueError, ...)
-        raise DataFileError(f"{path}: not a readable MATLAB file ({type(exc).__name__}: {exc})") from None
+        raise DataFileError(f"{path}: not a readable MATLAB file ({type(exc).__name__}: {exc})") from exc
 
 
 def _field(doc: dict, key: str, path: Path, ncols: int | None) -> np.ndarray:

@@ -139,7 +139,7 @@ def find_scenario(folder: Path, name: str, provenance: dict | None, hint: str | 
     for p in cands:
         try:
             raw = yaml.safe_load(p.read_text())
-        except Exception:
+        except (OSError, UnicodeDecodeError, yaml.YAMLError):  # not this candidate: try the next
             continue
         if isinstance(raw, dict) and str(raw.get("name", p.stem)) == name:
             return p
@@ -153,9 +153,11 @@ def _digest_note(text: str, provenance: dict | None) -> str:
         return "No run.json: whether this file is the one that was run cannot be checked."
     try:
         raw = yaml.safe_load(text)
-        digest = scenario_digest({k: v for k, v in raw.items() if k != "sweep"})
-    except Exception:
-        return "This file cannot be parsed."
+    except yaml.YAMLError as exc:
+        return f"This file cannot be parsed ({type(exc).__name__}: {next(iter(str(exc).splitlines()), '')})."
+    if not isinstance(raw, dict):
+        return "This file is not a scenario (not a YAML mapping)."
+    digest = scenario_digest({k: v for k, v in raw.items() if k != "sweep"})
     if digest == provenance["scenario_digest"]:
         return f"Its digest {digest} is the one in run.json: this is the scenario that was run."
     return (f"Its digest {digest} differs from run.json's {provenance['scenario_digest']}: "
@@ -183,7 +185,7 @@ def _read_trials(folder: Path) -> pd.DataFrame:
     except FormatVersionError:
         raise
     except Exception as exc:
-        raise MagbenchInputError(f"{csv}: cannot be read as a trials table ({exc})") from None
+        raise MagbenchInputError(f"{csv}: cannot be read as a trials table ({exc})") from exc
     missing = [c for c in ("estimator", "seed", "status") if c not in t]
     if missing:
         raise MagbenchInputError(f"{csv}: no column {', '.join(missing)} (not a trials.csv of `magbench run`)")
