@@ -133,10 +133,12 @@ def tts_section(tts: dict) -> None:
                 parts.append(f"{label} {tr / t:.3g}×" if t else f"{label} — (never reached it on some seed)")
         print(f"- Median over the seeds of the time to reach {test}; speed-up vs {ref} ({tr * 1e3:.4g} ms): "
               + "; ".join(parts) + ".")
-    over = [r.get("callback_overhead_s", r.get("wrapper_overhead_s")) / r["total_s"] for s in tts["seeds"] for r in s["solvers"].values() if r["total_s"]]
+    over = [r.get("callback_overhead_s", r.get("wrapper_overhead_s")) / r["total_s"]
+            for s in tts["seeds"] for r in s["solvers"].values() if r["total_s"]]
     scale = max(r["cost_rel_diff"] for s in tts["seeds"] for r in s["solvers"].values())
-    print(f"- Tracing overhead (time inside the iteration callback, measured by it): at most {max(over) * 100:.2g} % of a "
-          f"fit. Reported cost against the per-sample objective at the final point: within {scale:.1e} relative.")
+    print("- Tracing overhead (time inside the iteration callback, measured by it): at most "
+          f"{max(over) * 100:.2g} % of a fit. Reported cost against the per-sample objective at the final point: "
+          f"within {scale:.1e} relative.")
     if tts.get("date"):
         print(f"- Measured {tts['date'][:10]}, SciPy {tts.get('scipy')}, CasADi {tts.get('casadi')}; ti-scipy's "
               f"default max_nfev: {tts.get('defaults', {}).get('ti-scipy', {}).get('max_nfev')}.")
@@ -146,7 +148,8 @@ def dipole_medians(path: str) -> dict[str, float]:
     """label -> median solve (s) of the dipole.yaml rows of one run."""
     doc = json.load(open(path))
     return {b["extra_info"]["label"]: b["stats"]["median"] for b in doc["benchmarks"]
-            if "n" not in b["extra_info"] and not (b.get("group") or "").startswith(("sensor-random", "data.csv", "HTML report"))}
+            if "n" not in b["extra_info"]
+            and not (b.get("group") or "").startswith(("sensor-random", "data.csv", "HTML report"))}
 
 
 def main(paths: list[str], memory_path: str | None = None, tts_path: str | None = None) -> None:
@@ -191,7 +194,8 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
     print("|---|---|---|---|---|---|---|" + ("---|" if many else ""))
     base = rows.get(BASELINE, (float("nan"),))[0]
     for label, (med, lo, hi, rounds, status, it) in rows.items():
-        seen = " / ".join(f"{r[label] * 1e3:.4g}" if r[label] < 10 else f"{r[label] * 1e3:.0f}" for r in runs if label in r)
+        seen = " / ".join(f"{r[label] * 1e3:.4g}" if r[label] < 10 else f"{r[label] * 1e3:.0f}"
+                          for r in runs if label in r)
         print(f"| {label} | {med * 1e3:.2f} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | {rounds} | {status_text(status)} | "
               f"{it} | "
               f"{base / med:.1f}× |" + (f" {seen} |" if many else ""))
@@ -288,8 +292,8 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         print("| estimator | N | status | resident before the fit (MB) | peak resident (MB) | fit's numpy peak (MB) |")
         print("|---|---|---|---|---|---|")
         for m in memory:
-            print(f"| {m['label']} | {m['n']} | {m['status']} | {m['rss_before_fit_mb']:.0f} | {m['peak_rss_mb']:.0f} | "
-                  f"{m['fit_traced_peak_mb']:.0f} |")
+            print(f"| {m['label']} | {m['n']} | {m['status']} | {m['rss_before_fit_mb']:.0f} | "
+                  f"{m['peak_rss_mb']:.0f} | {m['fit_traced_peak_mb']:.0f} |")
 
 
 if __name__ == "__main__":

@@ -176,7 +176,7 @@ def figure(doc: dict, path: str) -> None:
     fig, axes = plt.subplots(1, len(seeds), figsize=(5.2 * len(seeds), 4.4), sharey=True, squeeze=False)
     labels = list(seeds[0]["solvers"])
     colours = {lab: f"C{i}" for i, lab in enumerate(labels)}
-    for ax, s in zip(axes[0], seeds):
+    for ax, s in zip(axes[0], seeds, strict=True):
         f_star = s["f_star"]
         for lab, r in s["solvers"].items():
             t = np.asarray(r["trace_t_s"])

@@ -127,8 +127,8 @@ def fit(est, data) -> dict:
         return {"status": "error", "message": f"{type(exc).__name__}: {exc}", "iterations": 0, "nfev": 0,
                 "cost": float("nan"), "rms": float("nan"), "wall_s": time.perf_counter() - t0}
     return {"status": r.status, "message": r.message, "iterations": int(r.iterations), "nfev": int(r.nfev),
-            "cost": float(r.cost if r.cost is not None else np.nan), "rms": float(r.extra.get("residual_rms_nT", np.nan)),
-            "wall_s": time.perf_counter() - t0}
+            "cost": float(r.cost if r.cost is not None else np.nan),
+            "rms": float(r.extra.get("residual_rms_nT", np.nan)), "wall_s": time.perf_counter() - t0}
 
 
 def run_seed(scn, seed: int, parts: set, ml: bool, labels: dict) -> list[dict]:
@@ -223,7 +223,7 @@ def _variant_rows(by, best, key="cost"):
         high = ex > REL
         worst = float(np.max(ex)) if len(ex) else float("nan")
         out.append([name, f"{int((~high).sum())}/{len(rs)}",
-                    ", ".join(str(r["seed"]) for r, h in zip(rs, high) if h)[:120] or "-",
+                    ", ".join(str(r["seed"]) for r, h in zip(rs, high, strict=True) if h)[:120] or "-",
                     f"{worst:.2g}", f"{np.median(it):g}", f"{_q(it, 0.9):g}", f"{it.max()}",
                     _status_counts(rs), f"{1e3 * np.median(walls):.0f}" if walls else "-"])
     return out

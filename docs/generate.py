@@ -256,8 +256,8 @@ def efficiency_tables() -> str:
     for name in ("dipole", "dipole-random", "geomagnetic"):
         csv = RESULTS / name / "trials.csv"
         if csv.is_file():
-            out += [f"**`results/{name}/`** (from its `trials.csv`):", "", markdown.render([efficiency_table(read_trials(csv))]),
-                    ""]
+            out += [f"**`results/{name}/`** (from its `trials.csv`):", "",
+                    markdown.render([efficiency_table(read_trials(csv))]), ""]
     return "\n".join(out) or "No committed array results."
 
 

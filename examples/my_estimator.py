@@ -47,13 +47,13 @@ class RobustVMF(Estimator):
         t0 = time.perf_counter()
         m = data.measurements
         fits, nfev, ok = [], 0, True
+
+        def resid(p, ref, other):
+            return (ref - other @ p[:9].reshape(3, 3).T - p[9:]).ravel()
+
         for ref, other in ((m[:, 0], m[:, 2]), (m[:, 1], m[:, 3])):
             T0, E0, _ = pair_least_squares(ref, other)
-
-            def resid(p):
-                return (ref - other @ p[:9].reshape(3, 3).T - p[9:]).ravel()
-
-            res = least_squares(resid, np.concatenate([T0.ravel(), E0]), loss=self.loss,
+            res = least_squares(resid, np.concatenate([T0.ravel(), E0]), args=(ref, other), loss=self.loss,
                                 f_scale=self.f_scale_nT, x_scale="jac")
             fits.append((res.x[:9].reshape(3, 3), res.x[9:]))
             nfev += res.nfev

@@ -335,7 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     b.set_defaults(func=cmd_baseline)
 
-    c = sub.add_parser("check", parents=[data], help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
+    c = sub.add_parser("check", parents=[data],
+                       help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
     c.add_argument("baseline", help="baseline JSON written by `magbench baseline`")
     c.add_argument("scenarios", nargs="*", help="only these scenarios (default: all in the baseline)")
     c.add_argument("--results", help="read finished runs from DIR/<scenario>/trials.csv instead of running")
@@ -372,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "DIR/comparison.md, the combined runs and their HTML report")
     k.add_argument("spec", metavar="SPEC", help='a registered name or "package.module:Class[option=value,...]"')
     k.add_argument("--suite", metavar="FILE", help="suite YAML (default: scenarios/suite.yaml of this magbench)")
-    k.add_argument("--seeds", type=int, metavar="N", help="only the first N seeds of each scenario (default: the suite's)")
+    k.add_argument("--seeds", type=int, metavar="N",
+                   help="only the first N seeds of each scenario (default: the suite's)")
     k.add_argument("--out", metavar="DIR", help="output folder (default: compare-<estimator name>)")
     k.add_argument("--results", metavar="DIR", help="committed runs whose built-in rows are reused where their "
                    "run.json matches (digest, version, seeds); default: results/ of this magbench")
@@ -381,7 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     n = sub.add_parser("new-estimator", help="write a plug-in package: an estimator with declared options, its "
                        "conformance test and a CI script")
-    n.add_argument("name", metavar="NAME", help="package name, e.g. my-estimator (module my_estimator, class MyEstimator)")
+    n.add_argument("name", metavar="NAME",
+                   help="package name, e.g. my-estimator (module my_estimator, class MyEstimator)")
     n.add_argument("--dir", metavar="DIR", help="folder to write (default: ./NAME); must not exist or be empty")
     n.set_defaults(func=cmd_new_estimator)
     return p

@@ -1,4 +1,5 @@
-"""Re-export of the conformance checks (README: `magbench.testing.check_estimator`); the code lives in magbench/bench/testing.py."""
+"""Re-export of the conformance checks (README: `magbench.testing.check_estimator`); the code
+lives in magbench/bench/testing.py."""
 
 from .bench.testing import SCENARIOS, check_estimator
 

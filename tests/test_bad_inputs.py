@@ -97,7 +97,8 @@ def test_recording_without_a_data_directory_says_how_to_get_it(tmp_path):
 
 def test_data_dir_option_must_be_a_folder(tmp_path):
     proc = run("run", "recording_file_missing.yaml", "--quiet", "--out", tmp_path, "--data-dir", tmp_path / "nope")
-    assert proc.returncode == 2 and proc.stderr.strip() == f"magbench: error: --data-dir: {tmp_path / 'nope'} is not a folder"
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"magbench: error: --data-dir: {tmp_path / 'nope'} is not a folder"
 
 
 def test_warnings_from_worker_processes_look_like_the_serial_ones(tmp_path):

@@ -88,7 +88,7 @@ def test_ml_joint_reaches_the_full_bound_over_100_seeds():
     assert np.all(np.isfinite(err2)) and np.all(bound2 > 0)
     r_mean, r_se, eta, eta_se = efficiency_statistics(err2, bound2)
     table = {k: (round(float(m), 3), round(float(s), 3), round(float(e), 3), round(float(es), 3))
-             for k, m, s, e, es in zip(KEYS, r_mean, r_se, eta, eta_se)}  # ratio, its SE, eta, its SE
+             for k, m, s, e, es in zip(KEYS, r_mean, r_se, eta, eta_se, strict=True)}  # ratio, its SE, eta, its SE
     assert np.all(np.abs(r_mean - 1) <= 3 * r_se), table
     assert np.all(np.abs(eta - 1) <= 3 * eta_se), table
     # The report's numbers (stats.efficiency) are these.

@@ -107,10 +107,10 @@ def assert_tables_match(page: _Page, folder: Path) -> None:
         want = md_tables((folder / source).read_text())
         got = [{"header": t["header"], "rows": t["rows"]} for t in page.tables if t["source"] == source]
         assert len(got) == len(want), f"{folder}: {len(got)} HTML tables from {source}, {len(want)} in it"
-        for k, (g, w) in enumerate(zip(got, want)):
+        for k, (g, w) in enumerate(zip(got, want, strict=True)):
             assert g["header"] == w["header"], (folder, source, k)
             assert len(g["rows"]) == len(w["rows"]), (folder, source, k)
-            for i, (gr, wr) in enumerate(zip(g["rows"], w["rows"])):
+            for i, (gr, wr) in enumerate(zip(g["rows"], w["rows"], strict=True)):
                 assert gr == wr, f"{folder}/{source}, table {k}, row {i}: page {gr} != {wr}"
 
 
@@ -214,7 +214,7 @@ def test_report_of_the_committed_results(tree):
     assert len(legend["rows"]) == len(everyone)  # the uses: a legend, not headings
     assert dict(map(tuple, legend["rows"])) == {e: cells.uses(e) for e in everyone}
     assert all("uses" not in h for h in index["header"])
-    for f, row, board in zip(folders, index["rows"], boards):
+    for f, row, board in zip(folders, index["rows"], boards, strict=True):
         t = pd.read_csv(f / "trials.csv")
         kind, col, label = html_index.headline(t)
         names = [r[0] if board["source"] == "sweep" else r[1].split(" best")[0] for r in board["rows"]]
@@ -224,7 +224,7 @@ def test_report_of_the_committed_results(tree):
             continue
         assert row[1] == label and board["header"][2] == label
         medians = []
-        for rank, est, value, interval, _ in board["rows"]:
+        for _rank, est, value, interval, _ in board["rows"]:
             g = t[(t.estimator == est.split(" best")[0]) & (t.status != "failed")]
             m, _, ci = cells.med(g[col]).partition(" [")
             assert (value, interval) == (m, f"[{ci}" if ci else ""), (f.name, est)
@@ -247,7 +247,8 @@ def test_report_of_the_committed_results(tree):
             assert_tables_match(parse(sub), f)
         else:  # written before tables.json: tables.md shown verbatim, and the page says why
             assert "has no tables.json" in sub
-            assert html.escape((f / "tables.md").read_text(), quote=False) in sub.replace("&#34;", '"').replace("&#39;", "'")
+            unquoted = sub.replace("&#34;", '"').replace("&#39;", "'")
+            assert html.escape((f / "tables.md").read_text(), quote=False) in unquoted
         assert "../index.html" in sub
         if not (f / "run.json").exists():
             assert "No provenance recorded" in sub
@@ -300,12 +301,14 @@ PROBE = """<script>(function () {
   window.addEventListener("load", function () {
     d.setAttribute("data-test-load-ms", String(performance.now()));
     var ok = 0;
-    for (var i = 0; i < document.images.length; i++) if (document.images[i].complete && document.images[i].naturalWidth > 0) ok++;
+    for (var i = 0; i < document.images.length; i++)
+      if (document.images[i].complete && document.images[i].naturalWidth > 0) ok++;
     d.setAttribute("data-test-images", ok + "/" + document.images.length);
     var t = document.getElementById("index");
     if (t) {
       t.tHead.rows[0].cells[2].click();
-      d.setAttribute("data-test-sorted", Array.prototype.map.call(t.tBodies[0].rows, function (r) { return r.cells[0].textContent.trim(); }).join(","));
+      d.setAttribute("data-test-sorted", Array.prototype.map.call(t.tBodies[0].rows,
+        function (r) { return r.cells[0].textContent.trim(); }).join(","));
     }
   });
 })();</script>"""
@@ -373,8 +376,11 @@ def test_index_and_scenario_pages_in_browser(tree, tmp_path):
 
 
 WIDE = """<script>window.addEventListener("load", function () {
-  var wide = [document.documentElement].concat(Array.prototype.slice.call(document.querySelectorAll(".scroll, table, svg")))
-    .filter(function (e) { return e.scrollWidth > e.clientWidth + 1 || e.getBoundingClientRect().right > window.innerWidth; })
+  var wide = [document.documentElement]
+    .concat(Array.prototype.slice.call(document.querySelectorAll(".scroll, table, svg")))
+    .filter(function (e) {
+      return e.scrollWidth > e.clientWidth + 1 || e.getBoundingClientRect().right > window.innerWidth;
+    })
     .map(function (e) { return e.tagName + "." + (e.getAttribute("data-scenario") || e.className || e.id); });
   document.documentElement.setAttribute("data-test-wide", wide.join(" ") || "none");
   document.documentElement.setAttribute("data-test-width", String(window.innerWidth));

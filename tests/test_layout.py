@@ -67,7 +67,8 @@ def test_function_level_imports_of_magbench_modules_say_why():
 def test_the_check_sees_an_uncommented_function_level_import(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("import os\n\n\ndef f():\n    from .x import y\n    return y\n\n\n"
-                 "def g():\n    # lazy: start-up time\n    from .x import y\n    from magbench import z\n    return y, z\n\n\n"
+                 "def g():\n    # lazy: start-up time\n    from .x import y\n    from magbench import z\n"
+                 "    return y, z\n\n\n"
                  "def h():\n    import json\n    from magbench.io import data  # a cycle\n    return json, data\n")
     assert uncommented_function_imports(f) == [5]
 

@@ -39,7 +39,8 @@ def test_a_registry_entry_alone_reaches_trials_gate_and_report(kind, monkeypatch
     assert gate.summarize(t)[estimators]["dummy_err"] == VALUE
     doc = gate.make_baseline([(SCENARIOS / file, scn, t, 2)], tmp_path / "baseline.json")
     assert doc["tolerances"]["dummy_err"] == {"rel": 0.07, "abs": 1e-3}
-    assert gate.load_baseline(tmp_path / "baseline.json")["scenarios"][scn.name]["metrics"][estimators]["dummy_err"] == VALUE
+    metrics = gate.load_baseline(tmp_path / "baseline.json")["scenarios"][scn.name]["metrics"]
+    assert metrics[estimators]["dummy_err"] == VALUE
     (row,) = [r for r in gate.compare(doc, scn.name, t.assign(dummy_err=1.08 * VALUE)) if r.metric == "dummy_err"]
     assert row.regressed and math.isclose(row.allowed, VALUE * 1.07)
     (row,) = [r for r in gate.compare(doc, scn.name, t.assign(dummy_err=1.06 * VALUE)) if r.metric == "dummy_err"]

@@ -54,7 +54,8 @@ def test_exact_hessian_and_line_quartic_match_the_function_values(data, d13, d24
     f, g, H = obj.derivatives(w)
     # The per-sample TI cost (ti_model's residual) at w.
     f_r, _ = sample_functions()
-    r = np.asarray(f_r.map(data.n_samples)(z0 + B @ w, ca.DM(data_matrix(data.measurements)), [1 / d13, 1 / d24])).ravel()
+    f_all = f_r.map(data.n_samples)
+    r = np.asarray(f_all(z0 + B @ w, ca.DM(data_matrix(data.measurements)), [1 / d13, 1 / d24])).ravel()
     assert f == pytest.approx(0.5 * r @ r, rel=1e-10)
     # Central differences of the exact gradient (step 1e-7; measured agreement 1e-8 of max |H|,
     # the differences' round-off).

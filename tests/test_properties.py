@@ -13,7 +13,8 @@ from magbench.io import scenario
 from magbench.io.data import ArrayData, read_recorded, write_recorded
 from magbench.io.estimator_spec import parse_estimator_list
 
-SETTINGS = settings(max_examples=int(__import__("os").environ.get("MAGBENCH_HYPOTHESIS_EXAMPLES", 15)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+SETTINGS = settings(max_examples=int(__import__("os").environ.get("MAGBENCH_HYPOTHESIS_EXAMPLES", 15)), deadline=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture])
 SPECS = parse_estimator_list("vmf,ti-scipy[max_nfev=200],ti-casadi[max_iter=100]")
 
 finite = dict(allow_nan=False, allow_infinity=False)

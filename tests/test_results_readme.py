@@ -15,7 +15,8 @@ def _readme() -> str:
 
 def test_headline_block_is_the_committed_results():
     block = summary.summary(RESULTS)
-    assert block in _readme(), "results/README.md's block is stale: run `magbench summarize results --readme results/README.md`"
+    assert block in _readme(), ("results/README.md's block is stale: "
+                                "run `magbench summarize results --readme results/README.md`")
 
 
 def test_every_decimal_number_in_the_prose_is_in_the_results():

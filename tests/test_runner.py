@@ -26,7 +26,8 @@ def test_estimator_list_syntax():
     assert runner.label(specs[1]) == "ti-scipy[jac=2-point,xtol=1e-09]"
 
 
-@pytest.mark.parametrize("text, words", [("vmff", "did you mean 'vmf'"), ("ti-scipy[jak=2-point]", "did you mean 'jac'"),
+@pytest.mark.parametrize("text, words", [("vmff", "did you mean 'vmf'"),
+                                         ("ti-scipy[jak=2-point]", "did you mean 'jac'"),
                                          ("ti-scipy[jac=3]", "jac must be one of"),
                                          ("nosuchpkg.mod:Cls", "cannot import 'nosuchpkg.mod'")])
 def test_bad_estimator_names_and_options_fail_before_running(dipole, text, words):

@@ -188,7 +188,7 @@ def test_simulated_then_recorded_gives_the_in_memory_estimates(tmp_path, name, e
     mem = read_estimates(tmp_path / "mem" / name / "estimates.json")
     back = read_estimates(tmp_path / "rec" / name / "estimates.json")
     assert [e["estimator"] for e in mem] == [e["estimator"] for e in back] and len(mem) == 3
-    for a, b in zip(mem, back):
+    for a, b in zip(mem, back, strict=True):
         assert a["seed"] == seed and a["status"] == b["status"]
         va = np.concatenate([np.ravel(v) for v in (a.get("params") or {}).values()] +
                             [np.ravel(s[k]) for s in a.get("sensors", []) for k in ("M", "o_nT")])

@@ -82,7 +82,8 @@ def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     assert np.allclose(jit.params.as_vector(), gn.params.as_vector(), rtol=1e-12, atol=1e-12)
     for m in (mom, mom_ex, newton):
         assert m.cost == pytest.approx(gn.cost, rel=1e-9)
-        assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7) and np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
+        assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7)
+        assert np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
     # Newton stops at the working-precision minimum: never above IPOPT's cost by more than the
     # cost's round-off. Measured at seed 2 over 200 evaluations within 1e-15 of the minimum: the
     # per-sample cost varies by 3.6e-12 relative (sd 7e-13), the moment form's by 6e-12 (sd

@@ -42,8 +42,8 @@ def x_errors_over_signs(terms: dict[str, float], B_nT) -> list[tuple[float, dict
     names = list(terms)
     out = []
     for combo in itertools.product(*(itertools.product((-1, 1), repeat=3) for _ in names)):
-        A, o = compose(**{_ARG[n]: terms[n] * np.array(s) for n, s in zip(names, combo)})
-        out.append((float((A @ B_nT + o - B_nT)[0]), dict(zip(names, combo))))
+        A, o = compose(**{_ARG[n]: terms[n] * np.array(s) for n, s in zip(names, combo, strict=True)})
+        out.append((float((A @ B_nT + o - B_nT)[0]), dict(zip(names, combo, strict=True))))
     return out
 
 
@@ -96,7 +96,8 @@ def array_table(scn: Scenario, draws: int = 50) -> pd.DataFrame:
 def paper_section1() -> dict:
     """The paper's x-axis example, with our sign choices: all components at +max, and the worst case."""
     B = PAPER_FIELD_NT
-    A, o = compose(scale=np.full(3, PAPER_TABLE1["scale"]), nonorthogonality_deg=np.full(3, PAPER_TABLE1["nonorthogonality"]),
+    A, o = compose(scale=np.full(3, PAPER_TABLE1["scale"]),
+                   nonorthogonality_deg=np.full(3, PAPER_TABLE1["nonorthogonality"]),
                    offset_nT=np.full(3, PAPER_TABLE1["offset"]))
     sensor_plus = float((A @ B + o - B)[0])
     sensor_worst, sensor_signs = worst_x_error(PAPER_TABLE1, B)
@@ -137,10 +138,11 @@ def render(scn: Scenario, single: pd.DataFrame, array: pd.DataFrame, paper: dict
            f"{100 * paper['share_plus']:.2f} % |",
            f"| ours, worst signs | {paper['sensor_worst']:+.3f} nT | {paper['mis_worst']:+.3f} nT | "
            f"{100 * paper['share_worst']:.2f} % |",
-           f"| ours, signs nearest the paper's numbers | {paper['sensor_near']:+.3f} nT | {paper['mis_near']:+.3f} nT | "
-           f"{100 * paper['share_near']:.2f} % |", "",
+           f"| ours, signs nearest the paper's numbers | {paper['sensor_near']:+.3f} nT | "
+           f"{paper['mis_near']:+.3f} nT | {100 * paper['share_near']:.2f} % |", "",
            "Signs are (x, y, z) components (for non-orthogonality: α, β, γ; for misalignment: ε_x, ε_y, ε_z). "
-           f"Worst: sensor terms {paper['sensor_worst_signs']}, misalignment {paper['mis_worst_signs']['misalignment']}. "
+           f"Worst: sensor terms {paper['sensor_worst_signs']}, "
+           f"misalignment {paper['mis_worst_signs']['misalignment']}. "
            f"Nearest the paper: sensor terms {paper['sensor_near_signs']}, misalignment "
            f"{paper['mis_near_signs']['misalignment']}. The paper does not state its signs, and no combination "
            "of eq. (10) at ± max gives its two numbers exactly (its own B_mx = 27 449.525 nT implies 54.174, "

@@ -84,7 +84,8 @@ def trial_crlb(scn: Scenario, data) -> dict:
     """The CRLB columns for one simulated trial (NaN where there is no bound: a recording, no
     noise, or a model the bound does not cover)."""
     nan = {c: math.nan for c in registry.names(KIND, "bound")}
-    if data.truth is None or data.truth.B_true is None or data.attitudes is None or not scn.sensor_errors.noise_rms_nT > 0:
+    if (data.truth is None or data.truth.B_true is None or data.attitudes is None
+            or not scn.sensor_errors.noise_rms_nT > 0):
         return nan
     try:
         b = scenario_crlb(scn, data)

@@ -49,7 +49,7 @@ def _groups(trials: pd.DataFrame):
     swept = registry.swept_columns(trials)
     for keys, g in trials.groupby(swept + ["estimator"], sort=False):
         keys = keys if isinstance(keys, tuple) else (keys,)
-        where = ", ".join(f"{c}={v}" for c, v in zip(swept, keys[:-1]))
+        where = ", ".join(f"{c}={v}" for c, v in zip(swept, keys[:-1], strict=True))
         yield (f"{keys[-1]} @ {where}" if where else str(keys[-1])), g
 
 

@@ -115,7 +115,7 @@ class AttitudeFit(SensorEstimator):
         G = gradient_matrix(x[I_GRADIENT])
         tau = float(x[I_TAU])
         se = cluster_se(problem.jacobian(x) @ S, problem.residual(x), data.t, SE_BLOCK_S)
-        se_of = dict(zip(free_cols, se))
+        se_of = dict(zip(free_cols, se, strict=True))
         if with_tau and abs(tau) > self.max_time_offset_s and info["status"] == "converged":
             info["status"] = "not_converged"
             info["message"] = (f"time offset {tau * 1e3:.1f} ms beyond max_time_offset_s "

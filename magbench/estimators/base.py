@@ -413,7 +413,7 @@ class SensorEstimator(Estimator):
             cal, info = self._solve_sensor(data.measurements[:, k], data, k, prepared[k], monitor)
             cals.append(cal)
             infos.append(info)
-        for cal, info in zip(cals, infos):
+        for cal, info in zip(cals, infos, strict=True):
             sv = np.linalg.svd(cal.M, compute_uv=False)
             if not sv[-1] > 0 or sv[0] / sv[-1] > MAX_AXIS_RATIO:
                 info["status"] = "failed"

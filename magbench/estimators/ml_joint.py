@@ -21,9 +21,10 @@ iteration forms the normal equations from the Jacobian's nonzero blocks (full_mo
 normal_equations, in chunks of CHUNK samples: a 71 x 71 global block, per sample a 3 x 3
 attitude block and their coupling), eliminates the attitude blocks by their Schur complements
 (3 x 3 inverses, O(N)), solves the 71 x 71 damped reduced system and back-substitutes the
-attitudes; the iteration loop, its damping rule and the step's geodesic acceleration are in solvers/block_lm.py (the step gets a geodesic acceleration (its second-order correction along the step,
-from two more model evaluations: 7 iterations instead of 8-22 here). Nothing is dense in N; only
-the model's second derivative along the step is differenced.
+attitudes. The iteration loop, its damping rule and the step's geodesic acceleration (its
+second-order correction along the step, from two more model evaluations: 7 iterations instead
+of 8-22 here) are in solvers/block_lm.py. Nothing is dense in N; only the model's second
+derivative along the step is differenced.
 
 Gauge, fixed explicitly: |b0| = F (option field_nT, else the mean of the data's scalar
 reference, else the mean raw |B| of the reference sensor); the world frame by holding the first
@@ -123,9 +124,9 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
 class MLJoint(Estimator):
     """Joint maximum likelihood of all sensors, the field and the attitudes.
 
-    result.extra['start'] says where the attitudes started. With time_offset, recorded attitudes of a continuous motion are compared with the
-    fitted ones (kinematics.stream_offset; result.time_offsets): the
-    attitudes are unknowns here, so a late attitude stream only moves the start, and τ is what
+    result.extra['start'] says where the attitudes started. With time_offset, recorded attitudes
+    of a continuous motion are compared with the fitted ones (kinematics.stream_offset;
+    result.time_offsets): the attitudes are unknowns here, so a late attitude stream only moves the start, and τ is what
     the fit says of the recorder.
     """
 

@@ -8,9 +8,10 @@ each reading from the ellipsoid, (|M (B_m - o)| - F) / |M^T b_hat| (nT; the maxi
 residual for white reading noise, sensor_model.distance_function), with a CasADi Jacobian.
 F (nT) fixes the scale: option field_nT, else the mean of the data's scalar reference; with
 neither, the scale is not observable and the result is put in the unit-gain gauge det(M) = 1
-(F then is the field magnitude in units of the sensor's mean gain). Option model: 'full' (9 unknowns), 'diagonal' (6: per-axis scales and o)
-or 'scale-offset' (4), for data that turn the sensor through too little of the sphere; the
-reduced models start from M = F / mean|B_m| I, o = 0 instead of the ellipsoid fit.
+(F then is the field magnitude in units of the sensor's mean gain). Option model: 'full' (9
+unknowns), 'diagonal' (6: per-axis scales and o) or 'scale-offset' (4), for data that turn the
+sensor through too little of the sphere; the reduced models start from M = F / mean|B_m| I,
+o = 0 instead of the ellipsoid fit.
 
 A vehicle yaws through 360 degrees but pitches and rolls little: its readings cover a band of
 the sphere, which may not determine every unknown. After the fit, a solution outside the
@@ -96,15 +97,17 @@ def determination(problem: LeastSquares, x: np.ndarray, basis: np.ndarray, F_nT:
     in_null = np.any(np.abs(null) >= DIRECTION_SHARE, axis=1)
     if not keep.all():
         reasons.append(f"Jacobian rank {int(keep.sum())} of {basis.shape[1]}")
-    undetermined = [n for n, m, e, z in zip(MAGNITUDE_PARAMETERS, moving, se, in_null) if m and (z or not e < 1)]
+    undetermined = [n for n, m, e, z in zip(MAGNITUDE_PARAMETERS, moving, se, in_null, strict=True)
+                    if m and (z or not e < 1)]
     w = null[:, 0] if null.shape[1] else G @ Vt[-1]
     w = w / np.linalg.norm(w) * np.sign(w[np.argmax(np.abs(w))])
-    weakest = " ".join(f"{c:+.2f} {n}" for n, c in zip(MAGNITUDE_PARAMETERS, w) if abs(c) >= DIRECTION_SHARE)
+    weakest = " ".join(f"{c:+.2f} {n}" for n, c in zip(MAGNITUDE_PARAMETERS, w, strict=True)
+                       if abs(c) >= DIRECTION_SHARE)
     weakest += (" (not seen)" if null.shape[1] else
                 f" (standard error {np.sqrt(s2) / sv[-1]:.3g} x its limit)")
     scale = np.where(np.arange(9) < 6, GAIN_SE_LIMIT, OFFSET_SE_LIMIT * F_nT)
     standard_error = {n: float(e * u) if not z else float("inf")
-                      for n, m, e, z, u in zip(MAGNITUDE_PARAMETERS, moving, se, in_null, scale) if m}
+                      for n, m, e, z, u in zip(MAGNITUDE_PARAMETERS, moving, se, in_null, scale, strict=True) if m}
     return {"bounds": bounds, "reasons": reasons, "undetermined": undetermined, "standard_error": standard_error,
             "weakest": weakest}
 

@@ -71,7 +71,8 @@ def _build(n: int, n_free: int, d13: float, d24: float, hessian: str, tol: float
         one = ca.DM.ones(1, n)
         U = ca.vertcat(D[6:9, :], one, D[9:12, :], one)
         M = ca.mtimes(U * ca.repmat(r, 8, 1), U.T)
-        H2 = ca.reshape(ca.mtimes(ca.DM(ca.sparsify(ca.DM(curvature_map(d13, d24)))), ca.vec(M)), N_UNKNOWNS, N_UNKNOWNS)
+        curvature = ca.DM(ca.sparsify(ca.DM(curvature_map(d13, d24))))
+        H2 = ca.reshape(ca.mtimes(curvature, ca.vec(M)), N_UNKNOWNS, N_UNKNOWNS)
         H_z = H_z + H2
     H = lam_f * ca.mtimes([B.T, H_z, B])
     # JIT: C code for f, grad f and the Hessian, compiled by the system compiler.

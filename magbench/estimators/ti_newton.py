@@ -64,9 +64,9 @@ class TINewton(Estimator):
 
 def moment_result(name: str, z: np.ndarray, obj, w: np.ndarray, status: str, message: str, iterations: int,
                   nfev: int, cost: float, extra: dict) -> CalibrationResult:
-    """The CalibrationResult of a TI fit (ti-newton, ti-casadi, ti-sym) in the free coordinates w of the moment objective obj
-    (ti_moments.MomentObjective): z (25) internal; non-finite numbers mark it failed;
-    identifiability from the exact per-sample J^T J of the moment form."""
+    """The CalibrationResult of a TI fit (ti-newton, ti-casadi, ti-sym) in the free coordinates
+    w of the moment objective obj (ti_moments.MomentObjective): z (25) internal; non-finite
+    numbers mark it failed; identifiability from the exact per-sample J^T J of the moment form."""
     cal, c = to_physical(z)
     finite = bool(np.all(np.isfinite(z)))
     if not finite:

@@ -7,8 +7,8 @@ Recorded data (written by ``magbench simulate``, or by a user from a real array)
   quaternion, scalar first), and optionally ``scalar`` (nT, a scalar magnetometer's total
   field, e.g. an optically pumped reference), ``px, py, pz`` (m, world position of the array
   centre: motion capture, GNSS) and ``gx, gy, gz`` (rad/s, a gyroscope's body rate in body
-  axes; row k read as the mean rate over [t_k, t_k+1]). A group is all there or not at all. Floats are written with 17 significant digits, so
-  a round trip is exact.
+  axes; row k read as the mean rate over [t_k, t_k+1]). A group is all there or not at all.
+  Floats are written with 17 significant digits, so a round trip is exact.
 - ``truth.json`` (optional, simulated data only): T13, E13, T24, E24, per-sensor A and o, the
   drawn sensor errors, and per sample the true fields B_true (N x K x 3, nT, body frame) and
   the true point gradient G_true (N x 3 x 3, nT/m, body frame, array centre), and the true
@@ -139,7 +139,8 @@ OPTIONAL_GROUPS = (("attitudes", ("qw", "qx", "qy", "qz")), ("scalar", ("scalar"
 def column_names(n_sensors: int, with_attitude: bool = False, with_scalar: bool = False,
                  with_trajectory: bool = False, with_gyro: bool = False) -> list[str]:
     cols = ["t"] + [f"m{k + 1}_{a}" for k in range(n_sensors) for a in "xyz"]
-    for (_, names), present in zip(OPTIONAL_GROUPS, (with_attitude, with_scalar, with_trajectory, with_gyro)):
+    present_groups = (with_attitude, with_scalar, with_trajectory, with_gyro)
+    for (_, names), present in zip(OPTIONAL_GROUPS, present_groups, strict=True):
         cols += list(names) if present else []
     return cols
 

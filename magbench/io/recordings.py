@@ -1,8 +1,8 @@
 """Real recordings: the data directory and the loaders of third-party files.
 
 Real-data scenarios name their files relative to a data directory, passed down from the top of
-a run (the CLI's ``--data-dir``, default ``MAGBENCH_DATA``). The files are never copied into this repository; a missing one
-gives a one-line error that says where to download it.
+a run (the CLI's ``--data-dir``, default ``MAGBENCH_DATA``). The files are never copied into
+this repository; a missing one gives a one-line error that says where to download it.
 
 Loaders (``scipy.io.loadmat``) return single-sensor ArrayData (K = 1, the sensor at the body
 origin), so that the single-sensor estimators and the truth-free metrics read them like any

@@ -51,7 +51,7 @@ def _array_type(*shape: int | None, sizes: bool = True):
         except (TypeError, ValueError):
             raise _Bad(f"must be a {want} array of numbers, got {show(value)}") from None
         if sizes and (isinstance(value, (str, bool)) or a.ndim != len(shape) or any(
-                s is not None and n != s for n, s in zip(a.shape, shape)) or 0 in a.shape):
+                s is not None and n != s for n, s in zip(a.shape, shape, strict=True)) or 0 in a.shape):
             got = "x".join(map(str, a.shape)) if a.ndim else "a scalar"
             raise _Bad(f"must be a {want} array, got shape {got}")
         if sizes and not np.all(np.isfinite(a)):

@@ -30,7 +30,7 @@ def _points(raw: dict, sweep, file: str):
     sweep = list(sweep)
     for combo in itertools.product(*(values for _, values in sweep)):
         point, values = copy.deepcopy(raw), {}
-        for (path, _), v in zip(sweep, combo):
+        for (path, _), v in zip(sweep, combo, strict=True):
             try:
                 _set_path(point, path, v)
             except (KeyError, IndexError, ValueError, TypeError):

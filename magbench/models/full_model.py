@@ -136,7 +136,8 @@ def _design_matrices(order: int):
         nb = len(b)
         Bn = b.reshape(nb, 3, 3**n) / math.factorial(n)  # B_i = sum_f c_f Bn[f, i] . r^(x n)
         D[start[n]:start[n + 1], :, 2 + at:2 + at + nb] = np.einsum("fit,tm->mif", Bn, monos[n][2])
-        G[at:at + nb, :, start[n - 1]:start[n]] = b.reshape(nb, 9, 3 ** (n - 1)) @ monos[n - 1][2] / math.factorial(n - 1)
+        G[at:at + nb, :, start[n - 1]:start[n]] = (b.reshape(nb, 9, 3 ** (n - 1)) @ monos[n - 1][2]
+                                                   / math.factorial(n - 1))
         at += nb
     return D.reshape(start[-1], -1), G
 
@@ -188,7 +189,7 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     MT[0] = 1.0
     prev, at = 0, 1
     for parent, axis, _ in _monomials(order)[1:]:
-        for j, (p, a) in enumerate(zip(parent, axis)):
+        for j, (p, a) in enumerate(zip(parent, axis, strict=True)):
             np.multiply(MT[prev + p], rT[a], out=MT[at + j])
         prev, at = at, at + len(parent)
     M = MT.T

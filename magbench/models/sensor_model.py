@@ -34,7 +34,7 @@ MAGNITUDE_PARAMETERS = ("m11", "m12", "m13", "m22", "m23", "m33", "o_x", "o_y", 
 
 def upper_from_vector(v) -> np.ndarray:
     M = np.zeros((3, 3))
-    for (i, j), x in zip(UPPER, v):
+    for (i, j), x in zip(UPPER, v, strict=True):
         M[i, j] = x
     return M
 
@@ -54,7 +54,7 @@ def magnitude_function() -> ca.Function:
     """x (9) = [M upper (6), o / O_SCALE (3)], d (4) = [B_m (3) nT, F nT] -> (r, dr/dx)."""
     x, d = ca.SX.sym("x", 9), ca.SX.sym("d", 4)
     M = ca.SX.zeros(3, 3)
-    for (i, j), k in zip(UPPER, range(6)):
+    for k, (i, j) in enumerate(UPPER):
         M[i, j] = x[k]
     b = M @ (d[:3] - O_SCALE * x[6:9])
     r = ca.sqrt(ca.sumsqr(b)) - d[3]
@@ -72,7 +72,7 @@ def distance_function() -> ca.Function:
     it slides to a huge, flat ellipsoid (M -> 0, |o| -> 1e6 nT) that scores below the noise."""
     x, d = ca.SX.sym("x", 9), ca.SX.sym("d", 4)
     M = ca.SX.zeros(3, 3)
-    for (i, j), k in zip(UPPER, range(6)):
+    for k, (i, j) in enumerate(UPPER):
         M[i, j] = x[k]
     b = M @ (d[:3] - O_SCALE * x[6:9])
     norm_b = ca.sqrt(ca.sumsqr(b))

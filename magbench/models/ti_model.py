@@ -13,8 +13,8 @@ Gauge. With B_xy averaged, I1 depends on E13_y and E24_x only through E13_y/d13 
 the other combination, E13_y/d13 - E24_x/d24 (nT/m), is invisible to TI. The same holds, up to
 terms in (m3 - m4), for the rows T13[1, :] and T24[0, :]. We hold these combinations at their
 start values by solving in the null space of those rows, z = z0 + B w with Q B = 0 and B
-orthonormal (see gauge_rows, free_basis), so that the solution is unique and reproducible; TI cannot tell how the B_xy calibration splits between
-the two pairs, and the report says so.
+orthonormal (see gauge_rows, free_basis), so that the solution is unique and reproducible; TI
+cannot tell how the B_xy calibration splits between the two pairs, and the report says so.
 """
 
 from __future__ import annotations
@@ -161,16 +161,16 @@ def curvature_map(d13: float, d24: float) -> np.ndarray:
 
     L = np.zeros((N_UNKNOWNS, N_UNKNOWNS, 8, 8))
     for k in range(6):
-        for l in range(6):
-            if C[k, l] == 0:
+        for kk in range(6):
+            if C[k, kk] == 0:
                 continue
             P, a = divmod(k, 3)
-            Q, b = divmod(l, 3)
+            Q, b = divmod(kk, 3)
             for j in range(4):
                 p_idx, p_coef = dgdz(P, a, j)
                 for jj in range(4):
                     q_idx, q_coef = dgdz(Q, b, jj)
-                    L[p_idx, q_idx, 4 * P + j, 4 * Q + jj] += C[k, l] * p_coef * q_coef / RESIDUAL_SCALE
+                    L[p_idx, q_idx, 4 * P + j, 4 * Q + jj] += C[k, kk] * p_coef * q_coef / RESIDUAL_SCALE
     # Column-major vec on both sides, as casadi's vec/reshape use.
     return L.transpose(1, 0, 3, 2).reshape(N_UNKNOWNS * N_UNKNOWNS, 64)
 

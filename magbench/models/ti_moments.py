@@ -192,7 +192,7 @@ def kappa_and_c(z, z0, sigma, q):
     """kappa (91): I1_i = kappa . v_i for the scaled products v_i; c (nT^2/m^2)."""
     G = columns_matrix(z, z0, sigma, q)  # g = G phi_scaled
     K = 0.5 * ca.mtimes([G.T, ca.DM(I1_hessian()), G])  # I1 = phi^T K phi
-    kappa = ca.vertcat(*[K[a, b] * (1 if a == b else 2) for a, b in zip(*_IU)])
+    kappa = ca.vertcat(*[K[a, b] * (1 if a == b else 2) for a, b in zip(*_IU, strict=True)])
     return kappa, (z * ca.DM(SCALES))[24]
 
 
@@ -286,7 +286,7 @@ def _entries(q13: float, q24: float) -> tuple[np.ndarray, np.ndarray]:
     moves, and by how much per internal unit; c, the 25th unknown, is not in G. Read from
     columns_matrix's exact derivative, the one definition of G."""
     _, Gz = _columns_derivative(np.ones(N_FEATURES), (q13, q24))
-    nz = [np.flatnonzero(Gz[l].ravel()) for l in range(N_UNKNOWNS)]
+    nz = [np.flatnonzero(Gz[i].ravel()) for i in range(N_UNKNOWNS)]
     if any(len(x) != 1 for x in nz[:-1]) or len(nz[-1]):
         raise AssertionError("columns_matrix: every T, E unknown must move exactly one entry of G, and c none")
     flat = np.array([x[0] for x in nz[:-1]])

@@ -168,7 +168,8 @@ def array_blocks(result, seeds: int, figures=()) -> list:
            *paired_section(t, registry.headlines("array"), raw=headline_raw("array"))]
     if "crlb_E13" in t and t.crlb_E13.notna().any():
         out += [Heading("Efficiency against the Cramér–Rao bound"), Paragraph(
-                "mean(CRLB²) / mean(error²) over the seeds ± its standard error (delta method). The bound is that of the full measurement model "
+                "mean(CRLB²) / mean(error²) over the seeds ± its standard error (delta method). "
+                "The bound is that of the full measurement model "
                 "(every sensor's A and o, the field at the array to third order, the attitudes unknown, |B0| "
                 "known; `magbench/analysis/crlb.py`): 1 means no unbiased estimator could do better with these data. "
                 "The tensor bound is the model tensor's: only estimators with a model tensor have that column."),

@@ -50,7 +50,7 @@ def figures(result, out_dir: Path) -> list[str]:
     names = list(dict.fromkeys(ok.estimator))
     if names:
         fig, axes = plt.subplots(1, len(metrics), figsize=(4 * len(metrics), 4))
-        for ax, (col, lab) in zip(axes, metrics):
+        for ax, (col, lab) in zip(axes, metrics, strict=True):
             data = [ok[ok.estimator == n][col].dropna().to_numpy() for n in names]
             ax.boxplot(data, tick_labels=names)
             ax.set_yscale("log")

@@ -107,7 +107,8 @@ def figure_uri(path: Path) -> tuple[str, str]:
         if buf.tell() <= MAX_FIGURE_BYTES or w <= 400:
             break
         w = max(400, int(w * min(0.8, 0.95 * math.sqrt(MAX_FIGURE_BYTES / buf.tell()))))  # bytes ~ pixels
-    note = f"downsampled for this page from {w0}×{h0} px to {small.size[0]}×{small.size[1]} px; the original is {path.name} in the run's folder"
+    note = (f"downsampled for this page from {w0}×{h0} px to {small.size[0]}×{small.size[1]} px; "
+            f"the original is {path.name} in the run's folder")
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii"), note
 
 
@@ -168,8 +169,8 @@ def _digest_note(text: str, provenance: dict | None) -> str:
 def _env():
     from jinja2 import Environment, PackageLoader, select_autoescape
 
-    env = Environment(loader=PackageLoader("magbench.report", "templates"), autoescape=select_autoescape(["html", "j2"]),
-                      trim_blocks=True, lstrip_blocks=True)
+    env = Environment(loader=PackageLoader("magbench.report", "templates"),
+                      autoescape=select_autoescape(["html", "j2"]), trim_blocks=True, lstrip_blocks=True)
     env.filters["md"] = inline
     env.filters["kind"] = kind
     env.globals.update(COLLAPSE_ROWS=COLLAPSE_ROWS, COLLAPSE_ITEMS=COLLAPSE_ITEMS)
@@ -247,7 +248,8 @@ def scenario_context(folder: str | Path, scenario_file: str | Path | None = None
         "scenario_note": _digest_note(yaml_text, prov) if yaml_path else "",
         "n_trials": len(trials), "n_failed": int(status.get("failed", 0)),
         "n_not_converged": int(sum(v for k, v in status.items() if k not in ("converged", "failed"))),
-        "failed_section": next((s.id for s in secs if "converge" in s.title.lower() or "fail" in s.title.lower()), None),
+        "failed_section": next((s.id for s in secs if "converge" in s.title.lower() or "fail" in s.title.lower()),
+                               None),
     }
 
 

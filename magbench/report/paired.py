@@ -3,6 +3,7 @@ the tables, of the README summary, of the index's best mark and of `compare`."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -37,7 +38,7 @@ def paired_rows(trials: pd.DataFrame, headlines, raw: dict | None = None) -> lis
         if raw and raw.get(col) in trials:
             series["raw (uncalibrated)"] = trials.drop_duplicates("seed").set_index("seed")[raw[col]]
         order = sorted(series, key=lambda k: float(np.nanmedian(series[k].to_numpy(dtype=float))))
-        for a, b in zip(order, order[1:]):
+        for a, b in itertools.pairwise(order):
             out.append({"metric": label, "better": a, "worse": b, **paired_difference(series[a], series[b])})
     return out
 
@@ -78,4 +79,5 @@ def paired_section(trials: pd.DataFrame, headlines, raw: dict | None = None) -> 
             f"'lower' only where p < {stats.ALPHA:g} and the median paired difference is at least "
             f"{stats.MATERIAL:.0%} of the lower median (solvers of one objective differ by their stopping "
             "tolerances only); a claim 'A better than B' below is made only then."),
-            paired_table(rows), BulletList(tuple(claims or ["No difference between adjacent estimators is significant."]))]
+            paired_table(rows),
+            BulletList(tuple(claims or ["No difference between adjacent estimators is significant."]))]

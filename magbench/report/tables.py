@@ -101,7 +101,8 @@ def efficiency_table(trials: pd.DataFrame) -> Table:
         cells = []
         n = 0
         for err, bound in pairs:
-            eta, se, n_pair = stats.efficiency(ok[err], ok[bound]) if err in ok and bound in ok else (math.nan, math.nan, 0)
+            eta, se, n_pair = (stats.efficiency(ok[err], ok[bound]) if err in ok and bound in ok
+                               else (math.nan, math.nan, 0))
             n = max(n, n_pair)
             cells.append("—" if not n_pair else f"{eta:.3g} ± {se:.2g}" if math.isfinite(se) else f"{eta:.3g}")
         rows.append([est, *cells, str(n)])

@@ -32,13 +32,13 @@ def text_table(columns: list[str], rows: list[list[str]]) -> list[str]:
 
     def line(cells):
         return GAP.join(str(c).ljust(w) if k == 0 else str(c).rjust(w)
-                        for k, (c, w) in enumerate(zip(cells, widths))).rstrip()
+                        for k, (c, w) in enumerate(zip(cells, widths, strict=True))).rstrip()
 
     return [line(columns), *(line(r) for r in rows)]
 
 
 def _lines(cols: list[tuple[str, list[str]]]) -> list[str]:
-    return text_table([h for h, _ in cols], [list(r) for r in zip(*(c for _, c in cols))])
+    return text_table([h for h, _ in cols], [list(r) for r in zip(*(c for _, c in cols), strict=True)])
 
 
 def _packed(lead: list, metrics: list) -> list[list[str]]:
@@ -82,7 +82,7 @@ def headline_lines(result, seeds: int) -> list[str]:
     for vals, p in t.groupby(keys, sort=False) if keys else [((), t)]:
         if keys:
             vals = vals if isinstance(vals, tuple) else (vals,)
-            starts[len(lead_rows)] = ", ".join(f"{k} = {_point((v,))}" for k, v in zip(keys, vals))
+            starts[len(lead_rows)] = ", ".join(f"{k} = {_point((v,))}" for k, v in zip(keys, vals, strict=True))
         if with_raw:
             one = p.drop_duplicates("seed")
             lead_rows.append(["raw (uncalibrated)", ""])

@@ -83,7 +83,7 @@ def compose(
     scale=(0.0, 0.0, 0.0),
     nonorthogonality_deg=(0.0, 0.0, 0.0),
     offset_nT=(0.0, 0.0, 0.0),
-    soft_iron=np.zeros((3, 3)),
+    soft_iron=((0.0, 0.0, 0.0),) * 3,
     hard_iron_nT=(0.0, 0.0, 0.0),
     misalignment_deg=(0.0, 0.0, 0.0),
 ) -> tuple[np.ndarray, np.ndarray]:

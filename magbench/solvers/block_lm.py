@@ -23,7 +23,8 @@ RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
 # Geodesic acceleration (Transtrum & Sethna, arXiv:1201.5885): the second-order correction a of
 # the LM step v, (J^T J + lam D) a = -J^T m''(v, v), with m'' from central differences of the
 # model at +-ACCEL_H v; the step becomes v + a/2 if |a| <= ACCEL_ALPHA |v| / 2 (D-norms), else
-# stays v; two more model evaluations a step (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
+# stays v; two more model evaluations a step (measurements: docs/design-notes.md, 'Measurements
+# behind the code's defaults').
 ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
 
 
@@ -94,7 +95,7 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
     lam, nfev, it, status, message = LAM0, 1, 0, "not_converged", "iteration limit reached"
     if monitor and monitor(vector(state), cost):
         return state, cost, r, it, nfev, "not_converged", STOPPED
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 -- the count is returned after the loop
         system, gg, gl, jt = linearise(state, r)
         accepted, lam_tried = False, lam
         while lam < 1e12:
