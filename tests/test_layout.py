@@ -22,7 +22,7 @@ ROLES = {"sim", "io", "models", "solvers", "estimators", "analysis", "bench", "r
 TOP = {"__init__.py", "cli.py", "scaffold.py", "errors.py", "testing.py", "api.py"}
 
 
-def _own(node, package_dir: Path) -> bool:
+def _own(node) -> bool:
     """An import statement of one of magbench's modules (relative, or absolute magbench.*)."""
     if isinstance(node, ast.ImportFrom):
         return node.level > 0 or (node.module or "").split(".")[0] == "magbench"
@@ -52,7 +52,7 @@ def uncommented_function_imports(path: Path) -> list[int]:
                     above = lines[st.lineno - 2].strip() if st.lineno > 1 else ""
                     reason = reason or above.startswith("#")
                     own_lines = lines[st.lineno - 1:st.end_lineno]
-                    if _own(st, path.parent) and not (reason or any("#" in ln for ln in own_lines)):
+                    if _own(st) and not (reason or any("#" in ln for ln in own_lines)):
                         bad.append(st.lineno)
     return sorted(set(bad))
 

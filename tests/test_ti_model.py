@@ -109,7 +109,7 @@ def test_moment_objective_equals_the_per_sample_objective(dipole):
     D = ca.DM(data_matrix(data.measurements))
     for scale in (0.0, 1e-3, 1e-1):  # at the start, near it and far away
         wv = np.random.default_rng(5).normal(size=B.shape[1]) * scale
-        fm, gm, Hm = (np.asarray(a) for a in F(wv, pv))
+        fm, gm, _ = (np.asarray(a) for a in F(wv, pv))
         r, J = f_rj.map(data.n_samples)(z0 + B @ wv, D, [2, 2])
         r, J = np.asarray(r).ravel(), np.asarray(J).reshape(-1, 25) @ B
         # Measured agreement ~1e-14 relative; the centred moments keep it there.

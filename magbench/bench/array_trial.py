@@ -42,7 +42,7 @@ def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, 
     if scn.survey is not None and data.truth is not None:
         sdata, s_line = simulate_survey(scn, data.truth, seed)
         survey = (sdata, s_line)
-        raw_m, raw_ct = evaluate_survey(None, sdata, s_line, scn.survey)
+        _, raw_ct = evaluate_survey(None, sdata, s_line, scn.survey)
         profiles = {"raw": raw_ct, "theory": c_t(array_tensor(sdata.truth.B_true, sdata.positions)),
                     "truth": c_t(sdata.truth.G_true)}
         for w in ("raw", "theory", "truth"):

@@ -136,7 +136,6 @@ class SphereFit(SensorEstimator):
     library = 'SciPy least_squares; Jacobian from CasADi'
     uses = ('uniform field (assumed)', '‖B0‖ (field_nT or scalar reference; else unit gain)')
     n_unknowns = 9
-    uses_scalar_reference = False
     options = (FIELD_NT.but(doc="the field magnitude F that fixes the scale; None: the mean of the data's scalar "
                             "reference, else unit gain (det M = 1)"), MODEL, MAX_NFEV)
 

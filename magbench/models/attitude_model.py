@@ -26,7 +26,7 @@ from .kinematics import Streams
 from .sensor_model import O_SCALE, LeastSquares, world_field
 
 N_UNKNOWNS = 20
-I_ANGLES, I_GRADIENT, I_TAU = slice(12, 14), slice(14, 19), 19
+I_GRADIENT, I_TAU = slice(14, 19), 19
 # d (24) per sample: B_m (3) nT, R row-major (9), omega (3) rad/s body, p - p_mean (3) m,
 # v (3) m/s, F nT, the tau the row was read at (s), and a weight (1, or 0 for a padded row).
 N_DATA = 24
@@ -38,11 +38,6 @@ def gradient_matrix(g):
     if isinstance(g, (ca.SX, ca.MX)):
         return ca.vertcat(ca.horzcat(a, b, c), ca.horzcat(b, d, e), ca.horzcat(c, e, -a - d))
     return np.array([[a, b, c], [b, d, e], [c, e, -a - d]], dtype=float)
-
-
-def gradient_vector(G: np.ndarray) -> np.ndarray:
-    """The 5 numbers of a symmetric traceless gradient (inverse of gradient_matrix)."""
-    return np.array([G[0, 0], G[0, 1], G[0, 2], G[1, 1], G[1, 2]], dtype=float)
 
 
 @lru_cache(maxsize=None)

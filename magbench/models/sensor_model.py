@@ -80,18 +80,6 @@ def distance_function() -> ca.Function:
     return ca.Function("distance_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
 
 
-@lru_cache(maxsize=None)
-def attitude_function() -> ca.Function:
-    """x (14) = [A row-major (9), o / O_SCALE (3), inclination, declination (rad)],
-    d (13) = [B_m (3) nT, R row-major (9) sensor-to-world, F nT] -> (r (3) nT, dr/dx (3, 14))."""
-    x, d = ca.SX.sym("x", 14), ca.SX.sym("d", 13)
-    A = ca.reshape(x[:9], 3, 3).T  # row-major
-    R = ca.reshape(d[3:12], 3, 3).T
-    b_w = world_field(d[12], x[12], x[13])
-    r = A @ (R.T @ b_w) + O_SCALE * x[9:12] - d[:3]
-    return ca.Function("attitude_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
-
-
 class LeastSquares:
     """Residuals r (N m,) and Jacobian J (N m, n) of a per-sample function mapped over D.
 

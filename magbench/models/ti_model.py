@@ -80,11 +80,6 @@ def free_basis(d13: float, d24: float, gauge: str) -> np.ndarray:
     return B
 
 
-def gauge_value(cal: RelativeCalibration, d13: float, d24: float) -> float:
-    """g = E13_y/d13 - E24_x/d24 in nT/m: the combination of E that TI cannot see."""
-    return float(cal.E13[1] / d13 - cal.E24[0] / d24)
-
-
 def data_matrix(measurements: np.ndarray) -> np.ndarray:
     """(12, N) column per sample: m1, m2, m3, m4 stacked (nT), the layout the maps expect."""
     return np.ascontiguousarray(measurements.reshape(measurements.shape[0], 12).T)

@@ -65,7 +65,6 @@ class Code:
     language: str = ""
 
 
-Block = Heading | Paragraph | BulletList | Table | Figure | Code
 KINDS = {cls.__name__: cls for cls in (Heading, Paragraph, BulletList, Table, Figure, Code)}
 
 

@@ -14,13 +14,6 @@ import numpy as np
 
 T_TO_NT = 1e9
 
-# Source kinds and the keys each needs (besides 'kind'); the scenario loader checks these.
-# Room for magpylib's other sources (current loops, wires): add a kind here and in _build.
-SOURCE_KINDS: dict[str, tuple[str, ...]] = {
-    "dipole": ("position", "moment"),  # m, A m^2 (magpylib Dipole)
-    "linear": ("gradient",),  # nT/m: B(r) = G r, a first-order field (exact for differences)
-}
-
 
 def geomagnetic_enu(total_nT: float, inclination_deg: float, declination_deg: float) -> np.ndarray:
     """Uniform geomagnetic vector (E, N, U) in nT.

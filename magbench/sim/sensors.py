@@ -44,10 +44,6 @@ class SensorErrors:
     hard_iron: np.ndarray
     misalignment: np.ndarray
 
-    @classmethod
-    def none(cls, n_sensors: int) -> "SensorErrors":
-        return cls(**{name: np.zeros((n_sensors, *t.shape)) for name, t in ERROR_TERMS.items()})
-
     @property
     def n_sensors(self) -> int:
         return self.scale.shape[0]
