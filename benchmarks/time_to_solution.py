@@ -176,7 +176,7 @@ def figure(doc: dict, path: str) -> None:
     fig, axes = plt.subplots(1, len(seeds), figsize=(5.2 * len(seeds), 4.4), sharey=True, squeeze=False)
     labels = list(seeds[0]["solvers"])
     colours = {lab: f"C{i}" for i, lab in enumerate(labels)}
-    for ax, s in zip(axes[0], seeds):
+    for ax, s in zip(axes[0], seeds, strict=True):
         f_star = s["f_star"]
         for lab, r in s["solvers"].items():
             t = np.asarray(r["trace_t_s"])
@@ -234,10 +234,10 @@ def main(argv=None) -> None:
 
     import scipy
 
-    from magbench.io import scenario
-    from magbench.estimators import resolve
-    from magbench.io.estimator_spec import parse_estimator_list
     from magbench.bench.testing import SCENARIOS
+    from magbench.estimators import resolve
+    from magbench.io import scenario
+    from magbench.io.estimator_spec import parse_estimator_list
 
     path = args.scenario or str(SCENARIOS / "dipole.yaml")
     scn = scenario.load(path)

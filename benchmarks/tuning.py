@@ -123,17 +123,16 @@ def fit(est, data) -> dict:
     t0 = time.perf_counter()
     try:
         r = est.fit(data)
-    except Exception as exc:  # one failing fit must not end the run
+    except Exception as exc:  # noqa: BLE001 -- one failing fit must not end the run; recorded in its row
         return {"status": "error", "message": f"{type(exc).__name__}: {exc}", "iterations": 0, "nfev": 0,
                 "cost": float("nan"), "rms": float("nan"), "wall_s": time.perf_counter() - t0}
     return {"status": r.status, "message": r.message, "iterations": int(r.iterations), "nfev": int(r.nfev),
-            "cost": float(r.cost if r.cost is not None else np.nan), "rms": float(r.extra.get("residual_rms_nT", np.nan)),
-            "wall_s": time.perf_counter() - t0}
+            "cost": float(r.cost if r.cost is not None else np.nan),
+            "rms": float(r.extra.get("residual_rms_nT", np.nan)), "wall_s": time.perf_counter() - t0}
 
 
 def run_seed(scn, seed: int, parts: set, ml: bool, labels: dict) -> list[dict]:
-    from magbench.solvers import block_lm
-    from magbench.solvers import newton
+    from magbench.solvers import block_lm, newton
 
     data = simulate(scn, seed)
     rows = []
@@ -224,7 +223,7 @@ def _variant_rows(by, best, key="cost"):
         high = ex > REL
         worst = float(np.max(ex)) if len(ex) else float("nan")
         out.append([name, f"{int((~high).sum())}/{len(rs)}",
-                    ", ".join(str(r["seed"]) for r, h in zip(rs, high) if h)[:120] or "-",
+                    ", ".join(str(r["seed"]) for r, h in zip(rs, high, strict=True) if h)[:120] or "-",
                     f"{worst:.2g}", f"{np.median(it):g}", f"{_q(it, 0.9):g}", f"{it.max()}",
                     _status_counts(rs), f"{1e3 * np.median(walls):.0f}" if walls else "-"])
     return out

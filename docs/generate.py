@@ -20,8 +20,8 @@ import pandas as pd
 
 from magbench.analysis import registry
 from magbench.estimators import REGISTRY, resolve
-from magbench.io.schema import json_schema
 from magbench.io.results import read_trials
+from magbench.io.schema import json_schema
 from magbench.report import markdown
 from magbench.report.summary import summary
 from magbench.report.tables import efficiency_table
@@ -256,8 +256,8 @@ def efficiency_tables() -> str:
     for name in ("dipole", "dipole-random", "geomagnetic"):
         csv = RESULTS / name / "trials.csv"
         if csv.is_file():
-            out += [f"**`results/{name}/`** (from its `trials.csv`):", "", markdown.render([efficiency_table(read_trials(csv))]),
-                    ""]
+            out += [f"**`results/{name}/`** (from its `trials.csv`):", "",
+                    markdown.render([efficiency_table(read_trials(csv))]), ""]
     return "\n".join(out) or "No committed array results."
 
 

@@ -59,8 +59,8 @@ def cmd_run(args) -> int:
     from .bench import locations, provenance, runner, suite
     from .io import scenario
     from .io.digest import scenario_digest
-    from .report import document, html_pages, terminal
     from .io.estimator_spec import parse_estimator_list
+    from .report import document, html_pages, terminal
 
     args.scenario = locations.scenario_path(args.scenario)  # a bundled scenario by name: `magbench run dipole`
     if suite.is_suite(args.scenario):
@@ -273,7 +273,7 @@ def cmd_compare(args) -> int:
     print(f"wrote {path} and the combined run of each scenario beside it", file=sys.stderr)
     try:
         print(f"wrote {html_index.write_report(path.parent)[0]}", file=sys.stderr)
-    except Exception as exc:  # the Markdown comparison stands without the HTML report
+    except Exception as exc:  # noqa: BLE001 -- the Markdown comparison stands without the HTML report; warned
         print(f"magbench: warning: no HTML report ({type(exc).__name__}: {exc}); {path} is complete", file=sys.stderr)
     return 0
 
@@ -336,7 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--jobs", type=_jobs, default=0, help=JOBS_HELP)
     b.set_defaults(func=cmd_baseline)
 
-    c = sub.add_parser("check", parents=[data], help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
+    c = sub.add_parser("check", parents=[data],
+                       help="compare accuracy with a baseline: exit 0 ok, 1 regressed, 2 bad input")
     c.add_argument("baseline", help="baseline JSON written by `magbench baseline`")
     c.add_argument("scenarios", nargs="*", help="only these scenarios (default: all in the baseline)")
     c.add_argument("--results", help="read finished runs from DIR/<scenario>/trials.csv instead of running")
@@ -373,7 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "DIR/comparison.md, the combined runs and their HTML report")
     k.add_argument("spec", metavar="SPEC", help='a registered name or "package.module:Class[option=value,...]"')
     k.add_argument("--suite", metavar="FILE", help="suite YAML (default: scenarios/suite.yaml of this magbench)")
-    k.add_argument("--seeds", type=int, metavar="N", help="only the first N seeds of each scenario (default: the suite's)")
+    k.add_argument("--seeds", type=int, metavar="N",
+                   help="only the first N seeds of each scenario (default: the suite's)")
     k.add_argument("--out", metavar="DIR", help="output folder (default: compare-<estimator name>)")
     k.add_argument("--results", metavar="DIR", help="committed runs whose built-in rows are reused where their "
                    "run.json matches (scenario digest, source hash, package versions, seeds); default: results/ of "
@@ -383,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     n = sub.add_parser("new-estimator", help="write a plug-in package: an estimator with declared options, its "
                        "conformance test and a CI script")
-    n.add_argument("name", metavar="NAME", help="package name, e.g. my-estimator (module my_estimator, class MyEstimator)")
+    n.add_argument("name", metavar="NAME",
+                   help="package name, e.g. my-estimator (module my_estimator, class MyEstimator)")
     n.add_argument("--dir", metavar="DIR", help="folder to write (default: ./NAME); must not exist or be empty")
     n.set_defaults(func=cmd_new_estimator)
     return p

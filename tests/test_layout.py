@@ -22,7 +22,7 @@ ROLES = {"sim", "io", "models", "solvers", "estimators", "analysis", "bench", "r
 TOP = {"__init__.py", "cli.py", "scaffold.py", "errors.py", "testing.py", "api.py"}
 
 
-def _own(node, package_dir: Path) -> bool:
+def _own(node) -> bool:
     """An import statement of one of magbench's modules (relative, or absolute magbench.*)."""
     if isinstance(node, ast.ImportFrom):
         return node.level > 0 or (node.module or "").split(".")[0] == "magbench"
@@ -52,7 +52,7 @@ def uncommented_function_imports(path: Path) -> list[int]:
                     above = lines[st.lineno - 2].strip() if st.lineno > 1 else ""
                     reason = reason or above.startswith("#")
                     own_lines = lines[st.lineno - 1:st.end_lineno]
-                    if _own(st, path.parent) and not (reason or any("#" in ln for ln in own_lines)):
+                    if _own(st) and not (reason or any("#" in ln for ln in own_lines)):
                         bad.append(st.lineno)
     return sorted(set(bad))
 
@@ -67,7 +67,8 @@ def test_function_level_imports_of_magbench_modules_say_why():
 def test_the_check_sees_an_uncommented_function_level_import(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("import os\n\n\ndef f():\n    from .x import y\n    return y\n\n\n"
-                 "def g():\n    # lazy: start-up time\n    from .x import y\n    from magbench import z\n    return y, z\n\n\n"
+                 "def g():\n    # lazy: start-up time\n    from .x import y\n    from magbench import z\n"
+                 "    return y, z\n\n\n"
                  "def h():\n    import json\n    from magbench.io import data  # a cycle\n    return json, data\n")
     assert uncommented_function_imports(f) == [5]
 

@@ -7,15 +7,14 @@ import numpy as np
 import pytest
 import yaml
 
+from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.errors import DataFileError, ScenarioError
 from magbench.io import scenario
-from magbench.io.schema import MOTION_PROTOCOLS, RandomMotion, Recording, json_schema
 from magbench.io.data import read_recorded, write_recorded
+from magbench.io.schema import MOTION_PROTOCOLS, RandomMotion, Recording, json_schema
 from magbench.sim.fields import geomagnetic_of
 from magbench.sim.simulate import simulate
-
-from magbench.bench.testing import SCENARIOS, with_changes
 
 
 def write_yaml(tmp_path, raw, name="s.yaml"):
@@ -189,7 +188,7 @@ def test_simulated_then_recorded_gives_the_in_memory_estimates(tmp_path, name, e
     mem = read_estimates(tmp_path / "mem" / name / "estimates.json")
     back = read_estimates(tmp_path / "rec" / name / "estimates.json")
     assert [e["estimator"] for e in mem] == [e["estimator"] for e in back] and len(mem) == 3
-    for a, b in zip(mem, back):
+    for a, b in zip(mem, back, strict=True):
         assert a["seed"] == seed and a["status"] == b["status"]
         va = np.concatenate([np.ravel(v) for v in (a.get("params") or {}).values()] +
                             [np.ravel(s[k]) for s in a.get("sensors", []) for k in ("M", "o_nT")])

@@ -5,10 +5,19 @@ import numpy as np
 import pytest
 
 from magbench.estimators import make_estimator
-from magbench.models.tensor import array_tensor, invariants
-from magbench.models.ti_model import (curvature_map, data_matrix, features, free_basis, gauge_rows,
-                                          sample_functions, sample_hessian, start_point, to_physical)
 from magbench.models.geometry import pair_baselines
+from magbench.models.tensor import array_tensor, invariants
+from magbench.models.ti_model import (
+    curvature_map,
+    data_matrix,
+    features,
+    free_basis,
+    gauge_rows,
+    sample_functions,
+    sample_hessian,
+    start_point,
+    to_physical,
+)
 from magbench.sim.simulate import simulate
 
 
@@ -73,7 +82,8 @@ def test_solvers_hessians_and_jit_reach_the_same_minimum(dipole):
     assert np.allclose(jit.params.as_vector(), gn.params.as_vector(), rtol=1e-12, atol=1e-12)
     for m in (mom, mom_ex, newton):
         assert m.cost == pytest.approx(gn.cost, rel=1e-9)
-        assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7) and np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
+        assert np.allclose(m.params.T13, gn.params.T13, atol=1e-7)
+        assert np.allclose(m.params.E13, gn.params.E13, atol=1e-3)
     # Newton stops at the working-precision minimum: never above IPOPT's cost by more than the
     # cost's round-off. Measured at seed 2 over 200 evaluations within 1e-15 of the minimum: the
     # per-sample cost varies by 3.6e-12 relative (sd 7e-13), the moment form's by 6e-12 (sd
@@ -99,7 +109,7 @@ def test_moment_objective_equals_the_per_sample_objective(dipole):
     D = ca.DM(data_matrix(data.measurements))
     for scale in (0.0, 1e-3, 1e-1):  # at the start, near it and far away
         wv = np.random.default_rng(5).normal(size=B.shape[1]) * scale
-        fm, gm, Hm = (np.asarray(a) for a in F(wv, pv))
+        fm, gm, _ = (np.asarray(a) for a in F(wv, pv))
         r, J = f_rj.map(data.n_samples)(z0 + B @ wv, D, [2, 2])
         r, J = np.asarray(r).ravel(), np.asarray(J).reshape(-1, 25) @ B
         # Measured agreement ~1e-14 relative; the centred moments keep it there.

@@ -42,7 +42,7 @@ def run_array_trial(scn: Scenario, specs: tuple[EstimatorSpec, ...], seed: int, 
     if scn.survey is not None and data.truth is not None:
         sdata, s_line = simulate_survey(scn, data.truth, seed)
         survey = (sdata, s_line)
-        raw_m, raw_ct = evaluate_survey(None, sdata, s_line, scn.survey)
+        _, raw_ct = evaluate_survey(None, sdata, s_line, scn.survey)
         profiles = {"raw": raw_ct, "theory": c_t(array_tensor(sdata.truth.B_true, sdata.positions)),
                     "truth": c_t(sdata.truth.G_true)}
         for w in ("raw", "theory", "truth"):
@@ -84,7 +84,8 @@ def trial_crlb(scn: Scenario, data) -> dict:
     """The CRLB columns for one simulated trial (NaN where there is no bound: a recording, no
     noise, or a model the bound does not cover)."""
     nan = {c: math.nan for c in registry.names(KIND, "bound")}
-    if data.truth is None or data.truth.B_true is None or data.attitudes is None or not scn.sensor_errors.noise_rms_nT > 0:
+    if (data.truth is None or data.truth.B_true is None or data.attitudes is None
+            or not scn.sensor_errors.noise_rms_nT > 0):
         return nan
     try:
         b = scenario_crlb(scn, data)

@@ -49,11 +49,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..models.identifiability import identifiability
 from ..errors import MagbenchInputError
 from ..io.data import ArrayData
-from ..models.tensor import RelativeCalibration, array_tensor
 from ..models.geometry import pair_baselines
+from ..models.identifiability import identifiability
+from ..models.tensor import RelativeCalibration, array_tensor
 from ..solvers import minpack
 from ..solvers.callback import Callback, Monitor
 from .options import Option, with_parameters
@@ -413,7 +413,7 @@ class SensorEstimator(Estimator):
             cal, info = self._solve_sensor(data.measurements[:, k], data, k, prepared[k], monitor)
             cals.append(cal)
             infos.append(info)
-        for cal, info in zip(cals, infos):
+        for cal, info in zip(cals, infos, strict=True):
             sv = np.linalg.svd(cal.M, compute_uv=False)
             if not sv[-1] > 0 or sv[0] / sv[-1] > MAX_AXIS_RATIO:
                 info["status"] = "failed"

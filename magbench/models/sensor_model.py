@@ -25,7 +25,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-
 O_SCALE = 1000.0  # nT per internal unit of the offset o: the solver sees o in µT
 
 UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]  # entries of the upper-triangular M
@@ -35,7 +34,7 @@ MAGNITUDE_PARAMETERS = ("m11", "m12", "m13", "m22", "m23", "m33", "o_x", "o_y", 
 
 def upper_from_vector(v) -> np.ndarray:
     M = np.zeros((3, 3))
-    for (i, j), x in zip(UPPER, v):
+    for (i, j), x in zip(UPPER, v, strict=True):
         M[i, j] = x
     return M
 
@@ -55,7 +54,7 @@ def magnitude_function() -> ca.Function:
     """x (9) = [M upper (6), o / O_SCALE (3)], d (4) = [B_m (3) nT, F nT] -> (r, dr/dx)."""
     x, d = ca.SX.sym("x", 9), ca.SX.sym("d", 4)
     M = ca.SX.zeros(3, 3)
-    for (i, j), k in zip(UPPER, range(6)):
+    for k, (i, j) in enumerate(UPPER):
         M[i, j] = x[k]
     b = M @ (d[:3] - O_SCALE * x[6:9])
     r = ca.sqrt(ca.sumsqr(b)) - d[3]
@@ -73,24 +72,12 @@ def distance_function() -> ca.Function:
     it slides to a huge, flat ellipsoid (M -> 0, |o| -> 1e6 nT) that scores below the noise."""
     x, d = ca.SX.sym("x", 9), ca.SX.sym("d", 4)
     M = ca.SX.zeros(3, 3)
-    for (i, j), k in zip(UPPER, range(6)):
+    for k, (i, j) in enumerate(UPPER):
         M[i, j] = x[k]
     b = M @ (d[:3] - O_SCALE * x[6:9])
     norm_b = ca.sqrt(ca.sumsqr(b))
     r = (norm_b - d[3]) / ca.sqrt(ca.sumsqr(M.T @ b / norm_b))
     return ca.Function("distance_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
-
-
-@lru_cache(maxsize=None)
-def attitude_function() -> ca.Function:
-    """x (14) = [A row-major (9), o / O_SCALE (3), inclination, declination (rad)],
-    d (13) = [B_m (3) nT, R row-major (9) sensor-to-world, F nT] -> (r (3) nT, dr/dx (3, 14))."""
-    x, d = ca.SX.sym("x", 14), ca.SX.sym("d", 13)
-    A = ca.reshape(x[:9], 3, 3).T  # row-major
-    R = ca.reshape(d[3:12], 3, 3).T
-    b_w = world_field(d[12], x[12], x[13])
-    r = A @ (R.T @ b_w) + O_SCALE * x[9:12] - d[:3]
-    return ca.Function("attitude_rj", [x, d], [r, ca.densify(ca.jacobian(r, x))])
 
 
 class LeastSquares:

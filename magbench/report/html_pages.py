@@ -107,7 +107,8 @@ def figure_uri(path: Path) -> tuple[str, str]:
         if buf.tell() <= MAX_FIGURE_BYTES or w <= 400:
             break
         w = max(400, int(w * min(0.8, 0.95 * math.sqrt(MAX_FIGURE_BYTES / buf.tell()))))  # bytes ~ pixels
-    note = f"downsampled for this page from {w0}×{h0} px to {small.size[0]}×{small.size[1]} px; the original is {path.name} in the run's folder"
+    note = (f"downsampled for this page from {w0}×{h0} px to {small.size[0]}×{small.size[1]} px; "
+            f"the original is {path.name} in the run's folder")
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii"), note
 
 
@@ -139,7 +140,7 @@ def find_scenario(folder: Path, name: str, provenance: dict | None, hint: str | 
     for p in cands:
         try:
             raw = yaml.safe_load(p.read_text())
-        except Exception:
+        except (OSError, UnicodeDecodeError, yaml.YAMLError):  # not this candidate: try the next
             continue
         if isinstance(raw, dict) and str(raw.get("name", p.stem)) == name:
             return p
@@ -153,9 +154,11 @@ def _digest_note(text: str, provenance: dict | None) -> str:
         return "No run.json: whether this file is the one that was run cannot be checked."
     try:
         raw = yaml.safe_load(text)
-        digest = scenario_digest({k: v for k, v in raw.items() if k != "sweep"})
-    except Exception:
-        return "This file cannot be parsed."
+    except yaml.YAMLError as exc:
+        return f"This file cannot be parsed ({type(exc).__name__}: {next(iter(str(exc).splitlines()), '')})."
+    if not isinstance(raw, dict):
+        return "This file is not a scenario (not a YAML mapping)."
+    digest = scenario_digest({k: v for k, v in raw.items() if k != "sweep"})
     if digest == provenance["scenario_digest"]:
         return f"Its digest {digest} is the one in run.json: this is the scenario that was run."
     return (f"Its digest {digest} differs from run.json's {provenance['scenario_digest']}: "
@@ -166,8 +169,8 @@ def _digest_note(text: str, provenance: dict | None) -> str:
 def _env():
     from jinja2 import Environment, PackageLoader, select_autoescape
 
-    env = Environment(loader=PackageLoader("magbench.report", "templates"), autoescape=select_autoescape(["html", "j2"]),
-                      trim_blocks=True, lstrip_blocks=True)
+    env = Environment(loader=PackageLoader("magbench.report", "templates"),
+                      autoescape=select_autoescape(["html", "j2"]), trim_blocks=True, lstrip_blocks=True)
     env.filters["md"] = inline
     env.filters["kind"] = kind
     env.globals.update(COLLAPSE_ROWS=COLLAPSE_ROWS, COLLAPSE_ITEMS=COLLAPSE_ITEMS)
@@ -183,7 +186,7 @@ def _read_trials(folder: Path) -> pd.DataFrame:
     except FormatVersionError:
         raise
     except Exception as exc:
-        raise MagbenchInputError(f"{csv}: cannot be read as a trials table ({exc})") from None
+        raise MagbenchInputError(f"{csv}: cannot be read as a trials table ({exc})") from exc
     missing = [c for c in ("estimator", "seed", "status") if c not in t]
     if missing:
         raise MagbenchInputError(f"{csv}: no column {', '.join(missing)} (not a trials.csv of `magbench run`)")
@@ -245,7 +248,8 @@ def scenario_context(folder: str | Path, scenario_file: str | Path | None = None
         "scenario_note": _digest_note(yaml_text, prov) if yaml_path else "",
         "n_trials": len(trials), "n_failed": int(status.get("failed", 0)),
         "n_not_converged": int(sum(v for k, v in status.items() if k not in ("converged", "failed"))),
-        "failed_section": next((s.id for s in secs if "converge" in s.title.lower() or "fail" in s.title.lower()), None),
+        "failed_section": next((s.id for s in secs if "converge" in s.title.lower() or "fail" in s.title.lower()),
+                               None),
     }
 
 

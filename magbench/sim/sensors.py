@@ -44,10 +44,6 @@ class SensorErrors:
     hard_iron: np.ndarray
     misalignment: np.ndarray
 
-    @classmethod
-    def none(cls, n_sensors: int) -> "SensorErrors":
-        return cls(**{name: np.zeros((n_sensors, *t.shape)) for name, t in ERROR_TERMS.items()})
-
     @property
     def n_sensors(self) -> int:
         return self.scale.shape[0]
@@ -83,7 +79,7 @@ def compose(
     scale=(0.0, 0.0, 0.0),
     nonorthogonality_deg=(0.0, 0.0, 0.0),
     offset_nT=(0.0, 0.0, 0.0),
-    soft_iron=np.zeros((3, 3)),
+    soft_iron=((0.0, 0.0, 0.0),) * 3,
     hard_iron_nT=(0.0, 0.0, 0.0),
     misalignment_deg=(0.0, 0.0, 0.0),
 ) -> tuple[np.ndarray, np.ndarray]:
