@@ -45,8 +45,9 @@ def test_scaffold_installs_and_passes_its_own_tests_in_a_fresh_venv(tmp_path):
                                 "print(my_estimator.__file__); print(magbench.__file__); print(setuptools.__file__)"
                                 ).split()
     assert prefix == str(venv) and module == str(pkg / "my_estimator" / "__init__.py")
-    import magbench
     import setuptools  # the build used this environment's setuptools, not the base interpreter's
+
+    import magbench
 
     assert used == [magbench.__file__, setuptools.__file__], used
     out = run("-m", "pytest", "-q", "-p", "no:cacheprovider", "tests", cwd=pkg)

@@ -7,11 +7,12 @@ its run.json says it was made from the same scenario (digest) by the same code (
 magbench's source, provenance.source_hash) with the same library versions, on those seeds; the
 commit and the version string are recorded, not matched (results are committed after their run).
 Otherwise the built-ins are recomputed, the comparison says why, and their rows go to the cache
-(cache/compare/<scenario>/, replaced when the code or the seeds change). Per scenario the comparison gives the headline medians
-(report.cells.med), paired tests new vs each built-in (report.paired.paired_difference: the tables' rule),
-CRLB efficiency (report.tables.efficiency_table) and what each estimator uses; then a summary over the
-suite. Each scenario's combined run is written as `magbench run` writes one, so the HTML report
-and `magbench summarize` read it.
+(cache/compare/<scenario>/, replaced when the code or the seeds change). Per scenario the
+comparison gives the headline medians (report.cells.med), paired tests new vs each built-in
+(report.paired.paired_difference: the tables' rule), CRLB efficiency
+(report.tables.efficiency_table) and what each estimator uses; then a summary over the suite.
+Each scenario's combined run is written as `magbench run` writes one, so the HTML report and
+`magbench summarize` read it.
 """
 
 from __future__ import annotations
@@ -29,15 +30,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import provenance, runner
 from .. import __version__
 from ..analysis import registry, stats
 from ..errors import DataFileError, MagbenchInputError
 from ..estimators import resolve
 from ..io import recordings
 from ..io.digest import scenario_digest
-from ..io.results import FormatVersionError, estimates_text, read_estimates, read_trials
 from ..io.estimator_spec import EstimatorSpec, parse_estimator_list
+from ..io.results import FormatVersionError, estimates_text, read_estimates, read_trials
 from ..io.schema import Scenario
 from ..io.sweep import sweep_points
 from ..report import document, markdown
@@ -47,6 +47,7 @@ from ..report.paired import paired_difference
 from ..report.runinfo import display_path
 from ..report.tables import efficiency_table
 from ..sim.simulate import simulate
+from . import provenance, runner
 from .options import RunOptions
 from .suite import Entry, load_suite
 
@@ -151,7 +152,8 @@ def reusable(scn: Scenario, labels: list[str], seeds: list[int], results: Path, 
     t = t[t.seed.isin(seeds) & t.estimator.isin(labels)]
     expected = len(sweep_points(scn)) * len(labels) * len(seeds)
     if len(t) != expected:
-        return f"{display_path(folder / 'trials.csv')} has {len(t)} of the {expected} rows of {', '.join(labels)} on these seeds"
+        return (f"{display_path(folder / 'trials.csv')} has {len(t)} of the {expected} rows of {', '.join(labels)} "
+                "on these seeds")
     estimates = []
     if (folder / "estimates.json").is_file():
         try:
@@ -341,7 +343,9 @@ def render(outcomes: list[Outcome], new: str, cls: type, suite_path: Path, n: in
     head = [f"# magbench compare: `{new}`", "",
             f"{cls.__name__} ({cls.kind}): {cls.model_summary}; {cls.algorithm}; solved by {cls.library}; "
             f"uses beyond the readings: {cls.uses_text()}.", "",
-            f"Suite `{display_path(suite_path)}`, " + (f"the first {n} seed(s) of each scenario (at most its suite seeds)" if n else "each scenario's suite seeds")
+            f"Suite `{display_path(suite_path)}`, "
+            + (f"the first {n} seed(s) of each scenario (at most its suite seeds)" if n
+               else "each scenario's suite seeds")
             + f"; magbench {__version__}. {MEDIAN_NOTE}. Paired tests: two-sided Wilcoxon signed-rank over "
             f"the seeds both ran (a failed seed is left out); 'better' or 'worse' only where p < {stats.ALPHA:g} and "
             f"the median paired difference is at least {stats.MATERIAL:.0%} of the lower median, as in every "

@@ -22,6 +22,7 @@ Random attitudes (400 samples) excite every axis. This module imports no test fr
 
 from __future__ import annotations
 
+import functools
 import inspect
 import re
 from dataclasses import replace
@@ -40,8 +41,10 @@ from ..io.schema import DipoleSource
 from ..models.tensor import array_tensor
 from ..sim.fields import Field
 from ..sim.simulate import simulate
-from .locations import SCENARIOS as SCENARIOS  # re-exported: magbench.testing, the tests
-from .locations import checkout
+from .locations import (
+    SCENARIOS as SCENARIOS,  # re-exported: magbench.testing, the tests
+    checkout,
+)
 
 ROOT = checkout()  # the source checkout (README.md, results/) for magbench's own tests; None when installed
 METADATA = ("name", "kind", "n_unknowns", "uses", "model_summary", "algorithm", "library")
@@ -87,7 +90,8 @@ def conformance_data(uniform: bool, samples: int = 400, seed: int = 3):
 def sensor_data(samples: int = 400, seed: int = 3, motion: dict | None = None):
     """Noise-free one-sensor data in a uniform 55 000 nT field, with attitudes and an ideal
     scalar reference."""
-    raw = {"name": "conformance-sensor", "field": {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5}},
+    raw = {"name": "conformance-sensor",
+           "field": {"geomagnetic": {"total": 55000, "inclination": 60, "declination": 5}},
            "array": {"kind": "custom", "positions": [[0, 0, 0]]},
            "sensor_errors": {"noise_rms": 0.0, "scale": {"uniform": [-0.5, 0.5]}, "hard_iron": {"uniform": [-15, 15]},
                              "soft_iron": {"uniform": [-0.5, 0.5]}, "misalignment": {"uniform": [-2, 2]}},
@@ -198,7 +202,7 @@ def check_options(cls) -> None:
         assert same, f"{who}: option '{p.name}' reads back as {got[p.name]!r}, its default is {p.default!r}"
         if isinstance(p.default, str):
             bad = "no-such-value"
-            _raises((ValueError, TypeError), "", lambda: cls(**{p.name: bad}),
+            _raises((ValueError, TypeError), "", functools.partial(cls, **{p.name: bad}),
                     f"{who}({p.name}={bad!r})")
 
 
@@ -216,7 +220,7 @@ def check_declared_options(cls) -> None:
     declared, signature = [o.name for o in cls.options], [p.name for p in params]
     assert declared == signature, (f"{who}: declared options ({', '.join(declared) or 'none'}) are not the "
                                    f"__init__ options ({', '.join(signature) or 'none'}): declare each, in order")
-    for o, p in zip(cls.options, params):
+    for o, p in zip(cls.options, params, strict=True):  # equal lengths: asserted just above
         assert o.default == p.default and type(o.default) is type(p.default), \
             f"{who}: option '{o.name}' is declared with default {o.default!r}, __init__ has {p.default!r}"
         try:
@@ -296,7 +300,9 @@ def check_same_result(est, options: dict, data, res) -> None:
     if est.kind == "array":
         same = np.array_equal(again.params.as_vector(), res.params.as_vector())
     else:
-        same = all(np.array_equal(a.M, b.M) and np.array_equal(a.o, b.o) for a, b in zip(again.sensors, res.sensors))
+        same = len(again.sensors) == len(res.sensors) and all(
+            np.array_equal(a.M, b.M) and np.array_equal(a.o, b.o)
+            for a, b in zip(again.sensors, res.sensors, strict=True))
     assert same, f"{_who(est)}: two fits of the same data differ (seed its randomness; keep no state between fits)"
 
 
