@@ -7,7 +7,6 @@ import shutil
 import subprocess
 
 import pandas as pd
-import pytest
 import yaml
 
 from magbench.bench import compare, provenance

@@ -24,7 +24,7 @@ def test_headline_of_every_committed_run_fits_a_terminal():
     for f in folders:
         scn = scenario.load(SCENARIOS / f"{f.name}.yaml")
         t = pd.read_csv(f / "trials.csv")
-        result = RunResult(scn, t, [], {}, 0, tuple(p for p, _ in scn.sweep))
+        result = RunResult(scn, t, [], {}, 0, tuple(p for p, _ in scn.sweep or ()))
         seeds = len(json.loads((f / "run.json").read_text())["seeds"])
         lines = terminal.headline_lines(result, seeds) + [""] + terminal.written_lines(f, ["a.png"], f / "index.html")
         assert len(lines) <= MAX_LINES, (f.name, len(lines))
