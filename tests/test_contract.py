@@ -101,7 +101,10 @@ def test_old_contract_plugins_run_through_the_adapter():
     specs = parse_estimator_list(f"examples.my_estimator:RobustVMF,{__name__}:OldFit,vmf")
     t = runner.run(scn, seeds=2, estimators=specs).trials
     assert (t.status == "converged").all(), t.message.tolist()
-    assert (t.fit_s < 100).all() and (t.fit_s > 0).all() and (t.build_s >= 0).all()
+    # the runner's clock, not the plug-in's own fit_s=123.0; no wall-clock bound (speed: benchmarks/)
+    old = t[t.estimator.str.endswith(":OldFit")]
+    assert len(old) == 2 and (old.fit_s != 123.0).all()
+    assert (t.fit_s > 0).all() and (t.build_s >= 0).all()
     robust = t[t.estimator == "examples.my_estimator:RobustVMF"]
     vmf = t[t.estimator == "vmf"]
     # soft_l1 with a 1 nT scale on noise far below it: the same fit as VMF to well below its error
