@@ -9,7 +9,6 @@ figure files.
 from __future__ import annotations
 
 import os
-import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,28 +16,12 @@ from pathlib import Path
 import pandas as pd
 
 from .analysis import registry, stats
-from .bench import provenance, runner
+from .bench import locations, provenance, runner
 from .errors import MagbenchInputError
 from .io import scenario as scenario_io
 from .io.digest import scenario_digest
 from .io.estimator_spec import parse_estimator_list
-from .report import document
-
-CHECKOUT_SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-
-
-def scenario_path(name_or_path: str | os.PathLike) -> Path:
-    """The scenario file for a path, or for a bare name such as 'dipole' the checkout's
-    scenarios/<name>.yaml (the scenarios beside the magbench package)."""
-    path = Path(name_or_path)
-    if path.is_file():
-        return path
-    bundled = CHECKOUT_SCENARIOS / f"{name_or_path}.yaml"
-    if path.suffix == "" and path.parent == Path(".") and bundled.is_file():
-        return bundled
-    known = sorted(p.stem for p in CHECKOUT_SCENARIOS.glob("*.yaml")) if CHECKOUT_SCENARIOS.is_dir() else []
-    raise MagbenchInputError(f"{name_or_path}: no such scenario file"
-                             + (f" (names: {', '.join(known)})" if known else ""))
+from .report import blocks, document
 
 
 @dataclass
@@ -87,7 +70,7 @@ def run(scenario: str | os.PathLike, seeds: int | None = None, estimators: list[
     Parameters
     ----------
     scenario : str or path
-        A scenario YAML file, or the name of one in the checkout's scenarios/ ('dipole').
+        A scenario YAML file, or the name of a bundled one ('dipole'; bench.locations.scenario_path).
     seeds : int, optional
         Number of trials, with seeds scenario.seed, scenario.seed + 1, ...; default: the
         scenario's `trials`.
@@ -107,7 +90,7 @@ def run(scenario: str | os.PathLike, seeds: int | None = None, estimators: list[
     RunResult
         trials (DataFrame), tables (tables.md text), figures (paths), summary().
     """
-    path = scenario_path(scenario)
+    path = locations.scenario_path(os.fspath(scenario))  # a bundled name ('dipole') or a file, as the CLI
     scn = scenario_io.load(path)
     if isinstance(estimators, str):
         estimators = [estimators]
@@ -115,12 +98,13 @@ def run(scenario: str | os.PathLike, seeds: int | None = None, estimators: list[
     n = seeds if seeds is not None else scn.trials
     if n < 1:
         raise MagbenchInputError(f"seeds: must be >= 1, got {n}")
+    root = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="magbench-"))
     started = provenance.now()
     result = runner.run_sweep(scn, seeds=n, estimators=specs, jobs=jobs)
     doc = provenance.collect(seeds=[scn.seed + k for k in range(n)], digest=scenario_digest(scn.raw),
-                             started=started, argv=["magbench.run", str(path)])
-    root = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="magbench-"))
+                             started=started, argv=["magbench.run", str(path)], out=root / scn.name)
     folder = document.write(result, root, n, plots=plots, provenance=doc)
-    tables = (folder / "tables.md").read_text()
-    figures = [folder / name for name in re.findall(r"^!\[[^\]]*\]\(([^)]+\.png)\)$", tables, re.M)]
-    return RunResult(result.trials, tables, figures, folder, result)
+    # the figures this run wrote: the Figure blocks of its document (tables.json), not a re-read of tables.md
+    shown = blocks.from_json((folder / "tables.json").read_text(), str(folder / "tables.json"))
+    figures = [folder / b.path for b in shown if isinstance(b, blocks.Figure)]
+    return RunResult(result.trials, (folder / "tables.md").read_text(), figures, folder, result)

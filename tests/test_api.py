@@ -1,6 +1,8 @@
 """magbench.run, the notebook API (magbench/api.py): the same trials as `magbench run`, the
 files it writes, and a scenario named or given by path."""
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 import yaml
@@ -8,6 +10,7 @@ import yaml
 import magbench
 from magbench import api
 from magbench.analysis import registry
+from magbench.bench import locations
 from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.cli import main
 from magbench.errors import MagbenchInputError
@@ -66,9 +69,10 @@ def test_estimators_as_one_string_and_no_plots(small, tmp_path):
 
 
 def test_a_scenario_by_name_or_path():
-    assert api.scenario_path("dipole") == SCENARIOS / "dipole.yaml"
-    assert api.scenario_path(SCENARIOS / "vehicle.yaml") == SCENARIOS / "vehicle.yaml"
-    with pytest.raises(MagbenchInputError, match="no-such: no such scenario file .names: .*dipole"):
-        api.scenario_path("no-such")
+    assert Path(locations.scenario_path("dipole")) == SCENARIOS / "dipole.yaml"
+    assert Path(locations.scenario_path(str(SCENARIOS / "vehicle.yaml"))) == SCENARIOS / "vehicle.yaml"
+    with pytest.raises(MagbenchInputError, match="scenario 'no-such': no such file, and not a bundled scenario "
+                                                 r"\(bundled: .*dipole"):
+        api.run("no-such", seeds=1)
     with pytest.raises(MagbenchInputError, match="seeds: must be >= 1"):
         api.run("dipole", seeds=0)
