@@ -73,3 +73,28 @@ def test_recorded_attitudes_asked_for_but_absent_is_a_one_line_input_error(optio
     with pytest.raises(EstimatorInputError, match=message) as info:
         make_estimator("ml-joint", options).fit(dataclasses.replace(data, attitudes=None))
     assert "\n" not in str(info.value)
+
+
+def test_triad_to_first_recovers_the_turns_and_matches_align_vectors():
+    """triad_to_first against two independent answers: rotations R_i that made the body-frame
+    vectors (b_i, c_i) = R_i^T (b_0, c_0) come back exactly (round-off, 1e-13), and on noisy
+    vectors scipy's align_vectors with b of infinite weight (the same Wahba problem) to 1e-12;
+    where c_i is parallel to b_i, R_i still takes b_i onto b_0."""
+    from magbench.estimators.ml_joint import triad_to_first
+
+    rng = np.random.default_rng(7)
+    turns = Rotation.random(200, random_state=8)
+    turns = turns[0].inv() * turns  # sample 0 is the world frame
+    b0, c0 = np.array([2e4, -1e4, 4e4]), np.array([300.0, 500.0, -100.0])
+    b, c = turns.inv().apply(b0), turns.inv().apply(c0)
+    assert np.max(np.abs(triad_to_first(b, c) - turns.as_matrix())) < 1e-13
+    c_noisy = c + rng.normal(0.0, 20.0, c.shape)
+    R = triad_to_first(b, c_noisy)
+    u = b / np.linalg.norm(b, axis=1, keepdims=True)
+    v = c_noisy / np.linalg.norm(c_noisy, axis=1, keepdims=True)
+    ref = [Rotation.align_vectors(np.stack([u[0], v[0]]), np.stack([u[i], v[i]]), weights=[np.inf, 1.0])[0]
+           for i in range(len(b))]
+    assert np.max(np.abs(R - Rotation.concatenate(ref).as_matrix())) < 1e-12
+    c_noisy[5] = 3.0 * b[5]
+    R = triad_to_first(b, c_noisy)
+    assert np.max(np.abs(R[5] @ u[5] - u[0])) < 1e-14

@@ -83,6 +83,7 @@ from .ti_newton import TINewton
 
 ATTITUDES = ("estimate", "fixed")
 STARTS = ("auto", "attitudes", "readings")
+TRIAD_RTOL = 1e-9  # |b x c| below this x |b| |c|: c is parallel to b (the secondary vector says nothing)
 PINV_RTOL = 1e-12  # undamped attitude blocks: eigenvalues below this x the largest are null (round-off ~1e-16)
 CHUNK = 1024  # samples per block of the Jacobian (docs/design-notes.md, "ml-joint: one pass per linearisation")
 
@@ -112,12 +113,11 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
     1. T13, E13, T24, E24 from ti-newton; 2. refined (MINPACK LM) so that I1, u.G u and |G u|
     stay constant, in the null space of TI's B_xy-split gauge (which G, with B_xy averaged,
     does not see); 3. per sample, the rotation taking u_i onto u_0 exactly and G_i b_i as close
-    as it can onto G_0 b_0 (Rotation.align_vectors, the primary vector of infinite weight).
+    as it can onto G_0 b_0 (Wahba's problem, the primary vector of infinite weight: triad_to_first).
     d13, d24: the pair baselines (m).
     """
     from scipy.linalg import null_space
     from scipy.optimize import least_squares
-    from scipy.spatial.transform import Rotation
 
     m, P = data.measurements, data.positions
     cal = TINewton().fit(data).params
@@ -131,13 +131,29 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
     sol = least_squares(lambda w: _pair_invariants(calibration(w), m, P, ct), np.zeros(basis.shape[1]),
                         method="lm", x_scale="jac")
     b, G = _centre_and_tensor(m, P, calibration(sol.x))
-    Gb = np.einsum("nij,nj->ni", G, b)
-    vectors = np.stack([b, Gb], axis=1)
-    norm = np.linalg.norm(vectors, axis=2, keepdims=True)
-    vectors = np.divide(vectors, norm, out=np.zeros_like(vectors), where=norm > 0)  # Gb = 0: b alone
-    R = Rotation.concatenate([Rotation.align_vectors(vectors[0], v, weights=[np.inf, 1.0])[0] for v in vectors])
-    R = (R[0].inv() * R).as_matrix()
+    R = triad_to_first(b, np.einsum("nij,nj->ni", G, b))
     return R, np.mean(R @ G @ np.swapaxes(R, 1, 2), axis=0)
+
+
+def triad_to_first(b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Rotations R (N, 3, 3) with R_i b_i along b_0 exactly and R_i c_i as close as a turn about
+    b_0 allows to c_0 (Wahba's problem with b of infinite weight, solved in closed form by the
+    TRIAD frames T_i = [b_i, b_i x c_i, b_i x (b_i x c_i)] normalised: R_i = T_0 T_i^T; Shuster &
+    Oh 1981, J. Guidance Control 4(1):70-77, doi:10.2514/3.19717). b, c (N, 3) in any one unit.
+    Where c_i is (numerically) parallel to b_i, or zero, it says nothing: there, and for every
+    sample when it is so at sample 0, Rotation.align_vectors with b alone (the smallest turn)."""
+    from scipy.spatial.transform import Rotation
+
+    t1 = b / np.linalg.norm(b, axis=1, keepdims=True)
+    t2 = np.cross(t1, c)
+    n2 = np.linalg.norm(t2, axis=1)
+    ok = n2 > TRIAD_RTOL * np.linalg.norm(c, axis=1)
+    t2 = np.divide(t2, n2[:, None], out=np.zeros_like(t2), where=ok[:, None])
+    T = np.stack([t1, t2, np.cross(t1, t2)], axis=2)  # columns: the sample's frame
+    R = T[0] @ np.swapaxes(T, 1, 2)
+    for i in np.flatnonzero(~ok) if ok[0] else range(len(b)):
+        R[i] = Rotation.align_vectors(t1[0], t1[i])[0].as_matrix()
+    return R
 
 
 class MLJoint(Estimator):
