@@ -98,3 +98,28 @@ def test_triad_to_first_recovers_the_turns_and_matches_align_vectors():
     c_noisy[5] = 3.0 * b[5]
     R = triad_to_first(b, c_noisy)
     assert np.max(np.abs(R[5] @ u[5] - u[0])) < 1e-14
+
+
+def test_pair_invariant_jacobian_matches_central_differences():
+    """The readings start's exact Jacobian of the pair invariants against central differences
+    along a random direction: their truncation error falls as h^2 (measured 4e-5 relative at
+    h = 1e-5, 4e-7 at h = 1e-6; round-off ~1e-10 there), so at h = 1e-6 they agree to 1e-5."""
+    from scipy.linalg import null_space
+
+    from magbench.estimators.ml_joint import _PairInvariants
+    from magbench.estimators.ti_newton import TINewton
+    from magbench.models.tensor import array_tensor, pair_baselines
+    from magbench.models.ti_model import SCALES, gauge_rows
+
+    data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
+    m, P = data.measurements, data.positions
+    cal = TINewton().fit(data).params
+    basis = null_space(gauge_rows(*pair_baselines(P), "bxy-split")[:, :24])
+    ct = float(np.sqrt(np.mean(np.sum(array_tensor(m, P, cal) ** 2, axis=(1, 2)))))
+    pair = _PairInvariants(m, P, cal.as_vector(), SCALES[:24], basis, ct)
+    rng = np.random.default_rng(1)
+    w, v = 1e-3 * rng.standard_normal(basis.shape[1]), rng.standard_normal(basis.shape[1])
+    Jv = pair.jacobian(w) @ v
+    h = 1e-6
+    fd = (pair.residuals(w + h * v) - pair.residuals(w - h * v)) / (2 * h)
+    assert np.max(np.abs(fd - Jv)) < 1e-5 * np.max(np.abs(Jv))

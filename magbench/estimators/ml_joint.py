@@ -95,14 +95,50 @@ def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
     return b, array_tensor(m, P, cal)
 
 
-def _pair_invariants(cal: RelativeCalibration, m: np.ndarray, P: np.ndarray, ct: float) -> np.ndarray:
-    """Residuals (3N,) nT/m of the constancy of the pair (b, G)'s rotation invariants: I1 / ct,
-    u.G u and |G u| (u = b/|b|), each about its mean over the samples; ct (nT/m) scales I1."""
-    b, G = _centre_and_tensor(m, P, cal)
-    u = b / np.linalg.norm(b, axis=1, keepdims=True)
-    Gu = np.einsum("nij,nj->ni", G, u)
-    r = np.stack([invariants(G)[1] / ct, np.einsum("ni,ni->n", u, Gu), np.linalg.norm(Gu, axis=1)], axis=1)
-    return (r - r.mean(axis=0)).ravel()
+class _PairInvariants:
+    """Residuals (3N,) nT/m of the constancy of the pair (b, G)'s rotation invariants, I1 / ct,
+    u.G u and |G u| (u = b/|b|), each about its mean over the samples (ct, nT/m, scales I1), as
+    functions of w, the calibration x0 + scale (basis w); and their exact Jacobian. b and G are
+    affine in the calibration, so their responses to each w_j are formed once (one evaluation
+    per unknown) and the chain rule gives the Jacobian (2-point differences of the residuals cost
+    one evaluation per unknown and Jacobian, ~0.17 s of the start on dipole.yaml)."""
+
+    def __init__(self, m: np.ndarray, P: np.ndarray, x0: np.ndarray, scale: np.ndarray, basis: np.ndarray,
+                 ct: float):
+        self.ct = ct
+        self.calibration = lambda w: RelativeCalibration.from_vector(x0 + scale * (basis @ w))
+        self.b0, self.G0 = _centre_and_tensor(m, P, self.calibration(np.zeros(basis.shape[1])))
+        steps = [_centre_and_tensor(m, P, self.calibration(e)) for e in np.eye(basis.shape[1])]
+        self.db = np.stack([b - self.b0 for b, _ in steps])  # (nw, N, 3): d b / d w_j
+        self.dG = np.stack([G - self.G0 for _, G in steps])  # (nw, N, 3, 3)
+
+    def _at(self, w):
+        b = self.b0 + np.tensordot(w, self.db, axes=1)
+        G = self.G0 + np.tensordot(w, self.dG, axes=1)
+        nb = np.linalg.norm(b, axis=1, keepdims=True)
+        u = b / nb
+        Gu = np.einsum("nij,nj->ni", G, u)
+        return G, nb, u, Gu, np.linalg.norm(Gu, axis=1)
+
+    def residuals(self, w) -> np.ndarray:
+        G, _, u, Gu, nGu = self._at(w)
+        r = np.stack([invariants(G)[1] / self.ct, np.einsum("ni,ni->n", u, Gu), nGu], axis=1)
+        return (r - r.mean(axis=0)).ravel()
+
+    def jacobian(self, w) -> np.ndarray:
+        """(3N, nw): I1 = ((tr G)^2 - tr(G G)) / 2 gives dI1 = tr G tr dG - tr(G dG);
+        du = (I - u u^T) db / |b|; d(u.G u) = du.(G + G^T) u + u.dG u; d|G u| = Gu.(dG u + G du)/|G u|."""
+        G, nb, u, Gu, nGu = self._at(w)
+        db, dG = self.db, self.dG
+        du = (db - np.einsum("jni,ni->jn", db, u)[:, :, None] * u) / nb  # (nw, N, 3)
+        dI1 = (np.trace(G, axis1=1, axis2=2) * np.trace(dG, axis1=2, axis2=3)
+               - np.einsum("nik,jnki->jn", G, dG))
+        dGu = np.einsum("jnik,nk->jni", dG, u) + np.einsum("nik,jnk->jni", G, du)
+        ds = np.einsum("jni,ni->jn", du, Gu) + np.einsum("ni,jni->jn", u, dGu)
+        dn = np.einsum("ni,jni->jn", Gu, dGu) / nGu
+        J = np.stack([dI1 / self.ct, ds, dn], axis=2)  # (nw, N, 3)
+        J -= J.mean(axis=1, keepdims=True)
+        return J.reshape(len(db), -1).T
 
 
 def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.ndarray]:
@@ -125,12 +161,9 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
     basis = null_space(gauge_rows(d13, d24, "bxy-split")[:, :24])
     ct = float(np.sqrt(np.mean(np.sum(array_tensor(m, P, cal) ** 2, axis=(1, 2)))))  # nT/m
 
-    def calibration(w):
-        return RelativeCalibration.from_vector(x0 + scale * (basis @ w))
-
-    sol = least_squares(lambda w: _pair_invariants(calibration(w), m, P, ct), np.zeros(basis.shape[1]),
-                        method="lm", x_scale="jac")
-    b, G = _centre_and_tensor(m, P, calibration(sol.x))
+    pair = _PairInvariants(m, P, x0, scale, basis, ct)
+    sol = least_squares(pair.residuals, np.zeros(basis.shape[1]), jac=pair.jacobian, method="lm", x_scale="jac")
+    b, G = _centre_and_tensor(m, P, pair.calibration(sol.x))
     R = triad_to_first(b, np.einsum("nij,nj->ni", G, b))
     return R, np.mean(R @ G @ np.swapaxes(R, 1, 2), axis=0)
 
