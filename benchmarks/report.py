@@ -32,6 +32,8 @@ from benchmarks.tts_stats import fmt_interval, median, median_interval, per_seed
 
 BASELINE = "ti-scipy[jac=2-point]"
 SCIPY_LM = ("ti-scipy", "ti-scipy[jac=2-point]")  # the references of the time-to-solution ratios
+# pytest-benchmark groups with tables of their own (not dipole.yaml's rows)
+OTHER_GROUPS = ("sensor-random", "data.csv", "HTML report", "vehicle.yaml", "magbench run", "dipole.yaml, solve phase")
 STOPPED = {"not_converged": "stopped at its limit, not converged", "failed": "failed"}
 
 
@@ -262,7 +264,59 @@ def dipole_medians(path: str) -> dict[str, float]:
     doc = json.load(open(path))
     return {b["extra_info"]["label"]: b["stats"]["median"] for b in doc["benchmarks"]
             if "n" not in b["extra_info"]
-            and not (b.get("group") or "").startswith(("sensor-random", "data.csv", "HTML report"))}
+            and not (b.get("group") or "").startswith(OTHER_GROUPS)}
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "not met"
+
+
+def issue30_targets(rows, scaling, extra, memory, units_extra, units_row) -> None:
+    """Issue 30's 'done when', each as measured in this run (the time and its × ref), or 'not
+    measured' with the command that measures it."""
+    print("\n## Issue 30's targets (speed at the arithmetic limit), as measured here\n")
+    ml = {n: (med, status, it) for label, n, med, status, it in scaling if label == "ml-joint"}
+    for n, limit, env in ((100_000, 2.0, "MAGBENCH_BENCH_1E6"), (1_000_000, 25.0, "MAGBENCH_BENCH_ML_1E6")):
+        power = f"10^{round(math.log10(n))}"
+        if n in ml:
+            med, status, it = ml[n]
+            print(f"- ml-joint N = {power} ≤ {limit:g} s on one core: **{_verdict(med <= limit)}, {med:.2f} s** "
+                  f"({units_row(med, 'scaling', 'ml-joint', n)} × ref; {status}, {it} iterations).")
+        else:
+            print(f"- ml-joint N = {power} ≤ {limit:g} s: **not measured** ({env}=1 adds it).")
+    mem = [m for m in memory if m["label"] == "ml-joint" and m["n"] == 100_000]
+    if mem:
+        print(f"- ml-joint N = 10^5, peak resident ≤ 400 MB: **{_verdict(mem[0]['peak_rss_mb'] <= 400)}, "
+              f"{mem[0]['peak_rss_mb']:.0f} MB** (benchmarks/peak_memory.py; process, with the simulated data).")
+    if "ml-joint" in rows:
+        med = rows["ml-joint"][0]
+        print(f"- ml-joint N = 1080 (dipole.yaml) ≤ 50 ms: **{_verdict(med <= 0.05)}, {med * 1e3:.1f} ms** "
+              f"({units_row(med, 'dipole', 'ml-joint')} × ref).")
+    if len(ml) > 1:
+        per = {n: med / n for n, (med, _, _) in ml.items()}
+        spread = max(per.values()) / min(per.values())
+        print(f"- ml-joint µs per sample within ×1.5 from N = {min(per):g} to {max(per):g}: "
+              f"**{_verdict(spread <= 1.5)}, ×{spread:.2f}** (" +
+              ", ".join(f"{p * 1e6:.1f} µs at {n:g}" for n, p in sorted(per.items())) + ").")
+    solve = extra["dipole.yaml"]
+    for label, limit, what in (("ti-newton", 0.002, "whole fit"), ("ti-newton solve phase", 0.001, "solve phase")):
+        src = rows.get(label) or solve.get(label)
+        if src:
+            med = src[0]
+            ratio = units_extra(med, label) if label in solve else units_row(med, "dipole", label)
+            print(f"- ti-newton N = 1080, {what} ≤ {limit * 1e3:g} ms: **{_verdict(med <= limit)}, "
+                  f"{med * 1e3:.2f} ms** ({ratio} × ref).")
+    for label, med_lo_hi in extra["magbench run dipole.yaml"].items():
+        med = med_lo_hi[0]
+        if "8 estimators" in label:
+            print(f"- `magbench run scenarios/dipole.yaml` with the issue's 8 estimators ≤ 15 s on 2 cores: "
+                  f"**{_verdict(med <= 15)}, {med:.1f} s** wall ({units_extra(med, label)} × ref; workers' CPU "
+                  f"{med_lo_hi[4]['cpu_s']:.1f} s).")
+    for label, limit in (("sphere-fit", 0.02), ("gyro-fit", 0.2)):
+        if label in extra["vehicle.yaml"]:
+            med = extra["vehicle.yaml"][label][0]
+            print(f"- {label} on vehicle.yaml (N = 6000) ≤ {limit * 1e3:g} ms: **{_verdict(med <= limit)}, "
+                  f"{med * 1e3:.1f} ms** ({units_extra(med, label)} × ref).")
 
 
 def main(paths: list[str], memory_path: str | None = None, tts_path: str | None = None) -> None:
@@ -279,6 +333,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
     sensor = {}
     io = {}
     own = {}  # the reference measured just before each row (conftest), by table and row
+    tables30 = {"vehicle.yaml": {}, "magbench run dipole.yaml": {}, "dipole.yaml": {}}  # issue 30's tables
     for b in doc["benchmarks"]:
         info, st = b["extra_info"], b["stats"]
         if (b.get("group") or "").startswith("HTML report"):
@@ -286,6 +341,9 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if (b.get("group") or "").startswith("data.csv"):
             io[info["label"]] = st["median"]
             own[("io", info["label"])] = info.get("reference_matmul_s")
+        elif (b.get("group") or "").startswith(("vehicle.yaml", "magbench run", "dipole.yaml, solve phase")):
+            tables30[b["group"].split(",")[0]][info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info)
+            own[("extra", info["label"])] = info.get("reference_matmul_s")
         elif (b.get("group") or "").startswith("sensor-random"):
             sensor[info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info.get("status"),
                                      info.get("iterations"))
@@ -341,7 +399,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
     rows = {label: (typical(label),) + v[1:] for label, v in rows.items()}
     base = rows.get(BASELINE, (float("nan"),))[0]
     base_status = rows.get(BASELINE, (None,) * 5)[4]
-    print("\n## Targets of the speed issue, as measured here\n")
+    print("\n## Earlier speed targets (the solver race), as measured here\n")
     # Speed-ups are judged on time to solution (same objective, f <= f*(1+1e-9)): a solver
     # stopped at its limit has not solved anything, so its time to stop is no basis.
     for label in ("ti-newton", "ti-casadi"):
@@ -397,6 +455,9 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if m["label"] in ("ti-newton", "ti-casadi") and m["n"] == 1_000_000:
             print(f"- N = 10^6, memory ≤ 2 GB: **{'met' if m['peak_rss_mb'] <= 2048 else 'not met'}, "
                   f"{m['peak_rss_mb']:.0f} MB** peak resident ({m['label']}; process, with the simulated data).")
+    memory_rows = json.load(open(memory_path)) if memory_path else []
+    issue30_targets(rows, scaling, tables30, memory_rows, lambda sec, label: units(sec, "extra", label),
+                    lambda sec, *row: units(sec, *row))
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | × ref | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|---|")
@@ -410,6 +471,20 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         for label, (med, lo, hi, rounds, status, it) in sensor.items():
             print(f"| {label} | {med * 1e3:.2f} | {units(med, 'sensor', label)} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | "
                   f"{rounds} | {status} | {it} |")
+    for title, (group, unit) in {"One sensor, vehicle.yaml, N = 6000 (issue 30's single-sensor targets)":
+                                 ("vehicle.yaml", 1e-3),
+                                 "The whole default job (benchmarks/test_run_speed.py, a fresh process)":
+                                 ("magbench run dipole.yaml", 1.0)}.items():
+        if tables30[group]:
+            name = "ms" if unit < 1 else "s"
+            print(f"\n## {title}\n")
+            print(f"| row | median ({name}) | × ref | min – max ({name}) | rounds | status / CPU |")
+            print("|---|---|---|---|---|---|")
+            for label, (med, lo, hi, rounds, info) in tables30[group].items():
+                what = (f"{info.get('status')}, {info.get('iterations')} iterations" if "status" in info else
+                        f"workers' CPU {info['cpu_s']:.1f} s, --jobs {info.get('jobs')}")
+                print(f"| {label} | {med / unit:.3g} | {units(med, 'extra', label)} | {lo / unit:.3g} – "
+                      f"{hi / unit:.3g} | {rounds} | {what} |")
     if io:
         print("\n## Reading a 10^6-row data.csv (benchmarks/test_io.py)\n")
         base = io.get("pandas.read_csv", float("nan"))

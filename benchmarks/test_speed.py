@@ -56,7 +56,8 @@ def test_scaling_random(benchmark, n, label):
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
-ML_SIZES = [1_000, 10_000] + ([100_000] if os.environ.get("MAGBENCH_BENCH_1E6") else [])
+ML_SIZES = ([1_000, 10_000] + ([100_000] if os.environ.get("MAGBENCH_BENCH_1E6") else [])
+            + ([1_000_000] if os.environ.get("MAGBENCH_BENCH_ML_1E6") else []))  # 10^6: ~3 min, ~2 GB
 
 
 @pytest.mark.parametrize("n", ML_SIZES)
@@ -73,7 +74,8 @@ def test_scaling_ml_joint(benchmark, n):
         benchmark.extra_info["blas_threads"] = max(
             [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"], default=0)
         # Three rounds at 10^5 (~12 s each): one round's median moved 1.15x between runs.
-        res = benchmark.pedantic(est.fit, args=(data,), rounds={1_000: 10, 10_000: 5}.get(n, 3), iterations=1)
+        rounds = {1_000: 10, 10_000: 5, 1_000_000: 1}.get(n, 3)
+        res = benchmark.pedantic(est.fit, args=(data,), rounds=rounds, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 

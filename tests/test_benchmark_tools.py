@@ -117,3 +117,36 @@ def test_a_target_not_judged_says_why():
 def test_parse_seeds():
     assert parse_seeds("1-3,7") == [1, 2, 3, 7]
     assert parse_seeds("5") == [5]
+
+
+def test_issue30_rows_get_their_own_tables_and_verdicts(tmp_path, capsys):
+    """A pytest-benchmark JSON with a dipole row, the vehicle fits and the whole-run row: the
+    vehicle rows stay out of dipole.yaml's table (they once landed there), and issue 30's
+    targets are judged on the rows' medians (sphere-fit 25 ms > 20 ms: not met; gyro-fit 0.1 s:
+    met; the run 14 s <= 15 s: met)."""
+    import json
+
+    from benchmarks.report import main
+
+    def row(group, label, median, **info):
+        return {"group": group, "stats": {"median": median, "min": median, "max": median, "rounds": 3},
+                "extra_info": {"label": label, "reference_matmul_s": 0.005, **info}}
+
+    doc = {"machine_info": {"cpu": {"count": 2}}, "datetime": "2026-12-24",
+           "benchmarks": [row("dipole.yaml, N = 1080", "ti-newton", 0.0018, status="converged", iterations=17),
+                          row("vehicle.yaml, one sensor, N = 6000", "sphere-fit", 0.025, status="converged",
+                              iterations=1),
+                          row("vehicle.yaml, one sensor, N = 6000", "gyro-fit", 0.1, status="converged",
+                              iterations=2),
+                          row("magbench run dipole.yaml", "magbench run dipole.yaml (issue 30's 8 estimators)", 14.0,
+                              jobs=2, cpu_s=21.0)]}
+    path = tmp_path / "bench.json"
+    path.write_text(json.dumps(doc))
+    main([str(path)])
+    out = capsys.readouterr().out
+    dipole_table = out.split("## dipole.yaml")[1].split("##")[0]
+    assert "| ti-newton |" in dipole_table and "sphere-fit" not in dipole_table
+    assert "sphere-fit on vehicle.yaml (N = 6000) ≤ 20 ms: **not met, 25.0 ms**" in out
+    assert "gyro-fit on vehicle.yaml (N = 6000) ≤ 200 ms: **met, 100.0 ms**" in out
+    assert "8 estimators ≤ 15 s on 2 cores: **met, 14.0 s**" in out
+    assert "whole fit ≤ 2 ms: **met, 1.80 ms**" in out
