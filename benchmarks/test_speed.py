@@ -35,6 +35,18 @@ def test_fit_dipole_1080(benchmark, dipole_data, label):
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
+@pytest.mark.parametrize("label", ["ti-newton", "ti-sym"])
+def test_solve_phase_dipole_1080(benchmark, dipole_data, label):
+    """The solve phase alone (Estimator.solve after prepare: the moments built once, outside
+    the timing): issue 30's target for ti-newton is <= 1 ms (its whole fit <= 2 ms)."""
+    est = make_estimator(label).prepare(dipole_data)
+    est.solve()
+    benchmark.group = "dipole.yaml, N = 1080, solve phase"
+    benchmark.extra_info["label"] = label
+    res = benchmark.pedantic(est.solve, rounds=20, iterations=1)
+    benchmark.extra_info.update(status=res.status, iterations=res.iterations)
+
+
 SIZES = [1_000, 10_000, 100_000] + ([1_000_000] if os.environ.get("MAGBENCH_BENCH_1E6") else [])
 
 

@@ -260,57 +260,26 @@ def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -
     return _UnitCoefficients(k0, K1, H, a0, A1, m == N_UNKNOWNS and bool(np.array_equal(B, np.eye(m))))
 
 
-# Along a step d, G changes by G_d (each T, E unknown moves one entry of G, see _entries), so
-# kappa's higher coefficients along a step are packed products of G increments: no H_j d (a
-# 700 x m product) is needed.
-_IU_FLAT = _IU[0] * N_FEATURES + _IU[1]
-_IU_FLAT_T = _IU[1] * N_FEATURES + _IU[0]
-# MomentObjective keeps kappa with the QUADRATIC entries first, so that adding their second-order
-# terms is a slice, not a scatter.
+# MomentObjective keeps kappa with the QUADRATIC entries first, so that their second-order terms
+# are the trailing block of its coordinates a (see MomentObjective).
 _ORDER = np.concatenate([QUADRATIC, np.setdiff1d(np.arange(N_PRODUCTS), QUADRATIC)])
 _NQ = len(QUADRATIC)
-# kappa (our order) from a 13 x 13 form X: X.flat[_IU_Q] * _PACK_Q; sym(X) adds X.flat[iu_t]. A
-# step moves only G's columns of m3, m4 and 1, so the packed products of G increments (b, and
-# the t^3, t^4 terms along a curved step) live on the 28 QUADRATIC entries alone.
-_IU_Q, _PACK_Q = _IU_FLAT[_ORDER[:_NQ]], _PACK[_ORDER[:_NQ]]
-_IU34 = np.concatenate([_IU_Q, _IU_FLAT_T[_ORDER[:_NQ]], N_FEATURES**2 + _IU_Q])  # see along()
 # Coefficient n of a product of two polynomials in t with coefficient rows i, j is the sum over
 # i + j = n of their products F_ij: f's coefficients (highest power first) are F.ravel() @ this.
 _ANTI_SUM = {n: 0.5 * (np.add.outer(np.arange(n), np.arange(n)).ravel()[:, None] == np.arange(2 * n - 2, -1, -1))
              for n in (3, 5)}
 
 
-@lru_cache(maxsize=32)
-def _entries(q13: float, q24: float) -> tuple[np.ndarray, np.ndarray]:
-    """For unit feature scales: the entry of G (6 x 13, flat index) that each T, E unknown
-    moves, and by how much per internal unit; c, the 25th unknown, is not in G. Read from
-    columns_matrix's exact derivative, the one definition of G."""
-    _, Gz = _columns_derivative(np.ones(N_FEATURES), (q13, q24))
-    nz = [np.flatnonzero(Gz[i].ravel()) for i in range(N_UNKNOWNS)]
-    if any(len(x) != 1 for x in nz[:-1]) or len(nz[-1]):
-        raise AssertionError("columns_matrix: every T, E unknown must move exactly one entry of G, and c none")
-    flat = np.array([x[0] for x in nz[:-1]])
-    u = Gz.reshape(N_UNKNOWNS, -1)[np.arange(N_UNKNOWNS - 1), flat]
-    for x in (flat, u):
-        x.flags.writeable = False  # shared by every objective built from the cache
-    return flat, u
-
-
 class _Point:
     """MomentObjective at one w, shared by derivatives(), acceleration() and along(): the
-    residual vector r = [kappa, r2, s] of f = 0.5 r^T W r, W = diag(S_c, 1, P), its Jacobian
-    and their weighted forms (all in the objective's order, QUADRATIC kappa first)."""
+    coordinates a = [1, w, q(w)], H_j w, f, y = R^T W r (= M a, from the residuals r = R a), the
+    gradient and the Gauss-Newton J^T J of the per-sample residuals."""
 
-    __slots__ = ("key", "rW", "r", "Wr", "JW", "J", "WJ", "HGN")
+    __slots__ = ("key", "a", "Hw", "f", "y", "g", "HGN")
 
-    def __init__(self, key, rW, JW):
-        nr = len(rW) // 2
+    def __init__(self, key, a, Hw, f, y, g, HGN):
         self.key = key  # w.tobytes()
-        self.rW = rW  # [r; W r] (2 nr,), and its halves r, Wr
-        self.r, self.Wr = rW[:nr], rW[nr:]
-        self.JW = JW  # [J; W J] (2 nr, m), and its halves J, WJ
-        self.J, self.WJ = JW[:nr], JW[nr:]
-        self.HGN = self.J.T @ self.WJ  # J^T W J: the Gauss-Newton J^T J of the per-sample residuals (m, m)
+        self.a, self.Hw, self.f, self.y, self.g, self.HGN = a, Hw, f, y, g, HGN
 
 
 class MomentObjective:
@@ -320,14 +289,17 @@ class MomentObjective:
 
     The calibrated columns are g_i = G(w) phi_i with G affine in w, so kappa(w) = packed
     0.5 G^T C G is an exact quadratic, k0 + K1 w + 0.5 [w^T H_j w]_j, c(w) = c0 + dc . w and
-    ti-sym's B_yx - B_xy = a(w) . phi_i with a affine (only the 28 QUADRATIC kappa_j have a
-    Hessian H_j). The coefficients for unit feature scales are cached per (d13, d24, B) and
-    scaled per data set. f = 0.5 r^T W r with r = [kappa, sqrt(W)(kappa . v - c), a] and
-    W = diag(S_c, 1, P): each evaluation is a handful of matrix products, because at this size
-    numpy's per-call overhead, not arithmetic, is what an evaluation costs. Along a step d, G
-    changes by G_d and kappa(w + t d) = kappa + t J d + t^2 pack(0.5 G_d^T C G_d); along a
-    curved step w + t d + t^2 h, a quartic in t likewise; the cost of an evaluation does not
-    depend on N (docs/design-notes.md).
+    ti-sym's B_yx - B_xy = (a0 + A1 w) . phi_i (only the 28 QUADRATIC kappa_j have a Hessian
+    H_j). The coefficients for unit feature scales are cached per (d13, d24, B) and scaled per
+    data set. Every residual r = [kappa, sqrt(W)(kappa . v - c), s] is therefore linear in the
+    coordinates a = [1, w, q], q_j = 0.5 w^T H_j w (na = 1 + m + 28), r = R a, and f = 0.5 r^T W r,
+    W = diag(S_c, 1, P). The curvature terms use M = R^T W R (na x na, formed once per data set):
+    J^T J = (da/dw)^T M (da/dw), and f along a line w + t d (or a curved path w + t d + t^2 h)
+    has the coefficients A_i M A_j of the rows A of a's polynomial in t. f and the gradient (and
+    the line's two lowest coefficients) come from r and W r instead: at the minimum they are
+    small differences of M's large terms (a^T M a lost 5e-9 of f there; r^T W r keeps 1e-12). At
+    this size numpy's per-call overhead, not arithmetic, is what an evaluation costs; none of it
+    depends on N (docs/design-notes.md, 'ti-newton's solve phase').
     scale: any positive number (the minimiser is the same); the TI estimators use
     RESIDUAL_SCALE^2 so that f equals their sample-form cost.
     """
@@ -342,6 +314,7 @@ class MomentObjective:
         s = (mom.sigma[_IU[0]] * mom.sigma[_IU[1]])[_ORDER]  # (91,)
         k0, K1 = unit.k0[_ORDER] * s, unit.K1[_ORDER] * s[:, None]  # (91,), (91, m)
         Ha = (unit.H * s[:_NQ, None, None]).reshape(_NQ * m, m)
+        self._Ha = Ha  # rows (j, l): H_j w is (Ha @ w).reshape(28, m)
         self._Hb = Ha.reshape(_NQ, m * m)
         self.c0, self.dc = float(z0[24] * SCALES[24]), SCALES[24] * B[24]
         S = mom.S_c.take(_ORDER, 0).take(_ORDER, 1) / scale  # (np.ix_ costs 5x more)
@@ -349,61 +322,62 @@ class MomentObjective:
         self.ws = float(sym_weight)
         nk = N_PRODUCTS
         self._nr = nr = nk + 1 + (N_FEATURES if self.ws else 0)  # residuals: kappa, r2, s
-        self._sW, self._vq = sW, v[:_NQ]
-        # [S; sW v]: one product gives the kappa and r2 rows of W times a kappa-like vector.
-        self._Sv = np.vstack([S, sW * v])
-        # [J; W J] at w = 0 but for the H_j w terms, stacked so that one product serves both.
-        JW0 = np.empty((2 * nr, m))
-        JW0[:nk], JW0[nr:nr + nk + 1] = K1, self._Sv @ K1
-        JW0[nr + nk] -= sW * self.dc
-        JW0[nk] = JW0[nr + nk]  # the r2 row, sW (v . J - dc), has weight 1
-        # One product with w gives every linear piece: H_j w, K1 w, dc . w and A1 w.
-        rows = [Ha, K1, self.dc[None, :]]
+        self._sW = sW
         if self.ws:
             self.a0 = unit.a0 * mom.sigma
             A1 = unit.A1 * mom.sigma[:, None]  # (13, m)
             self.P = mom.P * (self.ws**2 / scale)
-            rows.append(A1)
-            JW0[nk + 1:nr], JW0[nr + nk + 1:] = A1, self.P @ A1
-        self._lin = np.ascontiguousarray(np.vstack(rows))
-        self._JW0 = JW0
-        # r = _r0 + (the lin product's rows after H_j w) + 0.5 [w^T H_j w]; its r2 slot holds
-        # c(w) until r2 = sW (v . kappa - c) replaces it.
-        self._r0 = np.concatenate([k0, [self.c0]] + ([self.a0] if self.ws else []))
-        self._Svq = np.ascontiguousarray(self._Sv[:, :_NQ])  # what H_j w adds to W J's first rows
-        # G's increment for a step: entry _rc[l] moves by _coef[l] per unit of (B d)_l.
-        flat, u = _entries(1 / d13, 1 / d24)
-        self._rc, self._coef = flat, u * mom.sigma[flat % N_FEATURES]
-        self._B = None if unit.identity else np.asarray(B, dtype=float)
-        self._C = I1_hessian()
+        self._k0, self._K1, self._A1 = k0, K1, (A1 if self.ws else None)
+        self._Sv = np.vstack([S, sW * v])  # [S; sW v]: the kappa and r2 rows of W times kappa
+        # r = R a, a = [1, w, q]; W (nr x nr) and M = R^T W R (made exactly symmetric).
+        na = 1 + m + _NQ
+        R = np.zeros((nr, na))
+        R[:nk, 0], R[:nk, 1:1 + m] = k0, K1
+        R[np.arange(_NQ), 1 + m + np.arange(_NQ)] = 1.0
+        R[nk] = self._Sv[nk] @ R[:nk]
+        R[nk, 0] -= sW * self.c0
+        R[nk, 1:1 + m] -= sW * self.dc
+        W = np.zeros((nr, nr))
+        W[:nk, :nk], W[nk, nk] = S, 1.0
+        if self.ws:
+            R[nk + 1:, 0], R[nk + 1:, 1:1 + m] = self.a0, A1
+            W[nk + 1:, nk + 1:] = self.P
+        M = R.T @ (W @ R)
+        M = 0.5 * (M + M.T)
+        self._R, self._W = R, W
+        self._M1 = np.ascontiguousarray(M[1:, 1:])  # acting on [w-part, q-part]
+        self._M1w = np.ascontiguousarray(M[1:, 1:1 + m])
+        self._M1q = np.ascontiguousarray(M[1:, 1 + m:])
+        self._a0 = np.zeros(na)
+        self._a0[0] = 1.0
         self._at: _Point | None = None
-        self._dir = None  # (d.tobytes(), G_d, the t^2 terms of [r; W r]) of the last step direction
+        self._res = None  # (w.tobytes(), r, J) of the last residuals(w)
+        self._residual_form = None  # residuals()' tables, made at its first call
+        self._dir = None  # (d.tobytes(), H_j d (28, m), 0.5 d^T H_j d (28,)) of the last step direction
 
     def value(self, w) -> float:
-        p = self._point(w)
-        return 0.5 * float(p.r @ p.Wr)
+        return self._point(w).f
 
     def _point(self, w) -> _Point:
         w = np.asarray(w, dtype=float)
         key = w.tobytes()
         if self._at is not None and self._at.key == key:
             return self._at
-        nk, nq, nr = N_PRODUCTS, _NQ * self.m, self._nr
-        x = self._lin @ w  # [H_j w rows, K1 w, dc . w, A1 w]
-        Hw = x[:nq].reshape(_NQ, self.m)
-        rW = np.empty(2 * nr)
-        r, Wr = rW[:nr], rW[nr:]
-        np.add(x[nq:], self._r0, out=r)
-        r[:_NQ] += 0.5 * (Hw @ w)
-        np.matmul(self._Sv, r[:nk], out=Wr[:nk + 1])  # S kappa and sW v . kappa
-        r[nk] = Wr[nk] = Wr[nk] - self._sW * r[nk]  # r2
-        if self.ws:
-            np.matmul(self.P, r[nk + 1:], out=Wr[nk + 1:])
-        JW = self._JW0.copy()
-        JW[:_NQ] += Hw
-        JW[nr:nr + nk + 1] += self._Svq @ Hw  # H_j w's part of the kappa and r2 rows of W J
-        JW[nk] = JW[nr + nk]  # the r2 row has weight 1
-        self._at = _Point(key, rW, JW)
+        m = self.m
+        Hw = (self._Ha @ w).reshape(_NQ, m)
+        a = self._a0.copy()
+        a[1:1 + m] = w
+        np.matmul(Hw, 0.5 * w, out=a[1 + m:])
+        r = self._R @ a
+        Wr = self._W @ r
+        y = Wr @ self._R  # R^T W r: d f / d a
+        g = y[1 + m:] @ Hw
+        g += y[1:1 + m]
+        MJ = self._M1q @ Hw  # M (da/dw) without its first row
+        MJ += self._M1w
+        HGN = Hw.T @ MJ[m:]
+        HGN += MJ[:m]
+        self._at = _Point(key, a, Hw, 0.5 * float(r @ Wr), y, g, HGN)
         return self._at
 
     def derivatives(self, w, gauss_newton: bool = False):
@@ -413,45 +387,68 @@ class MomentObjective:
         p = self._point(w)
         if gauss_newton:
             H = p.HGN.copy()
-        else:  # + sum_j (d f / d kappa_j) H_j, d f / d kappa = S kappa + r2 sW v
-            H = ((p.Wr[:_NQ] + (p.r[N_PRODUCTS] * self._sW) * self._vq) @ self._Hb).reshape(self.m, self.m)
+        else:  # + sum_j (d f / d q_j) H_j
+            H = (p.y[1 + self.m:] @ self._Hb).reshape(self.m, self.m)
             H += p.HGN
-        return 0.5 * float(p.r @ p.Wr), p.Wr @ p.J, H
+        return p.f, p.g.copy(), H
 
-    def _increment(self, d) -> np.ndarray:
-        """The change of G (6, 13) for the step d."""
-        x = d if self._B is None else self._B @ d
-        G = np.zeros(6 * N_FEATURES)
-        G[self._rc] = self._coef * x[:-1]
-        return G.reshape(6, N_FEATURES)
+    def residuals(self, w) -> tuple[np.ndarray, np.ndarray]:
+        """r = [kappa, r2, s] (nr,) and its Jacobian (nr, m) at w, in the objective's order
+        (QUADRATIC kappa first): f = 0.5 r^T diag(S_c, 1, P) r / scale."""
+        w = np.asarray(w, dtype=float)
+        key = w.tobytes()
+        if self._res is not None and self._res[0] == key:
+            return self._res[1:]
+        if self._residual_form is None:
+            self._residual_form = self._residual_tables()
+        lin, r0, J0, Jr2, Svq = self._residual_form
+        nk, nq = N_PRODUCTS, _NQ * self.m
+        x = lin @ w  # [H_j w rows, K1 w, dc . w, A1 w]
+        Hw = x[:nq].reshape(_NQ, self.m)
+        r = x[nq:] + r0
+        r[:_NQ] += 0.5 * (Hw @ w)
+        r[nk] = (self._Sv @ r[:nk])[nk] - self._sW * r[nk]  # r2
+        J = J0.copy()
+        J[:_NQ] += Hw
+        J[nk] = Jr2 + (Svq @ Hw)[nk]  # the r2 row
+        self._res = (key, r, J)
+        return r, J
+
+    def _residual_tables(self):
+        """residuals()' tables: [Ha; K1; dc; A1], which one product with w turns into every
+        linear piece, r at w = 0 (its r2 slot holding c until r2 replaces it), J at w = 0 but
+        for the H_j w terms, the r2 row of J there, and [S; sW v]'s QUADRATIC columns."""
+        m, nk, nr, sW = self.m, N_PRODUCTS, self._nr, self._sW
+        J0 = np.empty((nr, m))
+        J0[:nk] = self._K1
+        Jr2 = (self._Sv @ self._K1)[nk] - sW * self.dc  # sW (v . J - dc)
+        J0[nk] = Jr2
+        rows = [self._Ha, self._K1, self.dc[None, :]]
+        if self.ws:
+            rows.append(self._A1)
+            J0[nk + 1:] = self._A1
+        r0 = np.concatenate([self._k0, [self.c0]] + ([self.a0] if self.ws else []))
+        return (np.ascontiguousarray(np.vstack(rows)), r0, J0, Jr2, np.ascontiguousarray(self._Sv[:, :_NQ]))
 
     def _direction(self, d):
-        """G_d (the change of G per unit t along d) and the t^2 terms of [r; W r] along d (2 nr,):
-        kappa(w + t d) = kappa + t J d + t^2 b with b = pack(0.5 G_d^T C G_d) on the QUADRATIC
-        entries (its others are 0), r2 following kappa, s linear."""
+        """H_j d (28, m) and b = 0.5 d^T H_j d (28,): q(w + t d) = q + t (H_j w) . d + t^2 b."""
         d = np.asarray(d, dtype=float)
         key = d.tobytes()
-        if self._dir is not None and self._dir[0] == key:
-            return self._dir[1:]
-        Gd = self._increment(d)
-        nk, nr = N_PRODUCTS, self._nr
-        bW = np.zeros(2 * nr)
-        bW[:_NQ] = 0.5 * (Gd.T @ (self._C @ Gd)).ravel()[_IU_Q] * _PACK_Q  # b: its 28 QUADRATIC entries
-        np.matmul(self._Svq, bW[:_NQ], out=bW[nr:nr + nk + 1])  # [S; sW v] b
-        bW[nk] = bW[nr + nk]  # r2's t^2 term (its weight is 1)
-        self._dir = (key, Gd, bW)
+        if self._dir is None or self._dir[0] != key:
+            Hd = (self._Ha @ d).reshape(_NQ, self.m)
+            self._dir = (key, Hd, 0.5 * (Hd @ d))
         return self._dir[1:]
 
     def acceleration(self, w, d):
         """The geodesic acceleration (Transtrum & Sethna 2012) of the step d at w: acc with
         J^T J acc = -J^T r''(d, d), r the per-sample residuals, so that along w + t d + t^2/2 acc
         they change linearly to second order in t: the path bends with a curved valley instead
-        of leaving it along its tangent. Here r'' comes from kappa'' = 2 b alone (c and ti-sym's
-        s are linear in w). None when J^T J is not positive definite."""
+        of leaving it along its tangent. Here r'' = R [0, 0, 2 b] (q's second derivative; c and
+        ti-sym's s are linear in w). None when J^T J is not positive definite."""
         p = self._point(w)
-        nr = self._nr
-        bW = self._direction(d)[1]
-        rhs = 2.0 * (bW[nr:nr + N_PRODUCTS + 1] @ p.J[:N_PRODUCTS + 1])  # J^T W r''(d, d)
+        b = self._direction(d)[1]
+        Mb = self._M1q @ b  # M [0, 0, b] without its first row
+        rhs = 2.0 * (Mb[:self.m] + Mb[self.m:] @ p.Hw)  # J^T W r''(d, d)
         U, info = lapack.dpotrf(p.HGN, lower=0, clean=0)
         if info != 0:
             return None
@@ -461,36 +458,31 @@ class MomentObjective:
         """f along the line w + t d as a quartic in t, (c4, c3, c2, c1, c0); with acc, along the
         path w + t d + t^2/2 acc, a polynomial of degree 8 (c8, ..., c0).
 
-        r is a polynomial in t along the path: its coefficient rows are R_0 = r, R_1 = J d,
-        R_2 = J h + r''/2 and, for h = acc / 2, the t^3 and t^4 terms (kappa's: the packed
-        sym(G_d^T C G_h) and 0.5 G_h^T C G_h; r2 follows kappa, s is linear). Then
-        f(t) = 0.5 sum_ij (R_i . W R_j) t^(i+j): one matrix product.
+        a is a polynomial in t along the path: its coefficient rows are A_0 = a, A_1 = (da/dw) d,
+        A_2 = (da/dw) h + [0, 0, b] and, for h = acc / 2, the t^3 and t^4 terms of q,
+        [0, 0, (H_j d) . h] and [0, 0, 0.5 h^T H_j h]. Then f(t) = 0.5 sum_ij F_ij t^(i+j),
+        F_ij = A_i . M A_j, with F_0j = A_j . y and F_00 = 2 f from the residuals (A_i have no
+        constant entry, so M's first row and column are not needed).
         """
         p = self._point(w)
-        Gd, bW = self._direction(d)
-        n, nk, nr = (3 if acc is None else 5), N_PRODUCTS, self._nr
-        RW = np.zeros((n, 2 * nr))  # rows R_n | W R_n
-        RW[0] = p.rW
-        if acc is None:
-            np.matmul(p.JW, d, out=RW[1])
-            RW[2] = bW
-        else:
+        Hd, b = self._direction(d)
+        m = self.m
+        n = 3 if acc is None else 5
+        A = np.zeros((n - 1, m + _NQ))  # A_1 ... A_{n-1} without their (zero) first entry
+        A[0, :m] = d
+        np.matmul(p.Hw, d, out=A[0, m:])
+        A[1, m:] = b
+        if acc is not None:
             h = 0.5 * np.asarray(acc, dtype=float)
-            np.matmul(np.array([d, h]), p.JW.T, out=RW[1:3])
-            RW[2] += bW
-            Gh = self._increment(h)
-            # [G_d; G_h]^T C G_h: rows 0-12 are G_d^T C G_h, whose symmetric part is the t^3
-            # term of 0.5 G(t)^T C G(t); rows 13-25 are G_h^T C G_h, twice its t^4 term.
-            Y = (np.concatenate((Gd, Gh), axis=1).T @ (self._C @ Gh)).ravel()[_IU34].reshape(3, _NQ)
-            K34 = RW[3:5, :_NQ]
-            np.add(Y[0], Y[1], out=K34[0])
-            K34[1] = Y[2]
-            K34 *= 0.5 * _PACK_Q
-            RW[3:5, nr:nr + nk + 1] = K34 @ self._Svq.T
-            RW[3:5, nk] = RW[3:5, nr + nk]
-        F = RW[:, :nr] @ RW[:, nr:].T
+            A[1, :m] = h
+            A[1, m:] += p.Hw @ h
+            np.matmul(Hd, h, out=A[2, m:])
+            np.matmul((self._Ha @ h).reshape(_NQ, m), 0.5 * h, out=A[3, m:])
+        F = np.empty((n, n))
+        F[0, 0] = 2.0 * p.f
+        F[0, 1:] = F[1:, 0] = A @ p.y[1:]
+        F[1:, 1:] = A @ (self._M1 @ A.T)
         return tuple((F.ravel() @ _ANTI_SUM[n]).tolist())
-
 
 
 class MomentResiduals:
@@ -511,10 +503,10 @@ class MomentResiduals:
 
     def residual(self, w) -> np.ndarray:
         self.nfev += 1
-        r = self.objective._point(w).r
+        r = self.objective.residuals(w)[0]
         return np.append(self._L @ r[:N_PRODUCTS], r[N_PRODUCTS])
 
     def jacobian(self, w) -> np.ndarray:
         self.njev += 1
-        J = self.objective._point(w).J
+        J = self.objective.residuals(w)[1]
         return np.vstack([self._L @ J[:N_PRODUCTS], J[N_PRODUCTS]])
