@@ -265,9 +265,9 @@ def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -
 _ORDER = np.concatenate([QUADRATIC, np.setdiff1d(np.arange(N_PRODUCTS), QUADRATIC)])
 _NQ = len(QUADRATIC)
 # Coefficient n of a product of two polynomials in t with coefficient rows i, j is the sum over
-# i + j = n of their products F_ij: f's coefficients (highest power first) are F.ravel() @ this.
-_ANTI_SUM = {n: 0.5 * (np.add.outer(np.arange(n), np.arange(n)).ravel()[:, None] == np.arange(2 * n - 2, -1, -1))
-             for n in (3, 5)}
+# i + j = n of their products F_ij: along a curved path (rows 0-4), f's nine coefficients (highest
+# power first) are F.ravel() @ this.
+_ANTI_SUM_8 = 0.5 * (np.add.outer(np.arange(5), np.arange(5)).ravel()[:, None] == np.arange(8, -1, -1))
 
 
 class _Point:
@@ -342,7 +342,18 @@ class MomentObjective:
         if self.ws:
             R[nk + 1:, 0], R[nk + 1:, 1:1 + m] = self.a0, A1
             W[nk + 1:, nk + 1:] = self.P
-        M = R.T @ (W @ R)
+        # M by blocks: R's kappa rows are [k0, K1 | the identity on the QUADRATIC entries], so
+        # S R needs only S [k0, K1] (a quarter of the flops of R^T (W R)); then r2's and s's rows.
+        X = R[:nk, :1 + m]
+        SX = S @ X
+        M = np.empty((na, na))
+        M[:1 + m, :1 + m] = X.T @ SX
+        M[1 + m:, :1 + m] = SX[:_NQ]
+        M[:1 + m, 1 + m:] = SX[:_NQ].T
+        M[1 + m:, 1 + m:] = S[:_NQ, :_NQ]
+        M += np.outer(R[nk], R[nk])
+        if self.ws:
+            M += R[nk + 1:].T @ (self.P @ R[nk + 1:])
         M = 0.5 * (M + M.T)
         self._R, self._W = R, W
         self._M1 = np.ascontiguousarray(M[1:, 1:])  # acting on [w-part, q-part]
@@ -364,20 +375,21 @@ class MomentObjective:
         if self._at is not None and self._at.key == key:
             return self._at
         m = self.m
-        Hw = (self._Ha @ w).reshape(_NQ, m)
+        # ndarray.dot, not @: the same BLAS calls, ~0.3 us less overhead each (13 a point)
+        Hw = self._Ha.dot(w).reshape(_NQ, m)
         a = self._a0.copy()
         a[1:1 + m] = w
-        np.matmul(Hw, 0.5 * w, out=a[1 + m:])
-        r = self._R @ a
-        Wr = self._W @ r
-        y = Wr @ self._R  # R^T W r: d f / d a
-        g = y[1 + m:] @ Hw
+        a[1 + m:] = Hw.dot(0.5 * w)
+        r = self._R.dot(a)
+        Wr = self._W.dot(r)
+        y = Wr.dot(self._R)  # R^T W r: d f / d a
+        g = y[1 + m:].dot(Hw)
         g += y[1:1 + m]
-        MJ = self._M1q @ Hw  # M (da/dw) without its first row
+        MJ = self._M1q.dot(Hw)  # M (da/dw) without its first row
         MJ += self._M1w
-        HGN = Hw.T @ MJ[m:]
+        HGN = Hw.T.dot(MJ[m:])
         HGN += MJ[:m]
-        self._at = _Point(key, a, Hw, 0.5 * float(r @ Wr), y, g, HGN)
+        self._at = _Point(key, a, Hw, 0.5 * float(r.dot(Wr)), y, g, HGN)
         return self._at
 
     def derivatives(self, w, gauss_newton: bool = False):
@@ -435,8 +447,8 @@ class MomentObjective:
         d = np.asarray(d, dtype=float)
         key = d.tobytes()
         if self._dir is None or self._dir[0] != key:
-            Hd = (self._Ha @ d).reshape(_NQ, self.m)
-            self._dir = (key, Hd, 0.5 * (Hd @ d))
+            Hd = self._Ha.dot(d).reshape(_NQ, self.m)
+            self._dir = (key, Hd, Hd.dot(0.5 * d))
         return self._dir[1:]
 
     def acceleration(self, w, d):
@@ -467,22 +479,25 @@ class MomentObjective:
         p = self._point(w)
         Hd, b = self._direction(d)
         m = self.m
-        n = 3 if acc is None else 5
-        A = np.zeros((n - 1, m + _NQ))  # A_1 ... A_{n-1} without their (zero) first entry
+        A = np.zeros((2 if acc is None else 4, m + _NQ))  # A_1, A_2, ... without their (zero) first entry
         A[0, :m] = d
         np.matmul(p.Hw, d, out=A[0, m:])
         A[1, m:] = b
-        if acc is not None:
-            h = 0.5 * np.asarray(acc, dtype=float)
-            A[1, :m] = h
-            A[1, m:] += p.Hw @ h
-            np.matmul(Hd, h, out=A[2, m:])
-            np.matmul((self._Ha @ h).reshape(_NQ, m), 0.5 * h, out=A[3, m:])
+        if acc is None:  # the quartic, from F_01, F_02 and the 2 x 2 F_ij, i, j >= 1
+            f01, f02 = A.dot(p.y[1:]).tolist()
+            (f11, f12), (f21, f22) = A.dot(self._M1).dot(A.T).tolist()
+            return 0.5 * f22, 0.5 * (f12 + f21), 0.5 * f11 + f02, f01, p.f
+        h = 0.5 * np.asarray(acc, dtype=float)
+        A[1, :m] = h
+        A[1, m:] += p.Hw @ h
+        np.matmul(Hd, h, out=A[2, m:])
+        np.matmul((self._Ha @ h).reshape(_NQ, m), 0.5 * h, out=A[3, m:])
+        n = 5
         F = np.empty((n, n))
         F[0, 0] = 2.0 * p.f
         F[0, 1:] = F[1:, 0] = A @ p.y[1:]
         F[1:, 1:] = A @ (self._M1 @ A.T)
-        return tuple((F.ravel() @ _ANTI_SUM[n]).tolist())
+        return tuple((F.ravel() @ _ANTI_SUM_8).tolist())
 
 
 class MomentResiduals:
