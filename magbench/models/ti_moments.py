@@ -234,7 +234,6 @@ class _UnitCoefficients:
     H: np.ndarray  # (28, m, m): the Hessians of the QUADRATIC kappa_j (the others are 0)
     a0: np.ndarray  # (13,)
     A1: np.ndarray  # (13, m)
-    identity: bool  # B is the identity (w = z - z0)
 
 
 @lru_cache(maxsize=32)
@@ -257,7 +256,7 @@ def _unit_coefficients(q13: float, q24: float, B_bytes: bytes, B_shape: tuple) -
     a0, A1 = G0[1] - G0[3], np.ascontiguousarray((Gw[:, 1] - Gw[:, 3]).T)
     for x in (k0, K1, H, a0, A1):
         x.flags.writeable = False  # shared by every objective built from the cache
-    return _UnitCoefficients(k0, K1, H, a0, A1, m == N_UNKNOWNS and bool(np.array_equal(B, np.eye(m))))
+    return _UnitCoefficients(k0, K1, H, a0, A1)
 
 
 # MomentObjective keeps kappa with the QUADRATIC entries first, so that their second-order terms
@@ -329,7 +328,7 @@ class MomentObjective:
             self.P = mom.P * (self.ws**2 / scale)
         self._k0, self._K1, self._A1 = k0, K1, (A1 if self.ws else None)
         self._Sv = np.vstack([S, sW * v])  # [S; sW v]: the kappa and r2 rows of W times kappa
-        # r = R a, a = [1, w, q]; W (nr x nr) and M = R^T W R (made exactly symmetric).
+        # r = R a, a = [1, w, q]; W = diag(S, 1, P) (nr x nr) and M = R^T W R (made exactly symmetric).
         na = 1 + m + _NQ
         R = np.zeros((nr, na))
         R[:nk, 0], R[:nk, 1:1 + m] = k0, K1
