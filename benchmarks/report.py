@@ -33,7 +33,7 @@ from benchmarks.tts_stats import fmt_interval, median, median_interval, per_seed
 BASELINE = "ti-scipy[jac=2-point]"
 SCIPY_LM = ("ti-scipy", "ti-scipy[jac=2-point]")  # the references of the time-to-solution ratios
 # pytest-benchmark groups with tables of their own (not dipole.yaml's rows)
-OTHER_GROUPS = ("sensor-random", "data.csv", "HTML report", "vehicle.yaml", "magbench run", "dipole.yaml, solve phase")
+OTHER_GROUPS = ("sensor-random", "data.csv", "HTML report", "vehicle.yaml", "magbench run", "solve phase")
 STOPPED = {"not_converged": "stopped at its limit, not converged", "failed": "failed"}
 
 
@@ -271,7 +271,7 @@ def _verdict(ok: bool) -> str:
     return "met" if ok else "not met"
 
 
-def issue30_targets(rows, scaling, extra, memory, units_extra, units_row) -> None:
+def issue30_targets(rows, scaling, extra, memory, units_row) -> None:
     """Issue 30's 'done when', each as measured in this run (the time and its × ref), or 'not
     measured' with the command that measures it."""
     print("\n## Issue 30's targets (speed at the arithmetic limit), as measured here\n")
@@ -295,28 +295,27 @@ def issue30_targets(rows, scaling, extra, memory, units_extra, units_row) -> Non
     if len(ml) > 1:
         per = {n: med / n for n, (med, _, _) in ml.items()}
         spread = max(per.values()) / min(per.values())
-        print(f"- ml-joint µs per sample within ×1.5 from N = {min(per):g} to {max(per):g}: "
+        short = "" if max(per) >= 1_000_000 else " (the target's range is to 10^6: judged on part of it)"
+        print(f"- ml-joint µs per sample within ×1.5 from N = {min(per):g} to {max(per):g}{short}: "
               f"**{_verdict(spread <= 1.5)}, ×{spread:.2f}** (" +
               ", ".join(f"{p * 1e6:.1f} µs at {n:g}" for n, p in sorted(per.items())) + ").")
-    solve = extra["dipole.yaml"]
-    for label, limit, what in (("ti-newton", 0.002, "whole fit"), ("ti-newton solve phase", 0.001, "solve phase")):
-        src = rows.get(label) or solve.get(label)
-        if src:
-            med = src[0]
-            ratio = units_extra(med, label) if label in solve else units_row(med, "dipole", label)
+    for table, limit, what in ((rows, 0.002, "whole fit"), (extra["solve phase"], 0.001, "solve phase")):
+        if "ti-newton" in table:
+            med = table["ti-newton"][0]
+            ratio = (units_row(med, "dipole", "ti-newton") if table is rows else
+                     units_row(med, "extra", table["ti-newton"][4]["group"], "ti-newton"))
             print(f"- ti-newton N = 1080, {what} ≤ {limit * 1e3:g} ms: **{_verdict(med <= limit)}, "
                   f"{med * 1e3:.2f} ms** ({ratio} × ref).")
-    for label, med_lo_hi in extra["magbench run dipole.yaml"].items():
-        med = med_lo_hi[0]
+    for label, (med, _, _, _, info) in extra["magbench run dipole.yaml"].items():
         if "8 estimators" in label:
             print(f"- `magbench run scenarios/dipole.yaml` with the issue's 8 estimators ≤ 15 s on 2 cores: "
-                  f"**{_verdict(med <= 15)}, {med:.1f} s** wall ({units_extra(med, label)} × ref; workers' CPU "
-                  f"{med_lo_hi[4]['cpu_s']:.1f} s).")
+                  f"**{_verdict(med <= 15)}, {med:.1f} s** wall ({units_row(med, 'extra', info['group'], label)} "
+                  f"× ref; workers' CPU {info['cpu_s']:.1f} s).")
     for label, limit in (("sphere-fit", 0.02), ("gyro-fit", 0.2)):
         if label in extra["vehicle.yaml"]:
-            med = extra["vehicle.yaml"][label][0]
+            med, _, _, _, info = extra["vehicle.yaml"][label]
             print(f"- {label} on vehicle.yaml (N = 6000) ≤ {limit * 1e3:g} ms: **{_verdict(med <= limit)}, "
-                  f"{med * 1e3:.1f} ms** ({units_extra(med, label)} × ref).")
+                  f"{med * 1e3:.1f} ms** ({units_row(med, 'extra', info['group'], label)} × ref).")
 
 
 def main(paths: list[str], memory_path: str | None = None, tts_path: str | None = None) -> None:
@@ -333,7 +332,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
     sensor = {}
     io = {}
     own = {}  # the reference measured just before each row (conftest), by table and row
-    tables30 = {"vehicle.yaml": {}, "magbench run dipole.yaml": {}, "dipole.yaml": {}}  # issue 30's tables
+    tables30 = {"vehicle.yaml": {}, "magbench run dipole.yaml": {}, "solve phase": {}}  # issue 30's tables
     for b in doc["benchmarks"]:
         info, st = b["extra_info"], b["stats"]
         if (b.get("group") or "").startswith("HTML report"):
@@ -341,9 +340,10 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if (b.get("group") or "").startswith("data.csv"):
             io[info["label"]] = st["median"]
             own[("io", info["label"])] = info.get("reference_matmul_s")
-        elif (b.get("group") or "").startswith(("vehicle.yaml", "magbench run", "dipole.yaml, solve phase")):
-            tables30[b["group"].split(",")[0]][info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info)
-            own[("extra", info["label"])] = info.get("reference_matmul_s")
+        elif (b.get("group") or "").startswith(("vehicle.yaml", "magbench run", "solve phase")):
+            tables30[b["group"].split(",")[0]][info["label"]] = (st["median"], st["min"], st["max"], st["rounds"],
+                                                                 dict(info, group=b["group"]))
+            own[("extra", b["group"], info["label"])] = info.get("reference_matmul_s")
         elif (b.get("group") or "").startswith("sensor-random"):
             sensor[info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info.get("status"),
                                      info.get("iterations"))
@@ -456,8 +456,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
             print(f"- N = 10^6, memory ≤ 2 GB: **{'met' if m['peak_rss_mb'] <= 2048 else 'not met'}, "
                   f"{m['peak_rss_mb']:.0f} MB** peak resident ({m['label']}; process, with the simulated data).")
     memory_rows = json.load(open(memory_path)) if memory_path else []
-    issue30_targets(rows, scaling, tables30, memory_rows, lambda sec, label: units(sec, "extra", label),
-                    lambda sec, *row: units(sec, *row))
+    issue30_targets(rows, scaling, tables30, memory_rows, lambda sec, *row: units(sec, *row))
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | × ref | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|---|")
@@ -471,7 +470,9 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         for label, (med, lo, hi, rounds, status, it) in sensor.items():
             print(f"| {label} | {med * 1e3:.2f} | {units(med, 'sensor', label)} | {lo * 1e3:.2f} – {hi * 1e3:.2f} | "
                   f"{rounds} | {status} | {it} |")
-    for title, (group, unit) in {"One sensor, vehicle.yaml, N = 6000 (issue 30's single-sensor targets)":
+    for title, (group, unit) in {"Solve phase alone, dipole.yaml, N = 1080 (moments built outside the timing)":
+                                 ("solve phase", 1e-3),
+                                 "One sensor, vehicle.yaml, N = 6000 (issue 30's single-sensor targets)":
                                  ("vehicle.yaml", 1e-3),
                                  "The whole default job (benchmarks/test_run_speed.py, a fresh process)":
                                  ("magbench run dipole.yaml", 1.0)}.items():
@@ -483,7 +484,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
             for label, (med, lo, hi, rounds, info) in tables30[group].items():
                 what = (f"{info.get('status')}, {info.get('iterations')} iterations" if "status" in info else
                         f"workers' CPU {info['cpu_s']:.1f} s, --jobs {info.get('jobs')}")
-                print(f"| {label} | {med / unit:.3g} | {units(med, 'extra', label)} | {lo / unit:.3g} – "
+                print(f"| {label} | {med / unit:.3g} | {units(med, 'extra', info['group'], label)} | {lo / unit:.3g} – "
                       f"{hi / unit:.3g} | {rounds} | {what} |")
     if io:
         print("\n## Reading a 10^6-row data.csv (benchmarks/test_io.py)\n")

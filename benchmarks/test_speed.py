@@ -41,7 +41,7 @@ def test_solve_phase_dipole_1080(benchmark, dipole_data, label):
     the timing): issue 30's target for ti-newton is <= 1 ms (its whole fit <= 2 ms)."""
     est = make_estimator(label).prepare(dipole_data)
     est.solve()
-    benchmark.group = "dipole.yaml, N = 1080, solve phase"
+    benchmark.group = "solve phase, dipole.yaml, N = 1080"
     benchmark.extra_info["label"] = label
     res = benchmark.pedantic(est.solve, rounds=20, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
