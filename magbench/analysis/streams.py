@@ -14,7 +14,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from ..models.kinematics import Streams, tau_grid
+from ..models.kinematics import Streams, quat_conjugate, quat_multiply, quat_to_rotvec, tau_grid
 from .stats import cluster_se
 
 
@@ -27,12 +27,14 @@ def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: 
     over |tau| <= bound_s, then a bounded scalar minimisation in the best cell; the standard
     error cluster-robust over blocks of block_s seconds (stats.cluster_se)."""
     streams = Streams(t, recorded)
+    F = fitted.as_quat()
+    F_inv = quat_conjugate(F)
 
-    def residual(tau: float) -> np.ndarray:
-        s = streams.at(tau, t)
-        Q = (fitted * s.attitudes.inv()).mean()
-        r = (fitted.inv() * Q * s.attitudes).as_rotvec()
-        r[s.in_gap] = 0.0
+    def residual(tau: float) -> np.ndarray:  # quaternion arrays: Rotation's products cost 50x (kinematics)
+        S, in_gap = streams.quaternions_at(tau, t)
+        Q = Rotation.from_quat(quat_multiply(F, quat_conjugate(S))).mean().as_quat()
+        r = quat_to_rotvec(quat_multiply(quat_multiply(F_inv, Q), S))
+        r[in_gap] = 0.0
         return r.ravel()
 
     def cost(tau: float) -> float:

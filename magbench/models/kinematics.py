@@ -51,6 +51,20 @@ class Streams:
         self._traj = None if trajectory is None else np.asarray(trajectory, dtype=float)
         self._vel = None if trajectory is None else np.diff(self._traj, axis=0) / dt[:, None]
         self._gap = dt > GAP * np.median(dt)
+        self._quat = None  # the samples' quaternions, for quaternions_at
+
+    def quaternions_at(self, tau: float, t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The attitudes at t + tau as unit quaternions (N, 4), scalar last, and in_gap (N,):
+        what at() gives, on the same geodesic q_i exp(omega_i (t + tau - t_i)), without
+        scipy's Rotation objects (their composition costs ~0.8 us a rotation, ~50x numpy's)."""
+        tq = (self.t if t is None else np.asarray(t, dtype=float)) + tau
+        outside = (tq < self.t[0]) | (tq > self.t[-1])
+        tq = np.clip(tq, self.t[0], self.t[-1])
+        i = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
+        if self._quat is None:
+            self._quat = self._slerp(self.t).as_quat()
+        q = quat_multiply(self._quat[i], quat_from_rotvec(self._omega[i] * (tq - self.t[i])[:, None]))
+        return q, outside | self._gap[i]
 
     def at(self, tau: float, t: np.ndarray | None = None) -> Shifted:
         """The streams at the times t + tau (t defaults to the recording's own)."""
@@ -63,6 +77,42 @@ class Streams:
             pos = np.column_stack([np.interp(tq, self.t, self._traj[:, a]) for a in range(3)])
             vel = self._vel[i]
         return Shifted(self._slerp(tq), self._omega[i], pos, vel, outside | self._gap[i])
+
+
+def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The Hamilton products p q of quaternion arrays (..., 4), scalar last: the rotation p
+    after q, as scipy's Rotation p * q (the same numbers to round-off)."""
+    pv, pw, qv, qw = p[..., :3], p[..., 3:], q[..., :3], q[..., 3:]
+    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv),
+                           pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)], axis=-1)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """The inverse of unit quaternions (..., 4), scalar last."""
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def quat_from_rotvec(phi: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4), scalar last, of rotation vectors phi (..., 3) rad:
+    [sin(a/2) phi/a, cos(a/2)], a = |phi|, with the series of sin(a/2)/a below a = 1e-3."""
+    a = np.linalg.norm(phi, axis=-1, keepdims=True)
+    small = a < 1e-3
+    a2 = a * a
+    k = np.where(small, 0.5 - a2 / 48 + a2 * a2 / 3840, np.sin(0.5 * a) / np.where(small, 1.0, a))
+    return np.concatenate([k * phi, np.cos(0.5 * a)], axis=-1)
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) rad, angle in [0, pi], of unit quaternions (..., 4), scalar
+    last: a v/sin(a/2) with a = 2 atan2(|v|, |w|) (q and -q are one rotation), with the series of
+    a/sin(a/2) below a = 1e-3."""
+    v = np.where(q[..., 3:] < 0, -q[..., :3], q[..., :3])
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    a = 2 * np.arctan2(n, np.abs(q[..., 3:]))
+    small = a < 1e-3
+    a2 = a * a
+    k = np.where(small, 2 + a2 / 12 + 7 * a2 * a2 / 2880, a / np.where(small, 1.0, np.sin(0.5 * a)))
+    return k * v
 
 
 def tau_grid(t: np.ndarray, bound_s: float) -> np.ndarray:
