@@ -371,9 +371,9 @@ class MLJoint(Estimator):
             if lam == 0:
                 inv = np.linalg.pinv(M, rcond=PINV_RTOL, hermitian=True)
                 return inv, flat.T @ (inv @ Hlg).reshape(-1, ng), flat.T @ (inv @ gl[:, :, None]).reshape(-1)
-            Ci = np.linalg.inv(np.linalg.cholesky(M))
+            Ci, inv = block_lm.cholesky_inverse3(M)
             W = (Ci @ Hlg).reshape(-1, ng)
-            return np.swapaxes(Ci, 1, 2) @ Ci, W.T @ W, W.T @ (Ci @ gl[:, :, None]).reshape(-1)
+            return inv, W.T @ W, W.T @ (Ci @ gl[:, :, None]).reshape(-1)
 
         def schur(lam, Dl):
             inv, terms, bc = np.empty((n, 3, 3)), [], np.zeros(ng)

@@ -81,7 +81,8 @@ def tangent(b0: np.ndarray) -> np.ndarray:
     e[int(np.argmin(np.abs(b)))] = 1.0
     t1 = e - (e @ b) * b
     t1 /= np.linalg.norm(t1)
-    return np.array([t1, np.cross(b, t1)]) * F
+    t2 = [b[1] * t1[2] - b[2] * t1[1], b[2] * t1[0] - b[0] * t1[2], b[0] * t1[1] - b[1] * t1[0]]  # b x t1
+    return np.array([t1, t2]) * F  # (np.cross, the same products, was half the call's 0.1 ms)
 
 
 def field_tensors(coeffs: np.ndarray, order: int) -> list[np.ndarray]:
@@ -147,6 +148,26 @@ def _design_matrices(order: int):
                                                    / math.factorial(n - 1))
         at += nb
     return D.reshape(start[-1], -1), G
+
+
+@lru_cache(maxsize=None)
+def _design_blocks(order: int):
+    """D's nonzero blocks (_design_matrices): per degree n, (monomial rows, field columns, the
+    contiguous block (n_mono(n), 3 x (2 n + 3))); a third of D's products (design-notes, issue 30)."""
+    D = _design_matrices(order)[0]
+    D3 = D.reshape(len(D), 3, -1)
+    out, row, col = [], 1, 2
+    for n in range(1, order + 1):
+        rows, cols = (row, row + (n + 1) * (n + 2) // 2), (col, col + 2 * n + 3)
+        block = D3[rows[0]:rows[1], :, cols[0]:cols[1]]
+        out.append((rows, cols, np.ascontiguousarray(block).reshape(len(block), -1)))
+        row, col = rows[1], cols[1]
+    rest = D3.copy()
+    for (r0, r1), (c0, c1), _ in out:
+        rest[r0:r1, :, c0:c1] = 0.0
+    if rest[:, :, 2:].any():
+        raise RuntimeError("the field design is not block-diagonal by degree")
+    return tuple(out)
 
 
 ORDER_RTOL = 1e-6  # the field design's singular values below this x the largest count as zero
@@ -226,10 +247,11 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     D, G = _design_matrices(order)
     M = _monomial_rows(R, P, order).T
     B = b0 + M[:, 1:] @ (D[1:].reshape(-1, 3, 2 + nf)[:, :, 2:] @ coeffs)  # (2x faster than from design)
-    if jacobians:
-        D = D.copy()
-        D[0].reshape(3, 2 + nf)[:, :2] = tangent(b0).T  # the constant monomial carries b0's tangent
-        design = (M @ D).reshape(n * K, 3, 2 + nf)  # world dB / d(b0 tangent, coeffs)
+    if jacobians:  # world dB / d(b0 tangent, coeffs): the constant monomial carries b0's tangent
+        design = np.empty((n * K, 3, 2 + nf))
+        design[:, :, :2] = tangent(b0).T
+        for (m0, m1), (c0, c1), Dn in _design_blocks(order):  # degree n's monomials -> order n's columns
+            design[:, :, c0:c1] = (M[:, m0:m1] @ Dn).reshape(n * K, 3, c1 - c0)
     B = B.reshape(n, K, 3)
     u = B @ R  # body-frame field at each sensor, R^T B as rows (n, K, 3)
     m = np.empty((n, K, 3))
@@ -245,9 +267,56 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     L = None
     if local:  # the gradient at the sensors enters only the attitude Jacobian
         grad = M[:, :G.shape[2]] @ np.tensordot(coeffs, G, axes=1).T  # (nK, 9), world
-        G_body = np.swapaxes(R, 1, 2)[:, None] @ grad.reshape(n, K, 3, 3) @ R[:, None]  # R^T grad R per sensor
-        L = A[None] @ (skew(u) - G_body @ skew(P)[None])
+        L = _attitude_jacobian(A, u, grad.reshape(n, K, 3, 3), R, P)
     return m, u, F, L
+
+
+def _mm3(X, Y, out, tmp):
+    """out[a, c] = sum_b X[a, b] Y[b, c] for stacks of 3 x 3 matrices stored component-first
+    (X[a, b] an array over the samples, or broadcast to them): 27 products of contiguous
+    arrays, 4-7x faster than numpy's batched matmul of (..., 3, 3) (design-notes, issue 30)."""
+    for a in range(3):
+        for c in range(3):
+            o = out[a, c]
+            np.multiply(X[a][0], Y[0][c], out=o)
+            np.multiply(X[a][1], Y[1][c], out=tmp)
+            o += tmp
+            np.multiply(X[a][2], Y[2][c], out=tmp)
+            o += tmp
+    return out
+
+
+def _attitude_jacobian(A, u, grad, R, P):
+    """L (n, K, 3, 3) = A_k ([u_k]x - R_i^T grad_ik R_i [p_k]x), d m_k / d(attitude increment),
+    from u (n, K, 3) and the world gradient at the sensors grad (n, K, 3, 3); computed on
+    component-first copies (3, 3, K, n) (_mm3)."""
+    n, K = len(R), len(P)
+    gS = np.ascontiguousarray(grad.transpose(2, 3, 1, 0))  # [w, v, k, i]
+    RS = np.ascontiguousarray(R.transpose(1, 2, 0))  # [w, b, i]
+    uS = np.ascontiguousarray(u.transpose(2, 1, 0))  # [b, k, i]
+    tmp = np.empty((K, n))
+    T = _mm3(gS, RS, np.empty((3, 3, K, n)), tmp)  # grad R
+    Gb = _mm3(RS.transpose(1, 0, 2), T, gS, tmp)  # R^T grad R (body frame), into gS's memory
+    p = [P[:, j, None] for j in range(3)]  # (K, 1) each
+    X = T  # [u]x - Gb [p]x, row a of Gb [p]x being Gb[a] x p
+    for a in range(3):
+        g0, g1, g2 = Gb[a]
+        np.multiply(g1, p[2], out=X[a, 0])
+        X[a, 0] -= g2 * p[1]
+        np.multiply(g2, p[0], out=X[a, 1])
+        X[a, 1] -= g0 * p[2]
+        np.multiply(g0, p[1], out=X[a, 2])
+        X[a, 2] -= g1 * p[0]
+        np.negative(X[a], out=X[a])
+    X[0, 1] -= uS[2]
+    X[0, 2] += uS[1]
+    X[1, 0] += uS[2]
+    X[1, 2] -= uS[0]
+    X[2, 0] -= uS[1]
+    X[2, 1] += uS[0]
+    AS = A.transpose(1, 2, 0)[..., None]  # [a, b, k, 1]
+    LS = _mm3(AS, X, np.empty((3, 3, K, n)), tmp)
+    return np.ascontiguousarray(LS.transpose(3, 2, 0, 1))
 
 
 def _monomial_rows(R, P, order: int) -> np.ndarray:
@@ -330,13 +399,23 @@ def normal_equations(u, F, L, r, out=None):
     io0, f0 = layout(K)
     ng = f0 + nF
     H = np.zeros((ng, ng))
+    g = np.empty(ng)
+    g[f0:] = 0.0
     fld = slice(f0, ng)
+    # Per sensor, the rows [u_b (3), 1, r_a (3)] over the samples times themselves and times the
+    # field columns: U, the sums, J^T r of A_k and o_k, and u^T F, sum F, r^T F in two GEMMs
+    # (one pass over F instead of three; design-notes, issue 30).
+    ue = np.empty((K, 7, n))
+    ue[:, :3] = u.transpose(1, 2, 0)
+    ue[:, 3] = 1.0
+    ue[:, 4:] = r.transpose(1, 2, 0)
     for k in range(K):
-        uk, Fk = u[:, k], F[:, k]
-        U = uk.T @ uk
-        su = uk.sum(axis=0)
-        UF = (uk.T @ Fk.reshape(n, 3 * nF)).reshape(3, 3, nF)  # [b, a, f] = sum_i u_b F_af
-        sF = Fk.sum(axis=0)  # (3, nF)
+        Y = ue[k] @ ue[k].T
+        X = (ue[k] @ F[:, k].reshape(n, 3 * nF)).reshape(7, 3, nF)
+        U, su, UF, sF = Y[:3, :3], Y[:3, 3], X[:3], X[3]  # UF[b, a, f] = sum_i u_b F_af
+        g[9 * k:9 * k + 9] = Y[4:, :3].ravel()  # [a, b] = sum_i r_a u_b: row-major A_k
+        g[io0 + 3 * k:io0 + 3 + 3 * k] = Y[4:, 3]
+        g[f0:] += np.einsum("aaf->f", X[4:])
         for a in range(3):
             ia, io = slice(9 * k + 3 * a, 9 * k + 3 * a + 3), io0 + 3 * k + a
             H[ia, ia] = U
@@ -349,18 +428,31 @@ def normal_equations(u, F, L, r, out=None):
         H[fld, io] = sF.T
     Ff = F.reshape(-1, nF)
     H[fld, fld] = Ff.T @ Ff
-    g, gl_r = transpose_product(u, F, L, r)
     if L is None:
         return H, g, None, None, None
     Hll, Hlg, gl = out if out is not None else (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
-    Lt = L.transpose(0, 3, 1, 2)  # [i, l, k, a] = d m_k[a] / d phi_l
-    # [i, l, (k, a, b)] = L_k[a, l] u_k[b], written in place (a temporary and a copy took 2x as long)
-    np.multiply(Lt[..., None], u[:, None, :, None, :], out=Hlg[:, :, :io0].reshape(n, 3, K, 3, 3))
+    # The attitude blocks from component-first copies [a, l, k, i] (contiguous over the samples:
+    # 3-7x faster than the batched products and broadcasts of (..., 3) rows; design-notes, issue 30).
+    LS = np.ascontiguousarray(L.transpose(2, 3, 1, 0))  # [a, l, k, i] = d m_k[a] / d phi_l
+    uS = np.ascontiguousarray(u.transpose(2, 1, 0))  # [b, k, i]
+    rS = np.ascontiguousarray(r.transpose(2, 1, 0))
+    HA = np.empty((3, K, 3, 3, n))  # [l, k, a, b, i] = L_k[a, l] u_k[b]
+    for l_ in range(3):
+        for a in range(3):
+            for b in range(3):
+                np.multiply(LS[a, l_], uS[b], out=HA[l_, :, a, b])
+    Hlg[:, :, :io0] = HA.reshape(3, io0, n).transpose(2, 0, 1)
+    Lt = L.transpose(0, 3, 1, 2)  # [i, l, k, a]
     Hlg[:, :, io0:f0] = Lt.reshape(n, 3, 3 * K)
     LfT = np.swapaxes(L.reshape(n, 3 * K, 3), 1, 2)
     Hlg[:, :, f0:] = LfT @ F.reshape(n, 3 * K, nF)
-    Hll[:] = LfT @ np.swapaxes(LfT, 1, 2)
-    gl[:] = gl_r
+    prod = np.empty((3, K, n))
+    for l_ in range(3):
+        np.multiply(LS[:, l_], rS, out=prod)
+        gl[:, l_] = prod.sum(axis=(0, 1))
+        for l2 in range(l_, 3):
+            np.multiply(LS[:, l_], LS[:, l2], out=prod)
+            Hll[:, l_, l2] = Hll[:, l2, l_] = prod.sum(axis=(0, 1))
     return H, g, Hll, Hlg, gl
 
 

@@ -27,6 +27,35 @@ RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
 ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
 
 
+def cholesky_inverse3(M):
+    """Ci (n, 3, 3), the inverse of the Cholesky factor of each 3 x 3 block of M (n, 3, 3)
+    (lower triangular, Ci^T Ci = M^-1), and M^-1 = Ci^T Ci, in closed form on the blocks'
+    components: 8x faster than np.linalg.cholesky and inv on stacks of 3 x 3 (design-notes,
+    issue 30). A block that is not positive definite raises LinAlgError, as numpy's does."""
+    m = M.reshape(-1, 9).T  # [component, sample]
+    c00 = np.sqrt(m[0])
+    c10, c20 = m[3] / c00, m[6] / c00
+    c11 = np.sqrt(m[4] - c10 * c10)
+    c21 = (m[7] - c20 * c10) / c11
+    c22 = np.sqrt(m[8] - c20 * c20 - c21 * c21)
+    if not np.all(np.isfinite(c22) & (c00 > 0) & (c11 > 0) & (c22 > 0)):
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
+    i00, i11, i22 = 1.0 / c00, 1.0 / c11, 1.0 / c22
+    i10 = -c10 * i00 * i11
+    i21 = -c21 * i11 * i22
+    i20 = -(c20 * i00 + c21 * i10) * i22
+    Ci = np.zeros((9, len(c00)))
+    Ci[0], Ci[3], Ci[4], Ci[6], Ci[7], Ci[8] = i00, i10, i11, i20, i21, i22
+    inv = np.empty((9, len(c00)))
+    inv[0] = i00 * i00 + i10 * i10 + i20 * i20
+    inv[1] = inv[3] = i10 * i11 + i20 * i21
+    inv[2] = inv[6] = i20 * i22
+    inv[4] = i11 * i11 + i21 * i21
+    inv[5] = inv[7] = i21 * i22
+    inv[8] = i22 * i22
+    return np.ascontiguousarray(Ci.T).reshape(-1, 3, 3), np.ascontiguousarray(inv.T).reshape(-1, 3, 3)
+
+
 class ReducedSystem:
     """The normal equations of one linearisation, (J^T J + lam D) d = J^T w, with the attitude
     blocks eliminated per sample by their Schur complements (Marquardt scaling: D the diagonal
