@@ -324,7 +324,8 @@ def _monomial_rows(R, P, order: int) -> np.ndarray:
     (1 + n_mono, n K), degree by degree, one row at a time (contiguous; 20x faster than
     gathering columns)."""
     n, K = len(R), len(P)
-    rT = np.ascontiguousarray((R @ P.T).transpose(1, 0, 2).reshape(3, n * K))  # [axis, (i, k)], m
+    # [axis, (i, k)] m; R_i p_k as one GEMM (the batched product of (n, 3, 3) by (3, K) took 3x as long)
+    rT = np.ascontiguousarray((R.reshape(3 * n, 3) @ P.T).reshape(n, 3, K).transpose(1, 0, 2).reshape(3, n * K))
     MT = np.empty((_design_matrices(order)[0].shape[0], n * K))
     MT[0] = 1.0
     prev, at = 0, 1
