@@ -361,6 +361,10 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
           f"{m.get('cpu', {}).get('count', '?')} cores, Python {m.get('python_version')}, "
           f"{doc.get('datetime', '')[:10]}. All rows in one process, one after the other; solvers "
           "built before timing (a second trial of the same size builds nothing).\n")
+    commit = doc.get("commit_info") or {}
+    if commit.get("id"):
+        state = "**dirty**: files changed" if commit.get("dirty") else "clean tree"
+        print(f"Code: commit {commit['id'][:10]} ({state}), as pytest-benchmark recorded it.\n")
     ref = m.get("reference")
     print(reference.describe(ref) + "\n")
 
