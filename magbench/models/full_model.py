@@ -372,21 +372,6 @@ def transpose_readings(A, b0, n_coeffs: int, R, P, u, w) -> np.ndarray:
     return g
 
 
-def transpose_product(u, F, L, w):
-    """J^T w for readings-shaped w (n, K, 3) nT from evaluate_pieces' blocks: (g (n_global,),
-    gl (n, 3) or None without L), without the dense Jacobian."""
-    n, K, _, nF = F.shape
-    io, fld = layout(K)
-    g = np.empty(fld + nF)
-    for k in range(K):
-        g[9 * k:9 * k + 9] = (w[:, k].T @ u[:, k]).ravel()  # [a, b] = sum_i w_a u_b: row-major A_k
-        g[io + 3 * k:io + 3 + 3 * k] = w[:, k].sum(axis=0)
-    g[fld:] = F.reshape(-1, nF).T @ w.reshape(-1)
-    if L is None:
-        return g, None
-    return g, (np.swapaxes(L.reshape(n, 3 * K, 3), 1, 2) @ w.reshape(n, 3 * K, 1))[:, :, 0]
-
-
 def normal_equations(u, F, L, r, out=None):
     """J^T J and J^T r of the globals, and the attitude blocks, from evaluate_pieces' blocks and
     the residuals r (n, K, 3) nT, without forming the dense Jacobian (n, 3K, n_global):
