@@ -51,32 +51,34 @@ class Streams:
         self._traj = None if trajectory is None else np.asarray(trajectory, dtype=float)
         self._vel = None if trajectory is None else np.diff(self._traj, axis=0) / dt[:, None]
         self._gap = dt > GAP * np.median(dt)
-        self._quat = None  # the samples' quaternions, for quaternions_at
+        self._quat = None  # the samples' quaternions, for quaternions_at (made at its first call)
+
+    def _locate(self, tau: float, t: np.ndarray | None):
+        """The shifted times t + tau held inside the recorded span, the interval i each falls in,
+        and in_gap (outside the span or in a gap of the stream)."""
+        tq = (self.t if t is None else np.asarray(t, dtype=float)) + tau
+        outside = (tq < self.t[0]) | (tq > self.t[-1])
+        tq = np.clip(tq, self.t[0], self.t[-1])
+        i = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
+        return tq, i, outside | self._gap[i]
 
     def quaternions_at(self, tau: float, t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The attitudes at t + tau as unit quaternions (N, 4), scalar last, and in_gap (N,):
         what at() gives, on the same geodesic q_i exp(omega_i (t + tau - t_i)), without
         scipy's Rotation objects (their composition costs ~0.8 us a rotation, ~50x numpy's)."""
-        tq = (self.t if t is None else np.asarray(t, dtype=float)) + tau
-        outside = (tq < self.t[0]) | (tq > self.t[-1])
-        tq = np.clip(tq, self.t[0], self.t[-1])
-        i = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
+        tq, i, in_gap = self._locate(tau, t)
         if self._quat is None:
             self._quat = self._slerp(self.t).as_quat()
-        q = quat_multiply(self._quat[i], quat_from_rotvec(self._omega[i] * (tq - self.t[i])[:, None]))
-        return q, outside | self._gap[i]
+        return quat_multiply(self._quat[i], quat_from_rotvec(self._omega[i] * (tq - self.t[i])[:, None])), in_gap
 
     def at(self, tau: float, t: np.ndarray | None = None) -> Shifted:
         """The streams at the times t + tau (t defaults to the recording's own)."""
-        tq = (self.t if t is None else np.asarray(t, dtype=float)) + tau
-        outside = (tq < self.t[0]) | (tq > self.t[-1])
-        tq = np.clip(tq, self.t[0], self.t[-1])
-        i = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
+        tq, i, in_gap = self._locate(tau, t)
         pos = vel = None
         if self._traj is not None:
             pos = np.column_stack([np.interp(tq, self.t, self._traj[:, a]) for a in range(3)])
             vel = self._vel[i]
-        return Shifted(self._slerp(tq), self._omega[i], pos, vel, outside | self._gap[i])
+        return Shifted(self._slerp(tq), self._omega[i], pos, vel, in_gap)
 
 
 def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
