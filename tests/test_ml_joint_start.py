@@ -108,15 +108,14 @@ def test_pair_invariant_jacobian_matches_central_differences():
 
     from magbench.estimators.ml_joint import _PairInvariants
     from magbench.estimators.ti_newton import TINewton
-    from magbench.models.tensor import array_tensor, pair_baselines
+    from magbench.models.tensor import pair_baselines
     from magbench.models.ti_model import SCALES, gauge_rows
 
     data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
     m, P = data.measurements, data.positions
     cal = TINewton().fit(data).params
     basis = null_space(gauge_rows(*pair_baselines(P), "bxy-split")[:, :24])
-    ct = float(np.sqrt(np.mean(np.sum(array_tensor(m, P, cal) ** 2, axis=(1, 2)))))
-    pair = _PairInvariants(m, P, cal.as_vector(), SCALES[:24], basis, ct)
+    pair = _PairInvariants(m, P, cal.as_vector(), SCALES[:24], basis)
     rng = np.random.default_rng(1)
     w, v = 1e-3 * rng.standard_normal(basis.shape[1]), rng.standard_normal(basis.shape[1])
     Jv = pair.jacobian(w) @ v

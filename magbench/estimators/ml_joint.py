@@ -97,17 +97,17 @@ def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
 
 class _PairInvariants:
     """Residuals (3N,) nT/m of the constancy of the pair (b, G)'s rotation invariants, I1 / ct,
-    u.G u and |G u| (u = b/|b|), each about its mean over the samples (ct, nT/m, scales I1), as
-    functions of w, the calibration x0 + scale (basis w); and their exact Jacobian. b and G are
-    affine in the calibration, so their responses to each w_j are formed once (one evaluation
-    per unknown) and the chain rule gives the Jacobian (2-point differences of the residuals cost
-    one evaluation per unknown and Jacobian, ~0.17 s of the start on dipole.yaml)."""
+    u.G u and |G u| (u = b/|b|), each about its mean over the samples (ct: the RMS C_T of the
+    starting calibration, nT/m), as functions of w, the calibration x0 + scale (basis w); and
+    their exact Jacobian. b and G are affine in the calibration, so their responses to each w_j
+    are formed once (one evaluation per unknown) and the chain rule gives the Jacobian (2-point
+    differences of the residuals cost one evaluation per unknown and Jacobian, ~0.17 s of the
+    start on dipole.yaml)."""
 
-    def __init__(self, m: np.ndarray, P: np.ndarray, x0: np.ndarray, scale: np.ndarray, basis: np.ndarray,
-                 ct: float):
-        self.ct = ct
+    def __init__(self, m: np.ndarray, P: np.ndarray, x0: np.ndarray, scale: np.ndarray, basis: np.ndarray):
         self.calibration = lambda w: RelativeCalibration.from_vector(x0 + scale * (basis @ w))
         self.b0, self.G0 = _centre_and_tensor(m, P, self.calibration(np.zeros(basis.shape[1])))
+        self.ct = float(np.sqrt(np.mean(np.sum(self.G0**2, axis=(1, 2)))))  # nT/m
         steps = [_centre_and_tensor(m, P, self.calibration(e)) for e in np.eye(basis.shape[1])]
         self.db = np.stack([b - self.b0 for b, _ in steps])  # (nw, N, 3): d b / d w_j
         self.dG = np.stack([G - self.G0 for _, G in steps])  # (nw, N, 3, 3)
@@ -159,9 +159,7 @@ def start_from_readings(data, d13: float, d24: float) -> tuple[np.ndarray, np.nd
     cal = TINewton().fit(data).params
     x0, scale = cal.as_vector(), SCALES[:24]  # T dimensionless, E in units of E_SCALE nT
     basis = null_space(gauge_rows(d13, d24, "bxy-split")[:, :24])
-    ct = float(np.sqrt(np.mean(np.sum(array_tensor(m, P, cal) ** 2, axis=(1, 2)))))  # nT/m
-
-    pair = _PairInvariants(m, P, x0, scale, basis, ct)
+    pair = _PairInvariants(m, P, x0, scale, basis)
     sol = least_squares(pair.residuals, np.zeros(basis.shape[1]), jac=pair.jacobian, method="lm", x_scale="jac")
     b, G = _centre_and_tensor(m, P, pair.calibration(sol.x))
     R = triad_to_first(b, np.einsum("nij,nj->ni", G, b))
