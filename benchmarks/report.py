@@ -32,8 +32,10 @@ from benchmarks.tts_stats import fmt_interval, median, median_interval, per_seed
 
 BASELINE = "ti-scipy[jac=2-point]"
 SCIPY_LM = ("ti-scipy", "ti-scipy[jac=2-point]")  # the references of the time-to-solution ratios
+# pytest-benchmark groups of issue 30's tables, keyed by the group's text before its first comma
+TABLES30 = ("vehicle.yaml", "magbench run dipole.yaml", "solve phase")
 # pytest-benchmark groups with tables of their own (not dipole.yaml's rows)
-OTHER_GROUPS = ("sensor-random", "data.csv", "HTML report", "vehicle.yaml", "magbench run", "solve phase")
+OTHER_GROUPS = ("sensor-random", "data.csv", "HTML report") + TABLES30
 STOPPED = {"not_converged": "stopped at its limit, not converged", "failed": "failed"}
 
 
@@ -332,7 +334,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
     sensor = {}
     io = {}
     own = {}  # the reference measured just before each row (conftest), by table and row
-    tables30 = {"vehicle.yaml": {}, "magbench run dipole.yaml": {}, "solve phase": {}}  # issue 30's tables
+    tables30 = {group: {} for group in TABLES30}
     for b in doc["benchmarks"]:
         info, st = b["extra_info"], b["stats"]
         if (b.get("group") or "").startswith("HTML report"):
@@ -340,7 +342,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if (b.get("group") or "").startswith("data.csv"):
             io[info["label"]] = st["median"]
             own[("io", info["label"])] = info.get("reference_matmul_s")
-        elif (b.get("group") or "").startswith(("vehicle.yaml", "magbench run", "solve phase")):
+        elif (b.get("group") or "").startswith(TABLES30):
             tables30[b["group"].split(",")[0]][info["label"]] = (st["median"], st["min"], st["max"], st["rounds"],
                                                                  dict(info, group=b["group"]))
             own[("extra", b["group"], info["label"])] = info.get("reference_matmul_s")
@@ -459,8 +461,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if m["label"] in ("ti-newton", "ti-casadi") and m["n"] == 1_000_000:
             print(f"- N = 10^6, memory ≤ 2 GB: **{'met' if m['peak_rss_mb'] <= 2048 else 'not met'}, "
                   f"{m['peak_rss_mb']:.0f} MB** peak resident ({m['label']}; process, with the simulated data).")
-    memory_rows = json.load(open(memory_path)) if memory_path else []
-    issue30_targets(rows, scaling, tables30, memory_rows, lambda sec, *row: units(sec, *row))
+    issue30_targets(rows, scaling, tables30, memory, units)
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | × ref | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|---|")
