@@ -318,7 +318,7 @@ class MLJoint(Estimator):
             offsets = (StreamOffset(tau, tau_se),)
         cal = RelativeCalibration.from_sensors(A, o) if is_cross(P) else None  # off the cross: the sensors
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(K))
-        ident = self._identifiability(A, o, b0, coeffs, R, P, local)
+        ident = self._identifiability(A, o, b0, coeffs, R, P, local, keep)
         G_model = fm.centre_gradient(coeffs, R)
         rms = float(np.sqrt(2 * cost / y.size))
         return CalibrationResult(
@@ -437,8 +437,9 @@ class MLJoint(Estimator):
         return A, o, b0, coeffs, R
 
     @staticmethod
-    def _identifiability(A, o, b0, coeffs, R, P, local) -> dict:
+    def _identifiability(A, o, b0, coeffs, R, P, local, keep=None) -> dict:
         """Rank and condition of the Jacobian with the attitudes eliminated, from the ng x ng
-        Schur complement of one more linearisation (undamped)."""
-        system, _ = MLJoint._linearise((A, o, b0, coeffs, R), P, np.zeros((len(R), 3 * len(P))), local, 0.0)
+        Schur complement of one more linearisation (undamped); keep: the fit's per-sample
+        arrays, refilled instead of allocated again (43 MB at N = 10^5, the fit's peak)."""
+        system, _ = MLJoint._linearise((A, o, b0, coeffs, R), P, np.zeros((len(R), 3 * len(P))), local, 0.0, keep)
         return schur_identifiability(system.Hgg, system.first[1][1] if local else ())

@@ -110,7 +110,8 @@ class ReducedSystem:
                 b, gl = self.gg - bc, self.gl
             else:  # gw - sum Hlg^T inv Jl^T w = Jg^T (w - Jl inv Jl^T w)
                 gl = self.lt(w)
-                b = self.jt(w - self.lmul((inv @ gl[:, :, None])[:, :, 0]))
+                x = self.lmul((inv @ gl[:, :, None])[:, :, 0])
+                b = self.jt(np.subtract(w, x, out=x))  # in place: one readings-sized array fewer
             dg = np.linalg.solve(S, b / d) / d
             return dg, (inv @ (gl - self.lt(self.jg(dg)))[:, :, None])[:, :, 0]  # Hlg dg = Jl^T Jg dg
         return solve
@@ -137,6 +138,9 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
     if monitor and monitor(vector(state), cost):
         return state, cost, r, it, nfev, "not_converged", STOPPED
     for it in range(1, max_iter + 1):  # noqa: B007 -- the count is returned after the loop
+        # The previous linearisation dropped first: its per-sample arrays (and the acceleration's
+        # below) would otherwise live on through the next pass (~40 MB of ml-joint's peak at N = 10^5).
+        system = solve = None
         system = linearise(state, r, lam)
         accepted, lam_tried = False, lam
         while lam < 1e12:
@@ -149,8 +153,10 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
                 h = ACCEL_H
                 ahead, behind = (model(update(state, dg, dl, c)) for c in (h, -h))
                 m2 = (ahead - 2 * (y - r) + behind) / h**2
+                del ahead, behind
                 nfev += 2
-                ag, al = solve(-m2)  # (J^T J + lam D) a = -J^T m''(v, v)
+                ag, al = solve(np.negative(m2, out=m2))  # (J^T J + lam D) a = -J^T m''(v, v)
+                del m2
                 if 2 * np.sqrt(system.dnorm2(ag, al) / system.dnorm2(dg, dl)) <= ACCEL_ALPHA:
                     dg, dl = dg + 0.5 * ag, None if dl is None else dl + 0.5 * al
             cand = update(state, dg, dl)
