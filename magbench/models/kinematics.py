@@ -84,9 +84,16 @@ class Streams:
 def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """The Hamilton products p q of quaternion arrays (..., 4), scalar last: the rotation p
     after q, as scipy's Rotation p * q (the same numbers to round-off)."""
-    pv, pw, qv, qw = p[..., :3], p[..., 3:], q[..., :3], q[..., 3:]
-    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv),
-                           pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)], axis=-1)
+    px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    # pw qv + qw pv + pv x qv and pw qw - pv . qv, component by component (np.cross and
+    # np.concatenate made the call 2.4x slower at N = 1080)
+    out[..., 0] = (pw * qx + qw * px) + (py * qz - pz * qy)
+    out[..., 1] = (pw * qy + qw * py) + (pz * qx - px * qz)
+    out[..., 2] = (pw * qz + qw * pz) + (px * qy - py * qx)
+    out[..., 3] = pw * qw - ((px * qx + py * qy) + pz * qz)
+    return out
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
