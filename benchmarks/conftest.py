@@ -1,3 +1,5 @@
+import time
+
 import pytest
 
 from magbench.bench.testing import SCENARIOS
@@ -36,6 +38,20 @@ def pytest_benchmark_update_machine_info(config, machine_info):
     start and end measurements) and the BLAS thread count."""
     if _REFERENCE:
         machine_info["reference"] = reference.combine(*_REFERENCE)
+
+
+ROUND_BUDGET_S = 0.5  # timed work per row of a fast fit (s): ~300 rounds of a 1.7 ms fit
+MIN_ROUNDS, MAX_ROUNDS = 10, 300
+
+
+def rounds_for(f, *args) -> int:
+    """Rounds for a row: enough calls of f(*args) to fill ROUND_BUDGET_S (one call timed
+    here, after the build), between MIN_ROUNDS and MAX_ROUNDS. Ten rounds of a 2 ms fit gave
+    medians 1.7 to 2.6 ms within one hour on this shared machine; a few hundred average over
+    its bursts."""
+    t = time.perf_counter()
+    f(*args)
+    return int(min(max(ROUND_BUDGET_S / max(time.perf_counter() - t, 1e-9), MIN_ROUNDS), MAX_ROUNDS))
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 from magbench.estimators import make_estimator
 from magbench.io.estimator_spec import parse_estimator_list
 
-from .conftest import random_data
+from .conftest import random_data, rounds_for
 
 AT_1080 = ["vmf", "ti-scipy", "ti-scipy[jac=2-point]", "ti-newton", "ti-sym", "ti-full", "ml-joint",
            "ti-sym[solver=lm]", "ti-casadi", "ti-casadi[hessian=exact]",
@@ -30,8 +30,9 @@ def test_fit_dipole_1080(benchmark, dipole_data, label):
     est.fit(dipole_data)  # build and cache
     benchmark.group = "dipole.yaml, N = 1080"
     benchmark.extra_info["label"] = label
-    slow = "2-point" in label or label == "ti-scipy"  # ml-joint (~0.3 s) gets the 10 rounds too
-    res = benchmark.pedantic(est.fit, args=(dipole_data,), rounds=3 if slow else 10, iterations=1)
+    slow = "2-point" in label or label == "ti-scipy"
+    rounds = 3 if slow else rounds_for(est.fit, dipole_data)
+    res = benchmark.pedantic(est.fit, args=(dipole_data,), rounds=rounds, warmup_rounds=1, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
@@ -43,7 +44,7 @@ def test_solve_phase_dipole_1080(benchmark, dipole_data, label):
     est.solve()
     benchmark.group = "solve phase, dipole.yaml, N = 1080"
     benchmark.extra_info["label"] = label
-    res = benchmark.pedantic(est.solve, rounds=20, iterations=1)
+    res = benchmark.pedantic(est.solve, rounds=rounds_for(est.solve), warmup_rounds=1, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
@@ -102,9 +103,10 @@ def test_fit_one_sensor_1080(benchmark, label):
     data = simulate(scn, scn.seed)
     (spec,) = parse_estimator_list(label)
     est = make_estimator(spec.name, spec.options)
+    est.fit(data)  # build and cache
     benchmark.group = "sensor-random.yaml, one sensor, N = 1080"
     benchmark.extra_info["label"] = label
-    res = benchmark.pedantic(est.fit, args=(data,), rounds=10, iterations=1)
+    res = benchmark.pedantic(est.fit, args=(data,), rounds=rounds_for(est.fit, data), warmup_rounds=1, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
 
 
@@ -123,5 +125,5 @@ def test_fit_vehicle_6000(benchmark, label):
     est.fit(data)  # the compiled and cached pieces, as every later trial gets them
     benchmark.group = "vehicle.yaml, one sensor, N = 6000"
     benchmark.extra_info["label"] = label
-    res = benchmark.pedantic(est.fit, args=(data,), rounds=5, iterations=1)
+    res = benchmark.pedantic(est.fit, args=(data,), rounds=rounds_for(est.fit, data), warmup_rounds=1, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
