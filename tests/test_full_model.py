@@ -1,6 +1,8 @@
 """The full measurement model (full_model.py) and the estimators that use all of it (ml-joint,
 ti-sym), against finite differences, the noise, and the CRLB."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -145,7 +147,7 @@ def test_ml_joint_reduced_system_solves_the_dense_damped_normal_equations(lam, m
     D = np.diag(J.T @ J).copy()
     D[D == 0] = 1.0
     monkeypatch.setattr(ml_joint, "CHUNK", 16)
-    system, _ = ml_joint.MLJoint._linearise((A, o, b0, coeffs, R), P, r, True, 1e-3)
+    system, *_ = ml_joint.MLJoint._linearise((A, o, b0, coeffs, R), P, r, True, 1e-3)
     for lam_try in (1e-3, lam):
         solve = system.solver(lam_try)
         for rhs, got in ((r, solve()), (w, solve(w))):
@@ -316,6 +318,28 @@ def test_schur_identifiability_matches_the_projected_gram():
         if want["jac_rank"] == 71:
             assert got["jac_cond"] == pytest.approx(want["jac_cond"], rel=1e-4)
     assert got["jac_rank"] == 68
+
+
+@pytest.mark.parametrize("attitudes", ["estimate", "fixed"])
+def test_ml_joint_identifiability_from_its_last_linearisation_is_the_extra_pass(attitudes, monkeypatch):
+    """When the fit stops because no step lowers the cost, its last linearisation was at the
+    answer, and the identifiability comes from it (J^T J and the undamped Schur terms formed in
+    that pass) instead of a pass of its own: the extra pass is not run, and run at the answer
+    (the solver's returned state) it gives the same numbers bit for bit (dipole.yaml seed 1)."""
+    from magbench.estimators import ml_joint
+
+    data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
+    extra, answer = [], []
+    real_pass, real_minimize = ml_joint.MLJoint._identifiability, ml_joint.block_lm.minimize
+    monkeypatch.setattr(ml_joint.MLJoint, "_identifiability", staticmethod(lambda *a: extra.append(1) or real_pass(*a)))
+    monkeypatch.setattr(ml_joint.block_lm, "minimize",
+                        lambda *a, **k: answer.append(real_minimize(*a, **k)) or answer[0])
+    res = make_estimator("ml-joint", {"attitudes": attitudes, "time_offset": False}).fit(data)
+    assert res.message.startswith("no step lowers the cost") and extra == []
+    state = answer[0][0]
+    want = real_pass(*state, data.positions, attitudes == "estimate")
+    assert dataclasses.asdict(res.identifiability) == want
+    assert res.identifiability.jac_rank == 71
 
 
 def test_ml_joint_geodesic_acceleration_reaches_the_same_minimum_in_fewer_iterations():

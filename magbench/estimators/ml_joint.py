@@ -86,6 +86,10 @@ STARTS = ("auto", "attitudes", "readings")
 TRIAD_RTOL = 1e-9  # |b x c| below this x |b| |c|: c is parallel to b (the secondary vector says nothing)
 PINV_RTOL = 1e-12  # undamped attitude blocks: eigenvalues below this x the largest are null (round-off ~1e-16)
 CHUNK = 1024  # samples per block of the Jacobian (docs/design-notes.md, "ml-joint: one pass per linearisation")
+# A linearisation after an accepted step that lowered the cost by less than this (relative) is
+# likely the last (the fits measured stop after steps of 4e-11 to 2e-8): it also forms the
+# undamped Schur terms, so that the identifiability needs no pass of its own (design-notes).
+LIKELY_LAST = 1e-7
 
 
 def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
@@ -298,10 +302,14 @@ class MLJoint(Estimator):
             return 0.5 * float(np.sum(r * r)), r
 
         keep = None  # the per-sample arrays, refilled by every linearisation
+        last = {}  # the last linearisation: its state, cost, Hgg and undamped Schur terms (or None)
 
         def linearise(state, r, lam):
             nonlocal keep
-            system, keep = self._linearise(state, P, r, local, lam, keep)
+            cost = 0.5 * float(np.sum(r * r))
+            undamped = local and "cost" in last and last["cost"] - cost < LIKELY_LAST * last["cost"]
+            system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, undamped)
+            last.update(state=state, cost=cost, Hgg=system.Hgg, terms0=terms0)
             return system
 
         def update(state, dg, dl, scale=1.0):
@@ -318,7 +326,12 @@ class MLJoint(Estimator):
             offsets = (StreamOffset(tau, tau_se),)
         cal = RelativeCalibration.from_sensors(A, o) if is_cross(P) else None  # off the cross: the sensors
         sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(K))
-        ident = self._identifiability(A, o, b0, coeffs, R, P, local, keep)
+        if last.get("state") is state and (not local or last["terms0"] is not None):
+            # the last linearisation was at the answer (no step lowered the cost): its J^T J
+            # and undamped Schur terms are the identifiability pass's, bit for bit
+            ident = schur_identifiability(last["Hgg"], last["terms0"] if local else ())
+        else:
+            ident = self._identifiability(A, o, b0, coeffs, R, P, local, keep)
         G_model = fm.centre_gradient(coeffs, R)
         rms = float(np.sqrt(2 * cost / y.size))
         return CalibrationResult(
@@ -330,7 +343,7 @@ class MLJoint(Estimator):
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
 
     @staticmethod
-    def _linearise(state, P, r, local, lam: float, keep=None):
+    def _linearise(state, P, r, local, lam: float, keep=None, undamped: bool = False):
         """The ReducedSystem at the current point, in one pass over chunks of CHUNK samples:
         full_model's Jacobian blocks of a chunk give its share of J^T J, J^T r, the attitude
         blocks and, for the damping lam the solver tries first, the Schur complement's terms;
@@ -339,7 +352,8 @@ class MLJoint(Estimator):
         (the back-substitution and the acceleration's right-hand side) cost one model
         evaluation each. r (n, 3K) nT, the residuals there. The first attitude is held (the
         world frame's gauge). keep: the previous call's per-sample arrays, refilled (fresh
-        ones cost page faults every iteration)."""
+        ones cost page faults every iteration). undamped: also the Schur terms for lam = 0
+        (the identifiability's). Returns (system, keep, the undamped terms or None)."""
         A, o, b0, coeffs, R = state
         n, K = len(R), len(P)
         ng = fm.layout(K)[1] + 2 + len(coeffs)  # A, o (12 K), b0's tangent (2), the field coefficients
@@ -383,6 +397,7 @@ class MLJoint(Estimator):
             return inv, terms, bc
 
         inv, terms, bc = (np.empty((n, 3, 3)), [], np.zeros(ng)) if local else (None, None, None)
+        terms0 = [] if local and undamped else None
         for s in range(0, n, CHUNK):
             ix, u, _, L, (h, gg, Hll, Hlg, gl) = blocks(s)
             H, g = (h, gg) if H is None else (H + h, g + gg)
@@ -391,9 +406,12 @@ class MLJoint(Estimator):
                 L_all[ix], gl_all[ix] = L, gl
                 Dl = np.einsum("naa->na", Hll)
                 Dl_all[ix] = Dl
-                inv[ix], t, b = schur_terms(Hll, Hlg, gl, np.where(Dl == 0, 1.0, Dl), lam)  # D as ReducedSystem's
+                D = np.where(Dl == 0, 1.0, Dl)  # as ReducedSystem's
+                inv[ix], t, b = schur_terms(Hll, Hlg, gl, D, lam)
                 terms.append(t)
                 bc += b
+                if terms0 is not None:
+                    terms0.append(t if lam == 0 else schur_terms(Hll, Hlg, gl, D, 0.0)[1])
         first = (lam, (inv, terms, bc)) if local else None
         nc = len(coeffs)
 
@@ -416,7 +434,7 @@ class MLJoint(Estimator):
 
         system = ReducedSystem(H, g, gl_all, Dl_all, schur=schur if local else None, jt=jt, lt=lt, lmul=lmul, jg=jg,
                                first=first)
-        return system, keep
+        return system, keep, terms0
 
     @staticmethod
     def _update(A, o, b0, coeffs, R, dg, dl, scale: float = 1.0):
@@ -441,5 +459,5 @@ class MLJoint(Estimator):
         """Rank and condition of the Jacobian with the attitudes eliminated, from the ng x ng
         Schur complement of one more linearisation (undamped); keep: the fit's per-sample
         arrays, refilled instead of allocated again (43 MB at N = 10^5, the fit's peak)."""
-        system, _ = MLJoint._linearise((A, o, b0, coeffs, R), P, np.zeros((len(R), 3 * len(P))), local, 0.0, keep)
+        system, *_ = MLJoint._linearise((A, o, b0, coeffs, R), P, np.zeros((len(R), 3 * len(P))), local, 0.0, keep)
         return schur_identifiability(system.Hgg, system.first[1][1] if local else ())
