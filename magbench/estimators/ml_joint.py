@@ -86,10 +86,11 @@ STARTS = ("auto", "attitudes", "readings")
 TRIAD_RTOL = 1e-9  # |b x c| below this x |b| |c|: c is parallel to b (the secondary vector says nothing)
 PINV_RTOL = 1e-12  # undamped attitude blocks: eigenvalues below this x the largest are null (round-off ~1e-16)
 CHUNK = 1024  # samples per block of the Jacobian (docs/design-notes.md, "ml-joint: one pass per linearisation")
-# A linearisation after an accepted step that lowered the cost by less than this (relative) is
-# likely the last (the fits measured stop after steps of 4e-11 to 2e-8): it also forms the
-# undamped Schur terms, so that the identifiability needs no pass of its own (design-notes).
-LIKELY_LAST = 1e-7
+# A linearisation is likely the last when the cost decrease its step should bring, extrapolated
+# from the last two accepted steps' (relative; the tail converges linearly), is below LAST_MARGIN
+# x ftol: it then also forms the undamped Schur terms, so that the identifiability needs no pass
+# of its own (docs/design-notes.md, 'The identifiability from the last linearisation').
+LAST_MARGIN = 10.0
 
 
 def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
@@ -302,12 +303,15 @@ class MLJoint(Estimator):
             return 0.5 * float(np.sum(r * r)), r
 
         keep = None  # the per-sample arrays, refilled by every linearisation
-        last = {}  # the last linearisation: its state, cost, Hgg and undamped Schur terms (or None)
+        last, drops = {}, []  # the last linearisation (state, cost, Hgg, undamped Schur terms or None);
+        # the relative cost decreases between linearisations (the accepted steps')
 
         def linearise(state, r, lam):
             nonlocal keep
             cost = 0.5 * float(np.sum(r * r))
-            undamped = local and "cost" in last and last["cost"] - cost < LIKELY_LAST * last["cost"]
+            if "cost" in last:
+                drops.append((last["cost"] - cost) / last["cost"])
+            undamped = local and len(drops) >= 2 and drops[-1] ** 2 < LAST_MARGIN * self.ftol * drops[-2]
             system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, undamped)
             last.update(state=state, cost=cost, Hgg=system.Hgg, terms0=terms0)
             return system
