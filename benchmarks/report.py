@@ -269,13 +269,22 @@ def dipole_medians(path: str) -> dict[str, float]:
             and not (b.get("group") or "").startswith(OTHER_GROUPS)}
 
 
+def ml_joint_spread(path: str) -> float | None:
+    """max / min over N of ml-joint's median µs per sample in the scaling rows of one run."""
+    doc = json.load(open(path))
+    per = [b["stats"]["median"] / b["extra_info"]["n"] for b in doc["benchmarks"]
+           if b["extra_info"].get("label") == "ml-joint" and "n" in b["extra_info"]]
+    return max(per) / min(per) if len(per) > 1 else None
+
+
 def _verdict(ok: bool) -> str:
     return "met" if ok else "not met"
 
 
-def issue30_targets(rows, scaling, extra, memory, units_row) -> None:
+def issue30_targets(rows, scaling, extra, memory, units_row, spreads=()) -> None:
     """Issue 30's 'done when', each as measured in this run (the time and its × ref), or 'not
-    measured' with the command that measures it."""
+    measured' with the command that measures it; spreads: the µs-per-sample spread of every
+    run given (the verdict is the last run's, as the scaling table)."""
     print("\n## Issue 30's targets (speed at the arithmetic limit), as measured here\n")
     ml = {n: (med, status, it) for label, n, med, status, it in scaling if label == "ml-joint"}
     for n, limit, env in ((100_000, 2.0, "MAGBENCH_BENCH_1E6"), (1_000_000, 25.0, "MAGBENCH_BENCH_ML_1E6")):
@@ -300,7 +309,9 @@ def issue30_targets(rows, scaling, extra, memory, units_row) -> None:
         short = "" if max(per) >= 1_000_000 else " (the target's range is to 10^6: judged on part of it)"
         print(f"- ml-joint µs per sample within ×1.5 from N = {min(per):g} to {max(per):g}{short}: "
               f"**{_verdict(spread <= 1.5)}, ×{spread:.2f}** (" +
-              ", ".join(f"{p * 1e6:.1f} µs at {n:g}" for n, p in sorted(per.items())) + ").")
+              ", ".join(f"{p * 1e6:.1f} µs at {n:g}" for n, p in sorted(per.items())) + ")" +
+              (f"; in the {len(spreads)} runs ×" + ", ×".join(f"{x:.2f}" for x in spreads) + ", judged on the last"
+               if len(spreads) > 1 else "") + ".")
     for table, limit, what in ((rows, 0.002, "whole fit"), (extra["solve phase"], 0.001, "solve phase")):
         if "ti-newton" in table:
             med = table["ti-newton"][0]
@@ -461,7 +472,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if m["label"] in ("ti-newton", "ti-casadi") and m["n"] == 1_000_000:
             print(f"- N = 10^6, memory ≤ 2 GB: **{'met' if m['peak_rss_mb'] <= 2048 else 'not met'}, "
                   f"{m['peak_rss_mb']:.0f} MB** peak resident ({m['label']}; process, with the simulated data).")
-    issue30_targets(rows, scaling, tables30, memory, units)
+    issue30_targets(rows, scaling, tables30, memory, units, [x for x in map(ml_joint_spread, paths) if x])
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | × ref | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|---|")

@@ -150,3 +150,26 @@ def test_issue30_rows_get_their_own_tables_and_verdicts(tmp_path, capsys):
     assert "gyro-fit on vehicle.yaml (N = 6000) ≤ 200 ms: **met, 100.0 ms**" in out
     assert "8 estimators ≤ 15 s on 2 cores: **met, 14.0 s**" in out
     assert "whole fit ≤ 2 ms: **met, 1.80 ms**" in out
+
+
+def test_issue30_scaling_verdict_shows_every_runs_spread(tmp_path, capsys):
+    """Two runs whose ml-joint µs per sample spread ×2.0 and ×1.2 over N = 10^3..10^6: the
+    verdict is the last run's (met, ×1.20), and the line shows both runs' spreads."""
+    import json
+
+    from benchmarks.report import main
+
+    def doc(t1000, t1e6):
+        rows = [{"group": "scaling, ml-joint", "stats": {"median": t, "min": t, "max": t, "rounds": 1},
+                 "extra_info": {"label": "ml-joint", "n": n, "status": "converged", "iterations": 7,
+                                "reference_matmul_s": 0.005}} for n, t in ((1_000, t1000), (1_000_000, t1e6))]
+        return {"machine_info": {"cpu": {"count": 2}}, "datetime": "2026-12-24", "benchmarks": rows}
+
+    paths = []
+    for i, (a, b) in enumerate(((0.05, 100.0), (0.05, 60.0))):
+        paths.append(tmp_path / f"bench{i}.json")
+        paths[-1].write_text(json.dumps(doc(a, b)))
+    main([str(p) for p in paths])
+    out = capsys.readouterr().out
+    assert "from N = 1000 to 1e+06: **met, ×1.20**" in out
+    assert "in the 2 runs ×2.00, ×1.20, judged on the last" in out
