@@ -342,6 +342,63 @@ def test_ml_joint_identifiability_from_its_last_linearisation_is_the_extra_pass(
     assert res.identifiability.jac_rank == 71
 
 
+def test_rotate_field_with_the_attitudes_changes_no_reading():
+    """The world frame's gauge: the field turned by Q (full_model.rotate_field) read with every
+    attitude turned, R_i -> Q R_i, gives the same readings, to round-off (3e-16 of |m| here)."""
+    rng = np.random.default_rng(1)
+    A = np.eye(3) + 0.01 * rng.standard_normal((4, 3, 3))
+    o, b0 = rng.standard_normal((4, 3)), np.array([2e4, 1e3, -4e4])
+    coeffs = np.concatenate([200 * rng.standard_normal(5), 100 * rng.standard_normal(7), 50 * rng.standard_normal(9)])
+    R = Rotation.random(50, random_state=2).as_matrix()
+    P = 0.1 * np.array([[1.0, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]])
+    Q = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+    b1, c1 = fm.rotate_field(b0, coeffs, Q)
+    m0 = fm.evaluate(A, o, b0, coeffs, R, P, local=False, jacobians=False)[0]
+    m1 = fm.evaluate(A, o, b1, c1, Q @ R, P, local=False, jacobians=False)[0]
+    np.testing.assert_allclose(m1, m0, rtol=0, atol=1e-9)  # nT, of |m| ~ 4.5e4
+    assert np.linalg.norm(b1) == pytest.approx(np.linalg.norm(b0), rel=1e-15)
+
+
+def test_ml_joint_gauge_step_recovers_a_turn_of_the_world_frame(monkeypatch):
+    """ml-joint's answer on dipole-random seed 1 turned along the gauge orbit by 1 mrad (the field
+    and every attitude but the held first): only sample 0's readings change, and the gauge step
+    turns it back, the field coefficients to 1e-6 of their size and the cost to round-off.
+    With the step on at every size (GAUGE_MIN_SAMPLES = 0) the fit reaches the same minimum."""
+    from magbench.estimators import ml_joint
+
+    data = simulate(scenario.load(SCENARIOS / "dipole-random.yaml"), 1)
+    answer = []
+    real_minimize = ml_joint.block_lm.minimize
+    monkeypatch.setattr(ml_joint.block_lm, "minimize",
+                        lambda *a, **k: answer.append(real_minimize(*a, **k)) or answer[-1])
+    plain = make_estimator("ml-joint", {"time_offset": False}).fit(data)
+    A, o, b0, coeffs, R = answer[0][0]
+    y = data.measurements.reshape(data.n_samples, -1)
+
+    def cost(state):
+        m = np.concatenate([fm.evaluate(*state[:4], state[4][s:s + 500], data.positions, local=False,
+                                        jacobians=False)[0] for s in range(0, len(R), 500)])
+        return 0.5 * float(np.sum((y - m) ** 2))
+
+    Q = Rotation.from_rotvec([1e-3, -5e-4, 2e-4]).as_matrix()
+    b1, c1 = fm.rotate_field(b0, coeffs, Q)
+    R1 = Q @ R
+    R1[0] = R[0]
+    turned = (A, o, b1, c1, R1)
+    assert cost(turned) > cost(answer[0][0]) * (1 + 1e-6)
+    back = ml_joint.MLJoint._gauge_step(turned, y[0], data.positions)
+    np.testing.assert_allclose(back[3], coeffs, rtol=0, atol=1e-6 * np.abs(coeffs).max())
+    # turned and back, the attitudes carry ~1e-16 of round-off each: readings ~1e-11 nT, and the
+    # cost sum_i r_i dm_i ~1e-10 nT^2 of its 50 nT^2
+    assert cost(back) == pytest.approx(cost(answer[0][0]), rel=1e-11)
+    np.testing.assert_array_equal(back[4][0], R[0])  # the held attitude stays
+    monkeypatch.setattr(ml_joint, "GAUGE_MIN_SAMPLES", 0)
+    stepped = make_estimator("ml-joint", {"time_offset": False}).fit(data)
+    assert stepped.cost == pytest.approx(plain.cost, rel=1e-11)
+    assert stepped.iterations <= plain.iterations
+    np.testing.assert_allclose(stepped.params.E13, plain.params.E13, rtol=0, atol=1e-6)  # nT
+
+
 def test_ml_joint_geodesic_acceleration_reaches_the_same_minimum_in_fewer_iterations():
     """With the geodesic acceleration (default) against without: same residual and E13, fewer
     iterations (measured 7 against 14 on dipole.yaml seed 1)."""

@@ -91,6 +91,12 @@ CHUNK = 1024  # samples per block of the Jacobian (docs/design-notes.md, "ml-joi
 # x ftol: it then also forms the undamped Schur terms, so that the identifiability needs no pass
 # of its own (docs/design-notes.md, 'The identifiability from the last linearisation').
 LAST_MARGIN = 10.0
+# The world frame's gauge is the held first attitude: turning the field and every other attitude
+# by one rotation changes only sample 0's readings, a direction of one sample's curvature along
+# which the iteration's tail contracts ~N times slower (design-notes, 'The world-rotation gauge
+# step'). From this many samples each accepted candidate is moved along that orbit to the
+# rotation that best fits sample 0 (at 10^4 samples it saves no iteration; at 10^6, four).
+GAUGE_MIN_SAMPLES = 20_000
 
 
 def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
@@ -316,8 +322,12 @@ class MLJoint(Estimator):
             last.update(state=state, cost=cost, Hgg=system.Hgg, terms0=terms0)
             return system
 
+        gauge = local and data.n_samples >= GAUGE_MIN_SAMPLES
+
         def update(state, dg, dl, scale=1.0):
-            return self._update(*state, dg, dl, scale)
+            moved = self._update(*state, dg, dl, scale)
+            # a candidate step (scale 1), not the acceleration's probes of the model along it
+            return self._gauge_step(moved, y[0], P) if gauge and scale == 1.0 else moved
 
         state, cost, r, it, nfev, status, message = block_lm.minimize(
             state, y, model, cost_of, linearise, update, max_iter=self.max_iter, ftol=self.ftol,
@@ -457,6 +467,30 @@ class MLJoint(Estimator):
         if dl is not None:
             R = R @ Rotation.from_rotvec(scale * dl).as_matrix()
         return A, o, b0, coeffs, R
+
+    @staticmethod
+    def _gauge_step(state, y0, P):
+        """The state moved along the world frame's gauge orbit, the field turned by Q
+        (full_model.rotate_field) and every attitude but the held first by R_i -> Q R_i, to the
+        Q that best fits the first sample's readings y0 (3K,) nT: no other reading changes, so
+        the cost does not rise. Q from least squares on its rotation vector (3 unknowns, 3K
+        residuals; MINPACK's lm)."""
+        from scipy.optimize import least_squares
+        from scipy.spatial.transform import Rotation
+
+        A, o, b0, coeffs, R = state
+
+        def residual(w):
+            b, c = fm.rotate_field(b0, coeffs, Rotation.from_rotvec(w).as_matrix())
+            return y0 - fm.evaluate(A, o, b, c, R[:1], P, local=False, jacobians=False)[0][0]
+
+        w = least_squares(residual, np.zeros(3), method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12).x
+        Q = Rotation.from_rotvec(w).as_matrix()
+        b, c = fm.rotate_field(b0, coeffs, Q)
+        n = len(R)  # Q R_i for all i as one (3, 3) @ (3, 3n) product
+        turned = np.ascontiguousarray((Q @ R.transpose(1, 0, 2).reshape(3, 3 * n)).reshape(3, n, 3).transpose(1, 0, 2))
+        turned[0] = R[0]
+        return A, o, b, c, turned
 
     @staticmethod
     def _identifiability(A, o, b0, coeffs, R, P, local, keep=None) -> dict:

@@ -101,6 +101,20 @@ def project_tensors(tensors: list[np.ndarray]) -> np.ndarray:
                            for n, T in enumerate(tensors, start=1)])
 
 
+def rotate_field(b0: np.ndarray, coeffs: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The field turned by the rotation Q (3, 3), B'(r) = Q B(Q^T r): (Q b0 (nT), the basis
+    coefficients of every T_n with Q on each of its indices). The source-free tensors of each
+    degree are closed under rotation, so this is exact. With every attitude turned too
+    (R_i -> Q R_i) no reading changes: the world frame's gauge."""
+    order = _order_of(len(coeffs))
+    turned = []
+    for T in field_tensors(coeffs, order):
+        for axis in range(T.ndim):  # Q on index `axis`, moved back into place
+            T = np.moveaxis(np.tensordot(Q, T, axes=([1], [axis])), 0, axis)
+        turned.append(T)
+    return Q @ b0, (project_tensors(turned) if turned else np.zeros(0))
+
+
 @lru_cache(maxsize=None)
 def _monomials(order: int):
     """The monomials of degree 0..order in (x, y, z) (the distinct entries of r x r x ... ):
