@@ -86,15 +86,10 @@ STARTS = ("auto", "attitudes", "readings")
 TRIAD_RTOL = 1e-9  # |b x c| below this x |b| |c|: c is parallel to b (the secondary vector says nothing)
 PINV_RTOL = 1e-12  # undamped attitude blocks: eigenvalues below this x the largest are null (round-off ~1e-16)
 CHUNK = 1024  # samples per block of the Jacobian (docs/design-notes.md, "ml-joint: one pass per linearisation")
-# A linearisation is likely the last when the cost decrease its step should bring, extrapolated
-# from the last two accepted steps' (relative; the tail converges linearly), is below LAST_MARGIN
-# x ftol: it then also forms the undamped Schur terms, so that the identifiability needs no pass
-# of its own (docs/design-notes.md, 'The identifiability from the last linearisation').
-LAST_MARGIN = 10.0
 # The world frame's gauge is the held first attitude: turning the field and every other attitude
 # by one rotation changes only sample 0's readings, a direction of one sample's curvature along
 # which the iteration's tail contracts ~N times slower (design-notes, 'The world-rotation gauge
-# step'). From this many samples each accepted candidate is moved along that orbit to the
+# step'). From this many samples each candidate step is moved along that orbit to the
 # rotation that best fits sample 0 (at 10^4 samples it saves no iteration; at 10^6, four).
 GAUGE_MIN_SAMPLES = 20_000
 
@@ -309,30 +304,27 @@ class MLJoint(Estimator):
             return 0.5 * float(np.sum(r * r)), r
 
         keep = None  # the per-sample arrays, refilled by every linearisation
-        last, drops = {}, []  # the last linearisation (state, cost, Hgg, undamped Schur terms or None);
-        # the relative cost decreases between linearisations (the accepted steps')
+        last = {}  # the last linearisation: its state, Hgg and undamped Schur terms (or None)
 
-        def linearise(state, r, lam):
+        def linearise(state, r, lam, likely_last):
+            # a pass that is likely the last also forms the undamped Schur terms: then the
+            # identifiability needs no pass of its own
             nonlocal keep
-            cost = 0.5 * float(np.sum(r * r))
-            if "cost" in last:
-                drops.append((last["cost"] - cost) / last["cost"])
-            undamped = local and len(drops) >= 2 and drops[-1] ** 2 < LAST_MARGIN * self.ftol * drops[-2]
-            system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, undamped)
-            last.update(state=state, cost=cost, Hgg=system.Hgg, terms0=terms0)
+            system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, local and likely_last)
+            last.update(state=state, Hgg=system.Hgg, terms0=terms0)
             return system
 
-        gauge = local and data.n_samples >= GAUGE_MIN_SAMPLES
-
         def update(state, dg, dl, scale=1.0):
-            moved = self._update(*state, dg, dl, scale)
-            # a candidate step (scale 1), not the acceleration's probes of the model along it
-            return self._gauge_step(moved, y[0], P) if gauge and scale == 1.0 else moved
+            return self._update(*state, dg, dl, scale)
+
+        def gauge(state):  # candidates only, not the acceleration's probes of the model
+            return self._gauge_step(state, y[0], P)
 
         state, cost, r, it, nfev, status, message = block_lm.minimize(
             state, y, model, cost_of, linearise, update, max_iter=self.max_iter, ftol=self.ftol,
             acceleration=self.acceleration, monitor=monitor,
-            vector=lambda st: np.concatenate([np.ravel(v) for v in st]))
+            vector=lambda st: np.concatenate([np.ravel(v) for v in st]),
+            refine=gauge if local and data.n_samples >= GAUGE_MIN_SAMPLES else None)
         A, o, b0, coeffs, R = state
         offsets = None
         if self.time_offset and local and start == "attitudes" and is_continuous(data.attitudes):

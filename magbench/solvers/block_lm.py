@@ -25,6 +25,11 @@ RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
 # stays v; two more model evaluations a step (measurements: docs/design-notes.md, 'Measurements
 # behind the code's defaults').
 ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
+# A linearisation is likely the last when the relative cost decrease its step should bring,
+# extrapolated from the last two accepted steps' as d_k^2 / d_(k-1) (the tail converges
+# linearly), is below LAST_MARGIN x ftol (docs/design-notes.md, 'The identifiability from the
+# last linearisation').
+LAST_MARGIN = 10.0
 
 
 def cholesky_inverse3(M):
@@ -118,13 +123,16 @@ class ReducedSystem:
 
 
 def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol: float, acceleration: bool,
-             monitor: Monitor | None = None, vector=None):
+             monitor: Monitor | None = None, vector=None, refine=None):
     """Block LM from `state` on readings y: -> (state, cost, r, iterations, nfev, status, message).
 
     model(state) -> the model's readings (shape of y); cost_of(state) -> (0.5 |y - model|^2, the
-    residuals y - model); linearise(state, r, lam) -> a ReducedSystem (lam: the damping it will
-    be solved with first, so that its Schur complement is formed in the same pass);
-    update(state, dg, dl, scale=1.0) -> the state moved by scale times the step. Stops when no
+    residuals y - model); linearise(state, r, lam, likely_last) -> a ReducedSystem (lam: the
+    damping it will be solved with first, so that its Schur complement is formed in the same
+    pass; likely_last: the extrapolated decrease says this pass is probably the last, see
+    LAST_MARGIN); update(state, dg, dl, scale=1.0) -> the state moved by scale times the step;
+    refine(state) -> a state of no higher cost, applied to every candidate step before its cost
+    is taken (None: none; ml-joint's move along its world-rotation gauge). Stops when no
     damping gives a decrease of ftol of the cost (converged), the cost falls by less than ftol
     (converged), after max_iter iterations (not_converged), or when monitor (called with
     (vector(state), cost) at the start and after every accepted step) asks to (not_converged).
@@ -135,13 +143,14 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
     # dipole.yaml but fell into a local minimum (residual 0.22 nT instead of
     # the noise's 0.087 nT) on seed 2 of dipole-random.
     lam, nfev, it, status, message = LAM0, 1, 0, "not_converged", "iteration limit reached"
+    drops = []  # the accepted steps' relative cost decreases
     if monitor and monitor(vector(state), cost):
         return state, cost, r, it, nfev, "not_converged", STOPPED
     for it in range(1, max_iter + 1):  # noqa: B007 -- the count is returned after the loop
         # The previous linearisation dropped first: its per-sample arrays (and the acceleration's
         # below) would otherwise live on through the next pass (~40 MB of ml-joint's peak at N = 10^5).
         system = solve = None
-        system = linearise(state, r, lam)
+        system = linearise(state, r, lam, len(drops) >= 2 and drops[-1] ** 2 < LAST_MARGIN * ftol * drops[-2])
         accepted, lam_tried = False, lam
         while lam < 1e12:
             solve = system.solver(lam)
@@ -160,6 +169,8 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
                 if 2 * np.sqrt(system.dnorm2(ag, al) / system.dnorm2(dg, dl)) <= ACCEL_ALPHA:
                     dg, dl = dg + 0.5 * ag, None if dl is None else dl + 0.5 * al
             cand = update(state, dg, dl)
+            if refine is not None:
+                cand = refine(cand)
             c_new, r_new = cost_of(cand)
             nfev += 1
             if c_new < cost:
@@ -170,6 +181,7 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
             status, message = "converged", "no step lowers the cost by ftol (at the noise floor)"
             break
         drop = (cost - c_new) / max(cost, 1e-300)
+        drops.append(drop)
         rho = (cost - c_new) / predicted  # gain ratio: actual over predicted decrease (of v)
         state = cand
         cost, r = c_new, r_new
