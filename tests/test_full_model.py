@@ -409,3 +409,28 @@ def test_ml_joint_geodesic_acceleration_reaches_the_same_minimum_in_fewer_iterat
     assert acc.extra["residual_rms_nT"] == pytest.approx(plain.extra["residual_rms_nT"], abs=1e-9)  # nT
     assert np.linalg.norm(acc.params.E13 - plain.params.E13) < 1e-3  # nT, against a 0.024 nT error
     assert acc.iterations < plain.iterations
+
+
+def test_ml_joint_coarse_to_fine_reaches_the_cold_start_minimum(monkeypatch):
+    """From COARSE_MIN_SAMPLES samples (lowered here to 10^4 to keep the test short) ml-joint
+    starts from its fit on every 10th sample: the same minimum as the cold start (cost to 1e-11
+    relative, ten times the LM's ftol; E13, T13 to 1e-6 nT, nT/m) in fewer iterations on all
+    samples. A coarse level that stops short (the iteration limit) falls back to the cold start."""
+    from magbench.estimators import ml_joint
+    from magbench.io.schema import RandomMotion
+
+    scn = scenario.load(SCENARIOS / "dipole-random.yaml")
+    data = simulate(scn.model_copy(update={"motion": RandomMotion(protocol="random", samples=10_000)}), 1)
+    cold = make_estimator("ml-joint").fit(data)
+    assert cold.extra["coarse_levels"] == []
+    monkeypatch.setattr(ml_joint, "COARSE_MIN_SAMPLES", 10_000)
+    warm = make_estimator("ml-joint").fit(data)
+    assert warm.success and cold.success
+    assert warm.extra["coarse_levels"] == [(1_000, 7)]
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-11)
+    np.testing.assert_allclose(warm.params.E13, cold.params.E13, rtol=0, atol=1e-6)  # nT
+    np.testing.assert_allclose(warm.params.T13, cold.params.T13, rtol=0, atol=1e-6)
+    assert warm.iterations < cold.iterations
+    assert warm.identifiability.jac_rank == cold.identifiability.jac_rank == 71
+    short = make_estimator("ml-joint", {"max_iter": 3}).fit(data)
+    assert short.extra["coarse_levels"] == [] and short.status == "not_converged"

@@ -25,7 +25,10 @@ eliminates the attitude blocks by their Schur complements (3 x 3 inverses, O(N))
 (docs/design-notes.md, 'ml-joint: one pass per linearisation'). The iteration loop, its damping
 rule and the step's geodesic acceleration (its second-order correction along the step, from two
 more model evaluations: 7 iterations instead of 8-22 here) are in solvers/block_lm.py. Nothing
-is dense in N; only the model's second derivative along the step is differenced.
+is dense in N; only the model's second derivative along the step is differenced. From
+COARSE_MIN_SAMPLES = 2·10^4 samples the fit starts from its own fit on every 10th sample (and that
+one from every 100th, while a level keeps 1000 samples), so that the expensive passes over all
+samples are 3 instead of 7 (docs/design-notes.md, 'ml-joint from coarse to fine').
 
 Gauge, fixed explicitly: |b0| = F (option field_nT, else the mean of the data's scalar
 reference, else the mean raw |B| of the reference sensor); the world frame by holding the first
@@ -92,6 +95,13 @@ CHUNK = 1024  # samples per block of the Jacobian (docs/design-notes.md, "ml-joi
 # step'). From this many samples each candidate step is moved along that orbit to the
 # rotation that best fits sample 0 (at 10^4 samples it saves no iteration; at 10^6, four).
 GAUGE_MIN_SAMPLES = 20_000
+# From COARSE_MIN_SAMPLES samples the fit starts from the fit on every COARSE_STEP-th sample
+# (recursively, while a level keeps COARSE_LEVEL_MIN samples), with the first damping WARM_LAM0
+# (the damping's floor: Gauss-Newton) instead of block_lm.LAM0; the samples in between start
+# with one Gauss-Newton step of their own attitude (design-notes, 'ml-joint from coarse to
+# fine'). Below it every committed result (N <= 10^4) is fitted as before, bit for bit.
+COARSE_MIN_SAMPLES, COARSE_STEP, COARSE_LEVEL_MIN = 20_000, 10, 1_000
+WARM_LAM0 = block_lm.LAM_MIN
 
 
 def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
@@ -293,9 +303,40 @@ class MLJoint(Estimator):
         y = data.measurements.reshape(data.n_samples, 3 * K)
         P = data.positions
 
+        state, lam0, coarse = self._coarse_to_fine(y, P, state, local)
+        state, cost, r, it, nfev, status, message, last = self._minimize(y, P, state, local, lam0, monitor)
+        A, o, b0, coeffs, R = state
+        offsets = None
+        if self.time_offset and local and start == "attitudes" and is_continuous(data.attitudes):
+            tau, tau_se = stream_offset(data.t, data.attitudes, Rotation.from_matrix(R), self.max_time_offset_s)
+            offsets = (StreamOffset(tau, tau_se),)
+        cal = RelativeCalibration.from_sensors(A, o) if is_cross(P) else None  # off the cross: the sensors
+        sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(K))
+        if last.get("state") is state and (not local or last["terms0"] is not None):
+            # the last linearisation was at the answer (no step lowered the cost): its J^T J
+            # and undamped Schur terms are the identifiability pass's, bit for bit
+            ident = schur_identifiability(last["Hgg"], last["terms0"] if local else ())
+        else:
+            ident = self._identifiability(A, o, b0, coeffs, R, P, local, last.get("keep"))
+        G_model = fm.centre_gradient(coeffs, R)
+        rms = float(np.sqrt(2 * cost / y.size))
+        return CalibrationResult(
+            estimator=self.name, params=cal, status=status, message=message,
+            iterations=it, nfev=nfev, sensors=sensors, fitted_tensor=G_model, cost=cost,
+            identifiability=Identifiability.of(ident), time_offsets=offsets,
+            extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
+                   "field_order": fm._order_of(len(coeffs)), "start": start, "coarse_levels": coarse,
+                   "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
+
+    def _minimize(self, y, P, state, local: bool, lam0: float, monitor=None):
+        """block_lm.minimize on readings y (n, 3K) nT from state: -> (state, cost, r, iterations,
+        nfev, status, message, last), last the last linearisation's state, J^T J and undamped
+        Schur terms (or None), from which the identifiability needs no pass of its own."""
+        n, K = len(y), len(P)
+
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
-            m, Rs = np.empty((data.n_samples, 3 * K)), state[4]
-            for s in range(0, data.n_samples, CHUNK):
+            m, Rs = np.empty((n, 3 * K)), state[4]
+            for s in range(0, n, CHUNK):
                 m[s:s + CHUNK] = fm.evaluate(*state[:4], Rs[s:s + CHUNK], P, local=False, jacobians=False)[0]
             return m
 
@@ -311,7 +352,7 @@ class MLJoint(Estimator):
             # identifiability needs no pass of its own
             nonlocal keep
             system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, local and likely_last)
-            last.update(state=state, Hgg=system.Hgg, terms0=terms0)
+            last.update(state=state, Hgg=system.Hgg, terms0=terms0, keep=keep)
             return system
 
         def update(state, dg, dl, scale=1.0):
@@ -320,33 +361,70 @@ class MLJoint(Estimator):
         def gauge(state):  # candidates only, not the acceleration's probes of the model
             return self._gauge_step(state, y[0], P)
 
-        state, cost, r, it, nfev, status, message = block_lm.minimize(
+        out = block_lm.minimize(
             state, y, model, cost_of, linearise, update, max_iter=self.max_iter, ftol=self.ftol,
             acceleration=self.acceleration, monitor=monitor,
             vector=lambda st: np.concatenate([np.ravel(v) for v in st]),
-            refine=gauge if local and data.n_samples >= GAUGE_MIN_SAMPLES else None)
+            refine=gauge if local and n >= GAUGE_MIN_SAMPLES else None, lam0=lam0)
+        return (*out, last)
+
+    def _coarse_to_fine(self, y, P, state, local: bool):
+        """The start of a fit on n >= COARSE_MIN_SAMPLES samples: the fit on every COARSE_STEP-th
+        sample (itself started the same way, down to the coarsest level of at least
+        COARSE_LEVEL_MIN samples), its attitudes at its samples and, with attitudes estimated,
+        one Gauss-Newton step of each other sample's own attitude (_refine_attitudes); then the
+        first damping WARM_LAM0. Sample 0 is in every level, so every level has the same world
+        frame. -> (state, lam0, [(samples, iterations) per coarse level]); the cold start
+        (state, LAM0, []) below COARSE_MIN_SAMPLES or when a coarse level does not converge
+        (docs/design-notes.md, 'ml-joint from coarse to fine')."""
+        n = len(y)
+        if n < COARSE_MIN_SAMPLES:
+            return state, block_lm.LAM0, []
+        steps = [COARSE_STEP]
+        while n // (steps[-1] * COARSE_STEP) >= COARSE_LEVEL_MIN:
+            steps.append(steps[-1] * COARSE_STEP)
         A, o, b0, coeffs, R = state
-        offsets = None
-        if self.time_offset and local and start == "attitudes" and is_continuous(data.attitudes):
-            tau, tau_se = stream_offset(data.t, data.attitudes, Rotation.from_matrix(R), self.max_time_offset_s)
-            offsets = (StreamOffset(tau, tau_se),)
-        cal = RelativeCalibration.from_sensors(A, o) if is_cross(P) else None  # off the cross: the sensors
-        sensors = tuple(SensorCalibration(np.linalg.inv(A[k]), o[k].copy()) for k in range(K))
-        if last.get("state") is state and (not local or last["terms0"] is not None):
-            # the last linearisation was at the answer (no step lowered the cost): its J^T J
-            # and undamped Schur terms are the identifiability pass's, bit for bit
-            ident = schur_identifiability(last["Hgg"], last["terms0"] if local else ())
-        else:
-            ident = self._identifiability(A, o, b0, coeffs, R, P, local, keep)
-        G_model = fm.centre_gradient(coeffs, R)
-        rms = float(np.sqrt(2 * cost / y.size))
-        return CalibrationResult(
-            estimator=self.name, params=cal, status=status, message=message,
-            iterations=it, nfev=nfev, sensors=sensors, fitted_tensor=G_model, cost=cost,
-            identifiability=Identifiability.of(ident), time_offsets=offsets,
-            extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
-                   "field_order": fm._order_of(len(coeffs)), "start": start,
-                   "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
+        fitted, levels = None, []
+        for step in reversed(steps):  # the coarsest first
+            yj, Rj = np.ascontiguousarray(y[::step]), R[::step].copy()
+            if fitted is None:
+                start, lam0 = (A, o, b0, coeffs, Rj), block_lm.LAM0
+            else:
+                Rj[::COARSE_STEP] = fitted[4]
+                start, lam0 = self._refine_attitudes((*fitted[:4], Rj), yj, P, local), WARM_LAM0
+            fitted, _, _, it, _, status, *_ = self._minimize(yj, P, start, local, lam0)
+            if status != "converged":
+                return state, block_lm.LAM0, []
+            levels.append((len(yj), it))
+        R = R.copy()
+        R[::COARSE_STEP] = fitted[4]
+        return self._refine_attitudes((*fitted[:4], R), y, P, local), WARM_LAM0, levels
+
+    @staticmethod
+    def _refine_attitudes(state, y, P, local: bool):
+        """Every attitude but the held first moved by one Gauss-Newton step in its own 3 unknowns,
+        the globals held: a finer level's samples between the coarser level's are still at their
+        start. Undamped but for a ridge of PINV_RTOL x the block's trace (in a uniform field the
+        turn about B is invisible: that direction is left alone, as a pseudo-inverse would): at
+        10^5 samples a damping of 1e-3 x the diagonal left the start 0.22 of the cost above the
+        minimum, against 1.2e-3 without. y (n, 3K) nT."""
+        from scipy.spatial.transform import Rotation
+
+        A, o, b0, coeffs, R = state
+        if not local:
+            return state
+        n, K = len(R), len(P)
+        turn = np.empty((n, 3))
+        for s in range(0, n, CHUNK):
+            ix = slice(s, s + CHUNK)
+            m, _, _, L = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=True, field=False)
+            J = L.reshape(-1, 3 * K, 3)
+            H = np.swapaxes(J, 1, 2) @ J
+            H += (PINV_RTOL * np.einsum("nii->n", H))[:, None, None] * np.eye(3)
+            g = np.einsum("nra,nr->na", J, y[ix] - m.reshape(-1, 3 * K))
+            turn[ix] = (block_lm.cholesky_inverse3(H)[1] @ g[:, :, None])[:, :, 0]
+        turn[0] = 0.0
+        return A, o, b0, coeffs, R @ Rotation.from_rotvec(turn).as_matrix()
 
     @staticmethod
     def _linearise(state, P, r, local, lam: float, keep=None, undamped: bool = False):

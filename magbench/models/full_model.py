@@ -247,13 +247,14 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
     return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, Jg.shape[3]), Jl
 
 
-def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
+def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True, field: bool = True):
     """The model and the nonzero blocks of its Jacobian, per sample i and sensor k:
 
     m (n, K, 3) nT; u (n, K, 3) nT, the body-frame field R_i^T B(R_i p_k), which is
     d m_k[a] / d A_k[a, :] (the o_k columns are the identity); F (n, K, 3, 2 + nf), the field
     columns d m_k / d(b0 tangent, coeffs); L (n, K, 3, 3), d m_k / d(attitude increment), or
-    None unless local. F and L are None without jacobians.
+    None unless local. F and L are None without jacobians; F is None without field (the attitude
+    Jacobian alone costs a third of a linearisation's pieces).
     """
     order = _order_of(len(coeffs))
     n, K = len(R), len(P)
@@ -261,7 +262,7 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     D, G = _design_matrices(order)
     M = _monomial_rows(R, P, order).T
     B = b0 + M[:, 1:] @ (D[1:].reshape(-1, 3, 2 + nf)[:, :, 2:] @ coeffs)  # (2x faster than from design)
-    if jacobians:  # world dB / d(b0 tangent, coeffs): the constant monomial carries b0's tangent
+    if jacobians and field:  # world dB / d(b0 tangent, coeffs): the constant monomial carries b0's tangent
         design = np.empty((n * K, 3, 2 + nf))
         design[:, :, :2] = tangent(b0).T
         for (m0, m1), (c0, c1), Dn in _design_blocks(order):  # degree n's monomials -> order n's columns
@@ -274,11 +275,13 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     m += o
     if not jacobians:
         return m, u, None, None
-    # A_k R_i^T (n, K, 3, 3) as one matrix product, (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b],
-    # made contiguous: the batched products below were 10x slower on the transposed view.
-    AR = np.ascontiguousarray((A.reshape(3 * K, 3) @ R.reshape(3 * n, 3).T).reshape(K, 3, n, 3).transpose(2, 0, 1, 3))
-    F = AR @ design.reshape(n, K, 3, 2 + nf)  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
-    L = None
+    F = L = None
+    if field:
+        # A_k R_i^T (n, K, 3, 3) as one matrix product, (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b],
+        # made contiguous: the batched products below were 10x slower on the transposed view.
+        AR = np.ascontiguousarray((A.reshape(3 * K, 3) @ R.reshape(3 * n, 3).T).reshape(K, 3, n, 3)
+                                  .transpose(2, 0, 1, 3))
+        F = AR @ design.reshape(n, K, 3, 2 + nf)  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
     if local:  # the gradient at the sensors enters only the attitude Jacobian
         grad = M[:, :G.shape[2]] @ np.tensordot(coeffs, G, axes=1).T  # (nK, 9), world
         L = _attitude_jacobian(A, u, grad.reshape(n, K, 3, 3), R, P)

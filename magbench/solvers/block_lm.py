@@ -18,6 +18,7 @@ from .callback import STOPPED, Monitor
 # tried was accepted, else by LAM_DOWN_POOR; multiply by LAM_UP after a rejected step
 # (measurements: docs/design-notes.md, 'Measurements behind the code's defaults').
 LAM0, LAM_DOWN, LAM_UP = 1e-3, 100.0, 4.0
+LAM_MIN = 1e-12  # the damping's floor
 RHO_GOOD, LAM_DOWN_POOR = 0.75, 3.0
 # Geodesic acceleration (Transtrum & Sethna, arXiv:1201.5885): the second-order correction a of
 # the LM step v, (J^T J + lam D) a = -J^T m''(v, v), with m'' from central differences of the
@@ -123,7 +124,7 @@ class ReducedSystem:
 
 
 def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol: float, acceleration: bool,
-             monitor: Monitor | None = None, vector=None, refine=None):
+             monitor: Monitor | None = None, vector=None, refine=None, lam0: float = LAM0):
     """Block LM from `state` on readings y: -> (state, cost, r, iterations, nfev, status, message).
 
     model(state) -> the model's readings (shape of y); cost_of(state) -> (0.5 |y - model|^2, the
@@ -132,7 +133,8 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
     pass; likely_last: the extrapolated decrease says this pass is probably the last, see
     LAST_MARGIN); update(state, dg, dl, scale=1.0) -> the state moved by scale times the step;
     refine(state) -> a state of no higher cost, applied to every candidate step before its cost
-    is taken (None: none; ml-joint's move along its world-rotation gauge). Stops when no
+    is taken (None: none; ml-joint's move along its world-rotation gauge); lam0: the first damping
+    (LAM0 from a cold start; smaller from a start near the minimum). Stops when no
     damping gives a decrease of ftol of the cost (converged), the cost falls by less than ftol
     (converged), after max_iter iterations (not_converged), or when monitor (called with
     (vector(state), cost) at the start and after every accepted step) asks to (not_converged).
@@ -142,7 +144,7 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
     # Start damped: undamped Gauss-Newton from A = I (lam = 1e-9) took 6 iterations on
     # dipole.yaml but fell into a local minimum (residual 0.22 nT instead of
     # the noise's 0.087 nT) on seed 2 of dipole-random.
-    lam, nfev, it, status, message = LAM0, 1, 0, "not_converged", "iteration limit reached"
+    lam, nfev, it, status, message = lam0, 1, 0, "not_converged", "iteration limit reached"
     drops = []  # the accepted steps' relative cost decreases
     if monitor and monitor(vector(state), cost):
         return state, cost, r, it, nfev, "not_converged", STOPPED
@@ -186,7 +188,7 @@ def minimize(state, y, model, cost_of, linearise, update, *, max_iter: int, ftol
         state = cand
         cost, r = c_new, r_new
         fast = rho > RHO_GOOD and lam == lam_tried  # well predicted, and no rejection this time
-        lam = max(lam / (LAM_DOWN if fast else LAM_DOWN_POOR), 1e-12)
+        lam = max(lam / (LAM_DOWN if fast else LAM_DOWN_POOR), LAM_MIN)
         if monitor and monitor(vector(state), cost):
             status, message = "not_converged", STOPPED
             break
