@@ -269,6 +269,37 @@ def dipole_medians(path: str) -> dict[str, float]:
             and not (b.get("group") or "").startswith(OTHER_GROUPS)}
 
 
+class Iterations(int):
+    """An iteration count that prints the coarse levels a fit started from (ml-joint from
+    2·10^4 samples: extra_info['coarse_levels'], (samples, iterations) each): '3 (after 7 at
+    10^3, 3 at 10^4)'. The count itself is the fit's on all samples."""
+
+    def __new__(cls, n, coarse=()):
+        out = super().__new__(cls, n)
+        out.coarse = tuple(tuple(level) for level in coarse or ())
+        return out
+
+    def __str__(self):
+        if not self.coarse:
+            return str(int(self))
+        return f"{int(self)} (after " + ", ".join(f"{it} at {_samples(n)}" for n, it in self.coarse) + ")"
+
+    def __format__(self, spec):  # in f-strings as str()
+        return format(str(self), spec)
+
+
+def _samples(n: int) -> str:
+    """10^k for a power of ten, else the number."""
+    k = round(math.log10(n)) if n > 0 else 0
+    return f"10^{k}" if n == 10**k else str(n)
+
+
+def iterations_of(info: dict):
+    """The row's iteration count (None when not recorded), with its coarse levels."""
+    it = info.get("iterations")
+    return None if it is None else Iterations(it, info.get("coarse_levels"))
+
+
 def ml_joint_spread(path: str) -> float | None:
     """max / min over N of ml-joint's median µs per sample in the scaling rows of one run."""
     doc = json.load(open(path))
@@ -362,7 +393,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
                                      info.get("iterations"))
             own[("sensor", info["label"])] = info.get("reference_matmul_s")
         elif "n" in info:
-            scaling.append((info["label"], info["n"], st["median"], info.get("status"), info.get("iterations")))
+            scaling.append((info["label"], info["n"], st["median"], info.get("status"), iterations_of(info)))
             own[("scaling", info["label"], info["n"])] = info.get("reference_matmul_s")
         else:
             rows[info["label"]] = (st["median"], st["min"], st["max"], st["rounds"], info.get("status"),
@@ -463,8 +494,11 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if len(per) > 1:
             lo, hi = min(per), max(per)
             (a, ia), (b, ib) = per[lo], per[hi]
-            # The iteration count follows the data, not N: per iteration shows the cost's growth alone.
-            each = f"; per iteration ×{(b / ib) / (a / ia):.2f}, {ia} and {ib} iterations" if ia and ib else ""
+            # The iteration count follows the data, not N: per iteration shows the cost's growth alone
+            # (not with coarse levels, whose work the count on all samples leaves out).
+            coarse = any(getattr(x, "coarse", ()) for x in (ia, ib))
+            each = ("" if not (ia and ib) else f"; {ia} and {ib} iterations" if coarse else
+                    f"; per iteration ×{(b / ib) / (a / ia):.2f}, {ia} and {ib} iterations")
             print(f"- {label}, time per sample from N = {lo:g} to {hi:g}: ×{b / a:.2f} "
                   f"({a * 1e6:.1f} → {b * 1e6:.1f} µs{each}; 1 would be exactly linear).")
     memory = json.load(open(memory_path)) if memory_path else []

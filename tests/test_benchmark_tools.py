@@ -173,3 +173,15 @@ def test_issue30_scaling_verdict_shows_every_runs_spread(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "from N = 1000 to 1e+06: **met, ×1.20**" in out
     assert "in the 2 runs ×2.00, ×1.20, judged on the last" in out
+
+
+def test_iterations_print_their_coarse_levels():
+    """ml-joint's count on all samples with the levels it started from; a plain count as before,
+    and arithmetic on it is the count's."""
+    from benchmarks.report import iterations_of
+
+    it = iterations_of({"iterations": 3, "coarse_levels": [[1_000, 7], [10_000, 3], [2_000, 5]]})
+    assert f"{it} iterations" == "3 (after 7 at 10^3, 3 at 10^4, 5 at 2000) iterations"
+    assert it + 1 == 4
+    assert f"{iterations_of({'iterations': 7, 'coarse_levels': []})}" == "7"
+    assert iterations_of({}) is None

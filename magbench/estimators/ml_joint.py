@@ -226,7 +226,8 @@ class MLJoint(Estimator):
                       "'fixed': the data's recorded attitudes taken as exact", allowed=ATTITUDES),
                FIELD_NT.but(doc="‖b0‖ that fixes the scale; None: the mean of the data's scalar reference, else "
                             "the mean raw ‖B‖ of the reference sensor"),
-               MAX_ITER.but(default=100, doc="Levenberg-Marquardt iterations before giving up (not_converged)"),
+               MAX_ITER.but(default=100, doc="Levenberg-Marquardt iterations before giving up (not_converged); "
+                           "from 2·10^4 samples also each coarse level's (one that reaches it gives the cold start)"),
                FTOL.but(doc="stop when the cost falls by less than this fraction, or when even the linear model "
                         "predicts less"),
                Option("acceleration", bool, True, "add the geodesic acceleration to each LM step (see ACCEL_H)"),
