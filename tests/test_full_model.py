@@ -434,3 +434,47 @@ def test_ml_joint_coarse_to_fine_reaches_the_cold_start_minimum(monkeypatch):
     assert warm.identifiability.jac_rank == cold.identifiability.jac_rank == 71
     short = make_estimator("ml-joint", {"max_iter": 3}).fit(data)
     assert short.extra["coarse_levels"] == [] and short.status == "not_converged"
+
+
+def test_pseudo_factor3_is_numpys_pseudo_inverse_as_a_symmetric_product():
+    """block_lm.pseudo_factor3 on 3 x 3 positive semi-definite blocks, well conditioned (the
+    Cholesky path), near singular and exactly singular (the eigh path: a uniform field's turn
+    about B): C^T C equals numpy's pinv(hermitian=True) at the same rcond, to 1e-12 of the
+    largest entry of each inverse; a zero block gives zeros."""
+    from magbench.solvers.block_lm import pseudo_factor3
+
+    rng = np.random.default_rng(4)
+    V = Rotation.random(60, random_state=5).as_matrix()
+    w = np.abs(rng.standard_normal((60, 3))) + 0.1
+    w[20:40, 0] = 1e-14 * w[20:40, 2]  # below rcond x the largest: dropped
+    w[40:59, 0] = 0.0
+    w[59] = 0.0
+    M = V @ (w[:, :, None] * np.swapaxes(V, 1, 2))
+    C, inv = pseudo_factor3(M, 1e-12)
+    want = np.linalg.pinv(M, rcond=1e-12, hermitian=True)
+    for got in (inv, np.swapaxes(C, 1, 2) @ C):
+        scale = np.abs(want).max(axis=(1, 2), keepdims=True)
+        scale[scale == 0] = 1.0
+        np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(inv[59], np.zeros((3, 3)))
+
+
+def test_ml_joint_identifiability_in_a_uniform_field_is_the_projected_jacobians(monkeypatch):
+    """geomagnetic.yaml seed 1 (a uniform field): ml-joint's reported rank is that of the
+    column-scaled Jacobian with the attitudes projected out (crlb.reduced_identifiability, an
+    independent route) at its answer: 68 of 71. Numpy's pinv of the near-singular attitude
+    blocks left eigenvalues of -1.6e-8 of the largest in the Schur complement and gave 69."""
+    from magbench.analysis import crlb
+    from magbench.estimators import ml_joint
+
+    data = simulate(scenario.load(SCENARIOS / "geomagnetic.yaml"), 1)
+    answer = []
+    real_minimize = ml_joint.block_lm.minimize
+    monkeypatch.setattr(ml_joint.block_lm, "minimize",
+                        lambda *a, **k: answer.append(real_minimize(*a, **k)) or answer[-1])
+    res = make_estimator("ml-joint", {"time_offset": False}).fit(data)
+    A, o, b0, coeffs, R = answer[-1][0]
+    _, Jg, Jl = fm.evaluate(A, o, b0, coeffs, R, data.positions, local=True)
+    Jl[0] = 0.0
+    want = crlb.reduced_identifiability([(Jg, Jl)])
+    assert res.identifiability.jac_rank == want["jac_rank"] == 68

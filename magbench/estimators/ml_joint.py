@@ -329,10 +329,11 @@ class MLJoint(Estimator):
                    "field_order": fm._order_of(len(coeffs)), "start": start, "coarse_levels": coarse,
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
 
-    def _minimize(self, y, P, state, local: bool, lam0: float, monitor=None):
+    def _minimize(self, y, P, state, local: bool, lam0: float, monitor=None, identify: bool = True):
         """block_lm.minimize on readings y (n, 3K) nT from state: -> (state, cost, r, iterations,
         nfev, status, message, last), last the last linearisation's state, J^T J and undamped
-        Schur terms (or None), from which the identifiability needs no pass of its own."""
+        Schur terms (or None), from which the identifiability needs no pass of its own;
+        identify=False (a coarse level): no undamped terms."""
         n, K = len(y), len(P)
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
@@ -352,7 +353,7 @@ class MLJoint(Estimator):
             # a pass that is likely the last also forms the undamped Schur terms: then the
             # identifiability needs no pass of its own
             nonlocal keep
-            system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, local and likely_last)
+            system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, local and likely_last and identify)
             last.update(state=state, Hgg=system.Hgg, terms0=terms0, keep=keep)
             return system
 
@@ -393,7 +394,7 @@ class MLJoint(Estimator):
             else:
                 Rj[::COARSE_STEP] = fitted[4]
                 start, lam0 = self._refine_attitudes((*fitted[:4], Rj), yj, P, local), WARM_LAM0
-            fitted, _, _, it, _, status, *_ = self._minimize(yj, P, start, local, lam0)
+            fitted, _, _, it, _, status, *_ = self._minimize(yj, P, start, local, lam0, identify=False)
             if status != "converged":
                 return state, block_lm.LAM0, []
             levels.append((len(yj), it))
@@ -461,14 +462,11 @@ class MLJoint(Estimator):
         def schur_terms(Hll, Hlg, gl, Dl, lam):
             """inv = (Hll + lam D)^-1, Hlg^T inv Hlg and Hlg^T inv gl of a chunk: for lam > 0 as
             W^T W, W = C^-1 Hlg with inv = C^-T C^-1 (Cholesky; a symmetric rank-k product at
-            half the cost of Hlg^T (inv Hlg)); lam = 0 (identifiability) with pseudo-inverses:
-            an attitude block may be singular (a uniform field: the turn about B)."""
+            half the cost of Hlg^T (inv Hlg)); lam = 0 (identifiability) with pseudo-inverses
+            as C^T C (block_lm.pseudo_factor3): an attitude block may be singular (a uniform
+            field: the turn about B)."""
             M = Hll + lam * np.einsum("na,ab->nab", Dl, np.eye(3))
-            flat = Hlg.reshape(-1, ng)
-            if lam == 0:
-                inv = np.linalg.pinv(M, rcond=PINV_RTOL, hermitian=True)
-                return inv, flat.T @ (inv @ Hlg).reshape(-1, ng), flat.T @ (inv @ gl[:, :, None]).reshape(-1)
-            Ci, inv = block_lm.cholesky_inverse3(M)
+            Ci, inv = block_lm.pseudo_factor3(M, PINV_RTOL) if lam == 0 else block_lm.cholesky_inverse3(M)
             W = (Ci @ Hlg).reshape(-1, ng)
             return inv, W.T @ W, W.T @ (Ci @ gl[:, :, None]).reshape(-1)
 

@@ -135,8 +135,14 @@ def tau_grid(t: np.ndarray, bound_s: float) -> np.ndarray:
 def is_continuous(attitudes: Rotation) -> bool:
     """True when the median turn between successive attitudes is at most CONTINUOUS_STEP_RAD:
     a stream that can be interpolated in time (not independent random attitudes)."""
-    return len(attitudes) > 2 and float(np.median((attitudes[:-1].inv() * attitudes[1:]).magnitude())) \
-        <= CONTINUOUS_STEP_RAD
+    if len(attitudes) <= 2:
+        return False
+    # The turn between unit quaternions p, q (sign-aligned) is 4 atan2(|p - q|, |p + q|): the same
+    # angles as (p^-1 q).magnitude() to 1e-15 rad, without composing (54 -> 12 ms at 10^5).
+    q = attitudes.as_quat()
+    p, q = q[:-1], q[1:] * np.where(np.einsum("ij,ij->i", q[:-1], q[1:]) < 0, -1.0, 1.0)[:, None]
+    turn = 4 * np.arctan2(np.linalg.norm(p - q, axis=1), np.linalg.norm(p + q, axis=1))
+    return float(np.median(turn)) <= CONTINUOUS_STEP_RAD
 
 
 def delayed(attitudes: Rotation, t: np.ndarray, delay_s: float) -> Rotation:

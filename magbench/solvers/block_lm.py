@@ -62,6 +62,36 @@ def cholesky_inverse3(M):
     return np.ascontiguousarray(Ci.T).reshape(-1, 3, 3), np.ascontiguousarray(inv.T).reshape(-1, 3, 3)
 
 
+# pseudo_factor3: a block with det / trace^3 above this times rtol has lambda_min / lambda_max above
+# it (det <= lambda_min lambda_max^2, trace >= lambda_max), so its pseudo-inverse is its inverse.
+WELL_CONDITIONED_MARGIN = 1e3
+
+
+def pseudo_factor3(M, rtol: float):
+    """C (n, 3, 3) with C^T C = pinv(M), and pinv(M), for symmetric positive semi-definite 3 x 3
+    blocks M (n, 3, 3), eigenvalues at or below rtol x the largest counted as zero (numpy's pinv
+    with hermitian=True). Closed form (cholesky_inverse3) where det(M) / tr(M)^3 > rtol x
+    WELL_CONDITIONED_MARGIN, from eigh elsewhere: a symmetric product C^T C, and 8x less time
+    than numpy's pinv of every block when most blocks are well conditioned (design-notes,
+    issue 30)."""
+    n = len(M)
+    tr = np.einsum("nii->n", M)
+    det = np.linalg.det(M)
+    ok = det > rtol * WELL_CONDITIONED_MARGIN * tr**3
+    C, inv = np.empty((n, 3, 3)), np.empty((n, 3, 3))
+    if ok.all():
+        return cholesky_inverse3(M)
+    if ok.any():
+        C[ok], inv[ok] = cholesky_inverse3(M[ok])
+    bad = ~ok
+    w, V = np.linalg.eigh(M[bad])
+    keep = w > rtol * np.abs(w).max(axis=1, keepdims=True)
+    scale = np.where(keep, 1.0 / np.sqrt(np.where(keep, w, 1.0)), 0.0)
+    C[bad] = scale[:, :, None] * np.swapaxes(V, 1, 2)  # rows: the kept eigenvectors over sqrt(w)
+    inv[bad] = np.swapaxes(C[bad], 1, 2) @ C[bad]
+    return C, inv
+
+
 class ReducedSystem:
     """The normal equations of one linearisation, (J^T J + lam D) d = J^T w, with the attitude
     blocks eliminated per sample by their Schur complements (Marquardt scaling: D the diagonal
