@@ -320,6 +320,17 @@ def test_schur_identifiability_matches_the_projected_gram():
     assert got["jac_rank"] == 68
 
 
+def _record_minimize(monkeypatch) -> list:
+    """Every block_lm.minimize result of ml-joint's fits from now on, in order (the state is
+    each one's [0])."""
+    from magbench.estimators import ml_joint
+
+    answer, real_minimize = [], ml_joint.block_lm.minimize
+    monkeypatch.setattr(ml_joint.block_lm, "minimize",
+                        lambda *a, **k: answer.append(real_minimize(*a, **k)) or answer[-1])
+    return answer
+
+
 @pytest.mark.parametrize("attitudes", ["estimate", "fixed"])
 def test_ml_joint_identifiability_from_its_last_linearisation_is_the_extra_pass(attitudes, monkeypatch):
     """When the fit stops because no step lowers the cost, its last linearisation was at the
@@ -329,11 +340,9 @@ def test_ml_joint_identifiability_from_its_last_linearisation_is_the_extra_pass(
     from magbench.estimators import ml_joint
 
     data = simulate(scenario.load(SCENARIOS / "dipole.yaml"), 1)
-    extra, answer = [], []
-    real_pass, real_minimize = ml_joint.MLJoint._identifiability, ml_joint.block_lm.minimize
+    extra, real_pass = [], ml_joint.MLJoint._identifiability
     monkeypatch.setattr(ml_joint.MLJoint, "_identifiability", staticmethod(lambda *a: extra.append(1) or real_pass(*a)))
-    monkeypatch.setattr(ml_joint.block_lm, "minimize",
-                        lambda *a, **k: answer.append(real_minimize(*a, **k)) or answer[0])
+    answer = _record_minimize(monkeypatch)
     res = make_estimator("ml-joint", {"attitudes": attitudes, "time_offset": False}).fit(data)
     assert res.message.startswith("no step lowers the cost") and extra == []
     state = answer[0][0]
@@ -367,10 +376,7 @@ def test_ml_joint_gauge_step_recovers_a_turn_of_the_world_frame(monkeypatch):
     from magbench.estimators import ml_joint
 
     data = simulate(scenario.load(SCENARIOS / "dipole-random.yaml"), 1)
-    answer = []
-    real_minimize = ml_joint.block_lm.minimize
-    monkeypatch.setattr(ml_joint.block_lm, "minimize",
-                        lambda *a, **k: answer.append(real_minimize(*a, **k)) or answer[-1])
+    answer = _record_minimize(monkeypatch)
     plain = make_estimator("ml-joint", {"time_offset": False}).fit(data)
     A, o, b0, coeffs, R = answer[0][0]
     y = data.measurements.reshape(data.n_samples, -1)
@@ -465,13 +471,9 @@ def test_ml_joint_identifiability_in_a_uniform_field_is_the_projected_jacobians(
     independent route) at its answer: 68 of 71. Numpy's pinv of the near-singular attitude
     blocks left eigenvalues of -1.6e-8 of the largest in the Schur complement and gave 69."""
     from magbench.analysis import crlb
-    from magbench.estimators import ml_joint
 
     data = simulate(scenario.load(SCENARIOS / "geomagnetic.yaml"), 1)
-    answer = []
-    real_minimize = ml_joint.block_lm.minimize
-    monkeypatch.setattr(ml_joint.block_lm, "minimize",
-                        lambda *a, **k: answer.append(real_minimize(*a, **k)) or answer[-1])
+    answer = _record_minimize(monkeypatch)
     res = make_estimator("ml-joint", {"time_offset": False}).fit(data)
     A, o, b0, coeffs, R = answer[-1][0]
     _, Jg, Jl = fm.evaluate(A, o, b0, coeffs, R, data.positions, local=True)
