@@ -230,7 +230,8 @@ class MLJoint(Estimator):
                            "from 2·10^4 samples also each coarse level's (one that reaches it gives the cold start)"),
                FTOL.but(doc="stop when the cost falls by less than this fraction, or when even the linear model "
                         "predicts less"),
-               Option("acceleration", bool, True, "add the geodesic acceleration to each LM step (see ACCEL_H)"),
+               Option("acceleration", bool, True, "add the geodesic acceleration to each LM step from the cold start "
+                      "(see ACCEL_H; a start from a coarser level takes plain steps)"),
                Option("start", str, "auto", "where the attitudes start: 'attitudes' the data's recorded ones (an "
                       "error without them), 'readings' from the readings alone (start_from_readings; needs "
                       "attitudes='estimate'), 'auto' the recorded ones where the data have them, else the readings",
@@ -305,7 +306,8 @@ class MLJoint(Estimator):
         P = data.positions
 
         state, lam0, coarse = self._coarse_to_fine(y, P, state, local)
-        state, cost, r, it, nfev, status, message, last = self._minimize(y, P, state, local, lam0, monitor)
+        state, cost, r, it, nfev, status, message, last = self._minimize(
+            y, P, state, local, lam0, monitor, acceleration=self.acceleration and not coarse)
         A, o, b0, coeffs, R = state
         offsets = None
         if self.time_offset and local and start == "attitudes" and is_continuous(data.attitudes):
@@ -329,11 +331,13 @@ class MLJoint(Estimator):
                    "field_order": fm._order_of(len(coeffs)), "start": start, "coarse_levels": coarse,
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
 
-    def _minimize(self, y, P, state, local: bool, lam0: float, monitor=None, identify: bool = True):
+    def _minimize(self, y, P, state, local: bool, lam0: float, monitor=None, identify: bool = True,
+                  acceleration: bool = True):
         """block_lm.minimize on readings y (n, 3K) nT from state: -> (state, cost, r, iterations,
         nfev, status, message, last), last the last linearisation's state, J^T J and undamped
         Schur terms (or None), from which the identifiability needs no pass of its own;
-        identify=False (a coarse level): no undamped terms."""
+        identify=False (a coarse level): no undamped terms; acceleration: the option's, or False
+        from a coarser level's answer (design-notes, 'ml-joint from coarse to fine')."""
         n, K = len(y), len(P)
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
@@ -365,7 +369,7 @@ class MLJoint(Estimator):
 
         out = block_lm.minimize(
             state, y, model, cost_of, linearise, update, max_iter=self.max_iter, ftol=self.ftol,
-            acceleration=self.acceleration, monitor=monitor,
+            acceleration=acceleration, monitor=monitor,
             vector=lambda st: np.concatenate([np.ravel(v) for v in st]),
             refine=gauge if local and n >= GAUGE_MIN_SAMPLES else None, lam0=lam0)
         return (*out, last)
@@ -375,10 +379,11 @@ class MLJoint(Estimator):
         sample (itself started the same way, down to the coarsest level of at least
         COARSE_LEVEL_MIN samples), its attitudes at its samples and, with attitudes estimated,
         one Gauss-Newton step of each other sample's own attitude (_refine_attitudes); then the
-        first damping WARM_LAM0. Sample 0 is in every level, so every level has the same world
-        frame. -> (state, lam0, [(samples, iterations) per coarse level]); the cold start
-        (state, LAM0, []) below COARSE_MIN_SAMPLES or when a coarse level does not converge
-        (docs/design-notes.md, 'ml-joint from coarse to fine')."""
+        first damping WARM_LAM0 and plain LM steps (no geodesic acceleration). Sample 0 is in
+        every level, so every level has the same world frame. -> (state, lam0, [(samples,
+        iterations) per coarse level]); the cold start (state, LAM0, []) below
+        COARSE_MIN_SAMPLES or when a coarse level does not converge (docs/design-notes.md,
+        'ml-joint from coarse to fine')."""
         n = len(y)
         if n < COARSE_MIN_SAMPLES:
             return state, block_lm.LAM0, []
@@ -394,7 +399,8 @@ class MLJoint(Estimator):
             else:
                 Rj[::COARSE_STEP] = fitted[4]
                 start, lam0 = self._refine_attitudes((*fitted[:4], Rj), yj, P, local), WARM_LAM0
-            fitted, _, _, it, _, status, *_ = self._minimize(yj, P, start, local, lam0, identify=False)
+            fitted, _, _, it, _, status, *_ = self._minimize(yj, P, start, local, lam0, identify=False,
+                                                             acceleration=self.acceleration and fitted is None)
             if status != "converged":
                 return state, block_lm.LAM0, []
             levels.append((len(yj), it))

@@ -29,8 +29,8 @@ ACCEL_H, ACCEL_ALPHA = 0.1, 0.75
 # A linearisation is likely the last when the relative cost decrease its step should bring,
 # extrapolated from the last two accepted steps' as d_k^2 / d_(k-1) (the tail converges
 # linearly), is below LAST_MARGIN x ftol (docs/design-notes.md, 'The identifiability from the
-# last linearisation').
-LAST_MARGIN = 10.0
+# last linearisation', 'ml-joint from coarse to fine'). A pass marked early costs ~20 % of a pass.
+LAST_MARGIN = 1e4
 
 
 def cholesky_inverse3(M):
