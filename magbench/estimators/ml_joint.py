@@ -99,7 +99,7 @@ GAUGE_MIN_SAMPLES = 20_000
 # (recursively, while a level keeps COARSE_LEVEL_MIN samples), with the first damping WARM_LAM0
 # (the damping's floor: Gauss-Newton) instead of block_lm.LAM0; the samples in between start
 # with one Gauss-Newton step of their own attitude (design-notes, 'ml-joint from coarse to
-# fine'). Below it every committed result (N <= 10^4) is fitted as before, bit for bit.
+# fine'). Below it (every committed result has N <= 10^4) a fit is the cold start's.
 COARSE_MIN_SAMPLES, COARSE_STEP, COARSE_LEVEL_MIN = 20_000, 10, 1_000
 WARM_LAM0 = block_lm.LAM_MIN
 

@@ -71,16 +71,14 @@ def pseudo_factor3(M, rtol: float):
     """C (n, 3, 3) with C^T C = pinv(M), and pinv(M), for symmetric positive semi-definite 3 x 3
     blocks M (n, 3, 3), eigenvalues at or below rtol x the largest counted as zero (numpy's pinv
     with hermitian=True). Closed form (cholesky_inverse3) where det(M) / tr(M)^3 > rtol x
-    WELL_CONDITIONED_MARGIN, from eigh elsewhere: a symmetric product C^T C, and 8x less time
-    than numpy's pinv of every block when most blocks are well conditioned (design-notes,
-    issue 30)."""
-    n = len(M)
+    WELL_CONDITIONED_MARGIN, from eigh elsewhere: a symmetric product C^T C (ml-joint's undamped
+    Schur terms as W^T W: 0.9 ms a chunk of 1024 samples, against 3.3 ms with numpy's pinv of
+    every block and a general product; design-notes, issue 30)."""
     tr = np.einsum("nii->n", M)
-    det = np.linalg.det(M)
-    ok = det > rtol * WELL_CONDITIONED_MARGIN * tr**3
-    C, inv = np.empty((n, 3, 3)), np.empty((n, 3, 3))
+    ok = np.linalg.det(M) > rtol * WELL_CONDITIONED_MARGIN * tr**3
     if ok.all():
         return cholesky_inverse3(M)
+    C, inv = np.empty((len(M), 3, 3)), np.empty((len(M), 3, 3))
     if ok.any():
         C[ok], inv[ok] = cholesky_inverse3(M[ok])
     bad = ~ok
