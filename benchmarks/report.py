@@ -300,21 +300,23 @@ def iterations_of(info: dict):
     return None if it is None else Iterations(it, info.get("coarse_levels"))
 
 
-def ml_joint_spread(path: str) -> float | None:
-    """max / min over N of ml-joint's median µs per sample in the scaling rows of one run."""
+def ml_joint_growth(path: str) -> float | None:
+    """ml-joint's median µs per sample at the largest N over that at the smallest, in the
+    scaling rows of one run (issue 30's 'within ×1.5 from 10^3 to 10^6': a bound on growth; its
+    own targets, 1080 samples in 50 ms and 10^6 in 25 s, are 46 and 25 µs a sample, ×0.54)."""
     doc = json.load(open(path))
-    per = [b["stats"]["median"] / b["extra_info"]["n"] for b in doc["benchmarks"]
-           if b["extra_info"].get("label") == "ml-joint" and "n" in b["extra_info"]]
-    return max(per) / min(per) if len(per) > 1 else None
+    per = {b["extra_info"]["n"]: b["stats"]["median"] / b["extra_info"]["n"] for b in doc["benchmarks"]
+           if b["extra_info"].get("label") == "ml-joint" and "n" in b["extra_info"]}
+    return per[max(per)] / per[min(per)] if len(per) > 1 else None
 
 
 def _verdict(ok: bool) -> str:
     return "met" if ok else "not met"
 
 
-def issue30_targets(rows, scaling, extra, memory, units_row, spreads=()) -> None:
+def issue30_targets(rows, scaling, extra, memory, units_row, growths=()) -> None:
     """Issue 30's 'done when', each as measured in this run (the time and its × ref), or 'not
-    measured' with the command that measures it; spreads: the µs-per-sample spread of every
+    measured' with the command that measures it; growths: the µs-per-sample growth of every
     run given (the verdict is the last run's, as the scaling table)."""
     print("\n## Issue 30's targets (speed at the arithmetic limit), as measured here\n")
     ml = {n: (med, status, it) for label, n, med, status, it in scaling if label == "ml-joint"}
@@ -336,13 +338,15 @@ def issue30_targets(rows, scaling, extra, memory, units_row, spreads=()) -> None
               f"({units_row(med, 'dipole', 'ml-joint')} × ref).")
     if len(ml) > 1:
         per = {n: med / n for n, (med, _, _) in ml.items()}
-        spread = max(per.values()) / min(per.values())
+        growth, spread = per[max(per)] / per[min(per)], max(per.values()) / min(per.values())
         short = "" if max(per) >= 1_000_000 else " (the target's range is to 10^6: judged on part of it)"
+        falls = (f"; it falls with N (coarse levels from 2·10^4 samples): max / min over N ×{spread:.2f}"
+                 if growth < 1 else "")
         print(f"- ml-joint µs per sample within ×1.5 from N = {min(per):g} to {max(per):g}{short}: "
-              f"**{_verdict(spread <= 1.5)}, ×{spread:.2f}** (" +
-              ", ".join(f"{p * 1e6:.1f} µs at {n:g}" for n, p in sorted(per.items())) + ")" +
-              (f"; in the {len(spreads)} runs ×" + ", ×".join(f"{x:.2f}" for x in spreads) + ", judged on the last"
-               if len(spreads) > 1 else "") + ".")
+              f"**{_verdict(growth <= 1.5)}, ×{growth:.2f}** (" +
+              ", ".join(f"{p * 1e6:.1f} µs at {n:g}" for n, p in sorted(per.items())) + falls + ")" +
+              (f"; in the {len(growths)} runs ×" + ", ×".join(f"{x:.2f}" for x in growths) + ", judged on the last"
+               if len(growths) > 1 else "") + ".")
     for table, limit, what in ((rows, 0.002, "whole fit"), (extra["solve phase"], 0.001, "solve phase")):
         if "ti-newton" in table:
             med = table["ti-newton"][0]
@@ -506,7 +510,7 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if m["label"] in ("ti-newton", "ti-casadi") and m["n"] == 1_000_000:
             print(f"- N = 10^6, memory ≤ 2 GB: **{'met' if m['peak_rss_mb'] <= 2048 else 'not met'}, "
                   f"{m['peak_rss_mb']:.0f} MB** peak resident ({m['label']}; process, with the simulated data).")
-    issue30_targets(rows, scaling, tables30, memory, units, [x for x in map(ml_joint_spread, paths) if x])
+    issue30_targets(rows, scaling, tables30, memory, units, [x for x in map(ml_joint_growth, paths) if x])
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | × ref | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|---|")

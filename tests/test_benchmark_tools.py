@@ -153,8 +153,9 @@ def test_issue30_rows_get_their_own_tables_and_verdicts(tmp_path, capsys):
 
 
 def test_issue30_scaling_verdict_shows_every_runs_spread(tmp_path, capsys):
-    """Two runs whose ml-joint µs per sample spread ×2.0 and ×1.2 over N = 10^3..10^6: the
-    verdict is the last run's (met, ×1.20), and the line shows both runs' spreads."""
+    """Two runs whose ml-joint µs per sample grows ×2.0 and ×1.2 from N = 10^3 to 10^6: the
+    verdict is the last run's (met, ×1.20), and the line shows both runs' growth. A run whose
+    cost per sample falls ×3 with N meets the bound (a bound on growth) and says it falls."""
     import json
 
     from benchmarks.report import main
@@ -173,6 +174,11 @@ def test_issue30_scaling_verdict_shows_every_runs_spread(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "from N = 1000 to 1e+06: **met, ×1.20**" in out
     assert "in the 2 runs ×2.00, ×1.20, judged on the last" in out
+    paths[-1].write_text(json.dumps(doc(0.075, 25.0)))  # 75 µs a sample at 10^3, 25 at 10^6
+    main([str(paths[-1])])
+    out = capsys.readouterr().out
+    assert "from N = 1000 to 1e+06: **met, ×0.33**" in out
+    assert "it falls with N (coarse levels from 2·10^4 samples): max / min over N ×3.00" in out
 
 
 def test_iterations_print_their_coarse_levels():
