@@ -271,7 +271,7 @@ def dipole_medians(path: str) -> dict[str, float]:
 
 class Iterations(int):
     """An iteration count that prints the coarse levels a fit started from (ml-joint from
-    2·10^4 samples: extra_info['coarse_levels'], (samples, iterations) each): '3 (after 7 at
+    5000 samples: extra_info['coarse_levels'], (samples, iterations) each): '3 (after 7 at
     10^3, 3 at 10^4)'. The count itself is the fit's on all samples."""
 
     def __new__(cls, n, coarse=()):
@@ -340,7 +340,7 @@ def issue30_targets(rows, scaling, extra, memory, units_row, growths=()) -> None
         per = {n: med / n for n, (med, _, _) in ml.items()}
         growth, spread = per[max(per)] / per[min(per)], max(per.values()) / min(per.values())
         short = "" if max(per) >= 1_000_000 else " (the target's range is to 10^6: judged on part of it)"
-        falls = (f"; it falls with N (coarse levels from 2·10^4 samples): max / min over N ×{spread:.2f}"
+        falls = (f"; it falls with N (coarse levels from 5000 samples): max / min over N ×{spread:.2f}"
                  if growth < 1 else "")
         print(f"- ml-joint µs per sample within ×1.5 from N = {min(per):g} to {max(per):g}{short}: "
               f"**{_verdict(growth <= 1.5)}, ×{growth:.2f}** (" +

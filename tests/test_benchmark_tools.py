@@ -178,7 +178,7 @@ def test_issue30_scaling_verdict_shows_every_runs_spread(tmp_path, capsys):
     main([str(paths[-1])])
     out = capsys.readouterr().out
     assert "from N = 1000 to 1e+06: **met, ×0.33**" in out
-    assert "it falls with N (coarse levels from 2·10^4 samples): max / min over N ×3.00" in out
+    assert "it falls with N (coarse levels from 5000 samples): max / min over N ×3.00" in out
 
 
 def test_iterations_print_their_coarse_levels():

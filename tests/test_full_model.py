@@ -417,29 +417,54 @@ def test_ml_joint_geodesic_acceleration_reaches_the_same_minimum_in_fewer_iterat
     assert acc.iterations < plain.iterations
 
 
-def test_ml_joint_coarse_to_fine_reaches_the_cold_start_minimum(monkeypatch):
-    """From COARSE_MIN_SAMPLES samples (lowered here to 10^4 to keep the test short) ml-joint
-    starts from its fit on every 10th sample: the same minimum as the cold start (cost to 1e-11
-    relative, ten times the LM's ftol; E13, T13 to 1e-6 nT, nT/m) in fewer iterations on all
-    samples. A coarse level that stops short (the iteration limit) falls back to the cold start."""
-    from magbench.estimators import ml_joint
+def _random_attitudes(n: int, seed: int):
+    """dipole-random.yaml's field and errors under n random attitudes."""
     from magbench.io.schema import RandomMotion
 
     scn = scenario.load(SCENARIOS / "dipole-random.yaml")
-    data = simulate(scn.model_copy(update={"motion": RandomMotion(protocol="random", samples=10_000)}), 1)
+    return simulate(scn.model_copy(update={"motion": RandomMotion(protocol="random", samples=n)}), seed)
+
+
+def test_ml_joint_coarse_to_fine_reaches_the_cold_start_minimum(monkeypatch):
+    """From COARSE_MIN_SAMPLES samples ml-joint starts from its fit on every 10th sample: at 10^4
+    random attitudes (seed 1) the same minimum as the cold start (COARSE_MIN_SAMPLES raised:
+    cost to 1e-11 relative, ten times the LM's ftol; E13, T13 to 1e-6 nT, nT/m) in fewer
+    iterations on all samples. A coarse level that stops short (the iteration limit) falls back
+    to the cold start."""
+    from magbench.estimators import ml_joint
+
+    data = _random_attitudes(10_000, 1)
+    warm = make_estimator("ml-joint").fit(data)
+    assert warm.extra["coarse_levels"] == [(1_000, 7)]
+    monkeypatch.setattr(ml_joint, "COARSE_MIN_SAMPLES", 10**9)
     cold = make_estimator("ml-joint").fit(data)
     assert cold.extra["coarse_levels"] == []
-    monkeypatch.setattr(ml_joint, "COARSE_MIN_SAMPLES", 10_000)
-    warm = make_estimator("ml-joint").fit(data)
     assert warm.success and cold.success
-    assert warm.extra["coarse_levels"] == [(1_000, 7)]
     assert warm.cost == pytest.approx(cold.cost, rel=1e-11)
     np.testing.assert_allclose(warm.params.E13, cold.params.E13, rtol=0, atol=1e-6)  # nT
     np.testing.assert_allclose(warm.params.T13, cold.params.T13, rtol=0, atol=1e-6)
     assert warm.iterations < cold.iterations
     assert warm.identifiability.jac_rank == cold.identifiability.jac_rank == 71
+    monkeypatch.undo()
     short = make_estimator("ml-joint", {"max_iter": 3}).fit(data)
     assert short.extra["coarse_levels"] == [] and short.status == "not_converged"
+
+
+def test_ml_joint_coarse_to_fine_avoids_the_cold_starts_local_minimum(monkeypatch):
+    """10^4 random attitudes, seed 1012 (one of the 3 of seeds 1000-1019 where the cold start
+    stops in a local minimum): from coarse to fine the cost is the noise's, 0.5 sigma^2 (12 N -
+    3 (N - 1) - 71) with sigma = 0.1 nT, to 3 % (its chi-square spread is 0.5 %); the cold start
+    (COARSE_MIN_SAMPLES raised) stops above 1.5 times that (measured 714.7 against 449.6 nT^2)."""
+    from magbench.estimators import ml_joint
+
+    n = 10_000
+    data = _random_attitudes(n, 1012)
+    noise = 0.5 * 0.1**2 * (12 * n - 3 * (n - 1) - 71)  # nT^2
+    warm = make_estimator("ml-joint").fit(data)
+    assert warm.cost == pytest.approx(noise, rel=0.03)
+    monkeypatch.setattr(ml_joint, "COARSE_MIN_SAMPLES", 10**9)
+    cold = make_estimator("ml-joint").fit(data)
+    assert cold.cost > 1.5 * noise
 
 
 def test_pseudo_factor3_is_numpys_pseudo_inverse_as_a_symmetric_product():

@@ -26,9 +26,10 @@ eliminates the attitude blocks by their Schur complements (3 x 3 inverses, O(N))
 rule and the step's geodesic acceleration (its second-order correction along the step, from two
 more model evaluations: 7 iterations instead of 8-22 here) are in solvers/block_lm.py. Nothing
 is dense in N; only the model's second derivative along the step is differenced. From
-COARSE_MIN_SAMPLES = 2·10^4 samples the fit starts from its own fit on every 10th sample (and that
-one from every 100th, while a level keeps 1000 samples), so that the expensive passes over all
-samples are 3 instead of 7 (docs/design-notes.md, 'ml-joint from coarse to fine').
+COARSE_MIN_SAMPLES = 5000 samples the fit starts from its own fit on every 10th sample (and that
+one from every 100th, while a level keeps 500 samples): the passes over all samples are 3 instead
+of 7, and the cold start's local minima (3 of 20 seeds at 10^4 random attitudes, 5 of 20 at
+2·10^4) are avoided (docs/design-notes.md, 'ml-joint from coarse to fine').
 
 Gauge, fixed explicitly: |b0| = F (option field_nT, else the mean of the data's scalar
 reference, else the mean raw |B| of the reference sensor); the world frame by holding the first
@@ -98,9 +99,12 @@ GAUGE_MIN_SAMPLES = 20_000
 # From COARSE_MIN_SAMPLES samples the fit starts from the fit on every COARSE_STEP-th sample
 # (recursively, while a level keeps COARSE_LEVEL_MIN samples), with the first damping WARM_LAM0
 # (the damping's floor: Gauss-Newton) instead of block_lm.LAM0; the samples in between start
-# with one Gauss-Newton step of their own attitude (design-notes, 'ml-joint from coarse to
-# fine'). Below it (every committed result has N <= 10^4) a fit is the cold start's.
-COARSE_MIN_SAMPLES, COARSE_STEP, COARSE_LEVEL_MIN = 20_000, 10, 1_000
+# with one Gauss-Newton step of their own attitude. The cold start is reliable to ~3000
+# samples and the coarsest level has at least 500 (cold: no local minimum on 20 seeds at 500
+# to 3000, 1 at 5000, 3 at 10^4; design-notes, 'ml-joint from coarse to fine'). Every
+# committed ml-joint result has N <= 1080: a cold start.
+COARSE_STEP, COARSE_LEVEL_MIN = 10, 500
+COARSE_MIN_SAMPLES = COARSE_STEP * COARSE_LEVEL_MIN
 WARM_LAM0 = block_lm.LAM_MIN
 
 
@@ -227,7 +231,7 @@ class MLJoint(Estimator):
                FIELD_NT.but(doc="‖b0‖ that fixes the scale; None: the mean of the data's scalar reference, else "
                             "the mean raw ‖B‖ of the reference sensor"),
                MAX_ITER.but(default=100, doc="Levenberg-Marquardt iterations before giving up (not_converged); "
-                           "from 2·10^4 samples also each coarse level's (one that reaches it gives the cold start)"),
+                           "from 5000 samples also each coarse level's (one that reaches it gives the cold start)"),
                FTOL.but(doc="stop when the cost falls by less than this fraction, or when even the linear model "
                         "predicts less"),
                Option("acceleration", bool, True, "add the geodesic acceleration to each LM step from the cold start "
