@@ -300,14 +300,19 @@ def iterations_of(info: dict):
     return None if it is None else Iterations(it, info.get("coarse_levels"))
 
 
+def _growth(per: dict) -> float:
+    """Time per sample at the largest N over that at the smallest, per = {N: time per sample}
+    (issue 30's 'within ×1.5 from 10^3 to 10^6': a bound on growth; its own targets, 1080
+    samples in 50 ms and 10^6 in 25 s, are 46 and 25 µs a sample, ×0.54)."""
+    return per[max(per)] / per[min(per)]
+
+
 def ml_joint_growth(path: str) -> float | None:
-    """ml-joint's median µs per sample at the largest N over that at the smallest, in the
-    scaling rows of one run (issue 30's 'within ×1.5 from 10^3 to 10^6': a bound on growth; its
-    own targets, 1080 samples in 50 ms and 10^6 in 25 s, are 46 and 25 µs a sample, ×0.54)."""
+    """_growth of ml-joint's median µs per sample in the scaling rows of one run."""
     doc = json.load(open(path))
     per = {b["extra_info"]["n"]: b["stats"]["median"] / b["extra_info"]["n"] for b in doc["benchmarks"]
            if b["extra_info"].get("label") == "ml-joint" and "n" in b["extra_info"]}
-    return per[max(per)] / per[min(per)] if len(per) > 1 else None
+    return _growth(per) if len(per) > 1 else None
 
 
 def _verdict(ok: bool) -> str:
@@ -338,7 +343,7 @@ def issue30_targets(rows, scaling, extra, memory, units_row, growths=()) -> None
               f"({units_row(med, 'dipole', 'ml-joint')} × ref).")
     if len(ml) > 1:
         per = {n: med / n for n, (med, _, _) in ml.items()}
-        growth, spread = per[max(per)] / per[min(per)], max(per.values()) / min(per.values())
+        growth, spread = _growth(per), max(per.values()) / min(per.values())
         short = "" if max(per) >= 1_000_000 else " (the target's range is to 10^6: judged on part of it)"
         falls = (f"; it falls with N (coarse levels from 5000 samples): max / min over N ×{spread:.2f}"
                  if growth < 1 else "")

@@ -89,7 +89,7 @@ def test_scaling_ml_joint(benchmark, n):
         # Three rounds at 10^5 (~12 s each): one round's median moved 1.15x between runs.
         rounds = {1_000: 10, 10_000: 5, 1_000_000: 1}.get(n, 3)
         res = benchmark.pedantic(est.fit, args=(data,), rounds=rounds, iterations=1)
-    # from 2·10^4 samples the fit starts from coarse levels: (samples, iterations) each
+    # from ml_joint.COARSE_MIN_SAMPLES the fit starts from coarse levels: (samples, iterations) each
     benchmark.extra_info.update(status=res.status, iterations=res.iterations,
                                 coarse_levels=res.extra["coarse_levels"])
 

@@ -354,14 +354,15 @@ class MLJoint(Estimator):
             r = y - model(state)
             return 0.5 * float(np.sum(r * r)), r
 
-        keep = None  # the per-sample arrays, refilled by every linearisation
-        last = {}  # the last linearisation: its state, Hgg and undamped Schur terms (or None)
+        # the last linearisation: its state, Hgg, undamped Schur terms (or None) and per-sample
+        # arrays (keep, refilled by the next one)
+        last = {}
 
         def linearise(state, r, lam, likely_last):
             # a pass that is likely the last also forms the undamped Schur terms: then the
             # identifiability needs no pass of its own
-            nonlocal keep
-            system, keep, terms0 = self._linearise(state, P, r, local, lam, keep, local and likely_last and identify)
+            system, keep, terms0 = self._linearise(state, P, r, local, lam, last.get("keep"),
+                                                   local and likely_last and identify)
             last.update(state=state, Hgg=system.Hgg, terms0=terms0, keep=keep)
             return system
 
@@ -422,9 +423,9 @@ class MLJoint(Estimator):
         minimum, against 1.2e-3 without. y (n, 3K) nT."""
         from scipy.spatial.transform import Rotation
 
-        A, o, b0, coeffs, R = state
         if not local:
             return state
+        A, o, b0, coeffs, R = state
         n, K = len(R), len(P)
         turn = np.empty((n, 3))
         for s in range(0, n, CHUNK):
