@@ -107,6 +107,28 @@ def test_normal_equations_from_the_blocks_equal_those_of_the_dense_jacobian(loca
     np.testing.assert_allclose(gl, (JlT @ r[:, :, None])[:, :, 0], rtol=1e-13, atol=1e-13 * np.abs(gl).max())
 
 
+def test_work_arrays_reused_across_calls_change_no_number():
+    """A Scratch reused by calls on chunks of other sizes and attitudes (ml-joint's passes) gives
+    the numbers of fresh arrays exactly; its arrays are overwritten by the next call."""
+    rng = np.random.default_rng(3)
+    A, o, b0, coeffs, R, P = random_model(rng, 3, n=50)
+    scratch = fm.Scratch()
+    r = rng.standard_normal((50, 4, 3))
+    for n in (50, 20, 50, 7):  # larger, smaller (views of the same buffers), larger again
+        Rn = R[:n] if n != 20 else R[30:]
+        fresh = fm.evaluate_pieces(A, o, b0, coeffs, Rn, P, local=True)
+        reused = fm.evaluate_pieces(A, o, b0, coeffs, Rn, P, local=True, scratch=scratch)
+        for x, y in zip(fresh, reused, strict=True):
+            assert np.array_equal(x, y)
+        want = fm.normal_equations(*fresh[1:], r[:n])
+        got = fm.normal_equations(*reused[1:], r[:n], scratch=scratch)
+        for x, y in zip(want, got, strict=True):
+            assert np.array_equal(x, y)
+    F = reused[2]
+    fm.evaluate_pieces(A, o, b0, coeffs, R[:7] @ R[1], P, local=True, scratch=scratch)
+    assert not np.array_equal(F, fresh[2])  # the documented contract: a view, valid until the next call
+
+
 @pytest.mark.parametrize("order", [1, 2, 3])
 def test_jacobian_free_products_equal_those_of_the_dense_jacobian(order):
     """global_product (Jg dg) and transpose_readings (Jg^T w), which ml-joint's fused

@@ -344,10 +344,13 @@ class MLJoint(Estimator):
         from a coarser level's answer (design-notes, 'ml-joint from coarse to fine')."""
         n, K = len(y), len(P)
 
+        scratch = fm.Scratch()  # the chunks' work arrays, for every pass of this fit
+
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
             m, Rs = np.empty((n, 3 * K)), state[4]
             for s in range(0, n, CHUNK):
-                m[s:s + CHUNK] = fm.evaluate(*state[:4], Rs[s:s + CHUNK], P, local=False, jacobians=False)[0]
+                m[s:s + CHUNK] = fm.evaluate(*state[:4], Rs[s:s + CHUNK], P, local=False, jacobians=False,
+                                             scratch=scratch)[0]
             return m
 
         def cost_of(state):
@@ -362,7 +365,7 @@ class MLJoint(Estimator):
             # a pass that is likely the last also forms the undamped Schur terms: then the
             # identifiability needs no pass of its own
             system, keep, terms0 = self._linearise(state, P, r, local, lam, last.get("keep"),
-                                                   local and likely_last and identify)
+                                                   local and likely_last and identify, scratch)
             last.update(state=state, Hgg=system.Hgg, terms0=terms0, keep=keep)
             return system
 
@@ -440,7 +443,7 @@ class MLJoint(Estimator):
         return A, o, b0, coeffs, R @ Rotation.from_rotvec(turn).as_matrix()
 
     @staticmethod
-    def _linearise(state, P, r, local, lam: float, keep=None, undamped: bool = False):
+    def _linearise(state, P, r, local, lam: float, keep=None, undamped: bool = False, scratch=None):
         """The ReducedSystem at the current point, in one pass over chunks of CHUNK samples:
         full_model's Jacobian blocks of a chunk give its share of J^T J, J^T r, the attitude
         blocks and, for the damping lam the solver tries first, the Schur complement's terms;
@@ -450,7 +453,8 @@ class MLJoint(Estimator):
         evaluation each. r (n, 3K) nT, the residuals there. The first attitude is held (the
         world frame's gauge). keep: the previous call's per-sample arrays, refilled (fresh
         ones cost page faults every iteration). undamped: also the Schur terms for lam = 0
-        (the identifiability's). Returns (system, keep, the undamped terms or None)."""
+        (the identifiability's). scratch: the chunks' work arrays (full_model.Scratch), reused by
+        every pass. Returns (system, keep, the undamped terms or None)."""
         A, o, b0, coeffs, R = state
         n, K = len(R), len(P)
         ng = fm.layout(K)[1] + 2 + len(coeffs)  # A, o (12 K), b0's tangent (2), the field coefficients
@@ -464,11 +468,11 @@ class MLJoint(Estimator):
 
         def blocks(s):
             ix = slice(s, s + CHUNK)
-            _, u, F, L = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local)
+            _, u, F, L = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local, scratch=scratch)
             if L is not None and s == 0:
                 L[0] = 0.0
             out = tuple(x[:len(u)] for x in buf) if local else None
-            return ix, u, F, L, fm.normal_equations(u, F, L, r[ix].reshape(-1, K, 3), out=out)
+            return ix, u, F, L, fm.normal_equations(u, F, L, r[ix].reshape(-1, K, 3), out=out, scratch=scratch)
 
         def schur_terms(Hll, Hlg, gl, Dl, lam):
             """inv = (Hll + lam D)^-1, Hlg^T inv Hlg and Hlg^T inv gl of a chunk: for lam > 0 as
@@ -478,7 +482,7 @@ class MLJoint(Estimator):
             field: the turn about B)."""
             M = Hll + lam * np.einsum("na,ab->nab", Dl, np.eye(3))
             Ci, inv = block_lm.pseudo_factor3(M, PINV_RTOL) if lam == 0 else block_lm.cholesky_inverse3(M)
-            W = (Ci @ Hlg).reshape(-1, ng)
+            W = np.matmul(Ci, Hlg, out=None if scratch is None else scratch("W", Hlg.shape)).reshape(-1, ng)
             return inv, W.T @ W, W.T @ (Ci @ gl[:, :, None]).reshape(-1)
 
         def schur(lam, Dl):
@@ -511,13 +515,13 @@ class MLJoint(Estimator):
 
         def jt(w):  # by chunks, as all the passes: the monomials of all samples were 64 MB at N = 10^5
             w = w.reshape(n, K, 3)
-            return sum(fm.transpose_readings(A, b0, nc, R[s:s + CHUNK], P, u_all[s:s + CHUNK], w[s:s + CHUNK])
-                       for s in range(0, n, CHUNK))
+            return sum(fm.transpose_readings(A, b0, nc, R[s:s + CHUNK], P, u_all[s:s + CHUNK], w[s:s + CHUNK],
+                                             scratch) for s in range(0, n, CHUNK))
 
         def jg(dg):
             out = np.empty((n, K, 3))
             for s in range(0, n, CHUNK):
-                out[s:s + CHUNK] = fm.global_product(A, b0, nc, R[s:s + CHUNK], P, u_all[s:s + CHUNK], dg)
+                out[s:s + CHUNK] = fm.global_product(A, b0, nc, R[s:s + CHUNK], P, u_all[s:s + CHUNK], dg, scratch)
             return out.reshape(n, 3 * K)
 
         def lt(w):  # Jl^T w

@@ -30,6 +30,31 @@ import numpy as np
 from scipy.linalg import null_space
 
 
+class Scratch:
+    """Work arrays reused from call to call by name, for the chunked passes of ml-joint: a fresh
+    array of a few MB costs its page faults (~1 us per 4 kB page) every time, which was a third
+    of a chunk's linearisation (docs/design-notes.md, "Work arrays reused across chunks").
+
+    ``scratch(name, shape)`` is a view of the name's buffer, valid until the next request of that
+    name: a caller keeps what it needs by copying. One Scratch per fit (never shared between
+    threads); None in the functions below means fresh arrays.
+    """
+
+    def __init__(self):
+        self._buffers: dict[str, np.ndarray] = {}
+
+    def __call__(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        size = math.prod(shape)
+        buf = self._buffers.get(name)
+        if buf is None or buf.size < size:
+            buf = self._buffers[name] = np.empty(size)
+        return buf[:size].reshape(shape)
+
+
+def _work(scratch: Scratch | None, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    return np.empty(shape) if scratch is None else scratch(name, shape)
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]x (..., 3, 3): [v]x w = v x w."""
     v = np.asarray(v)
@@ -224,7 +249,7 @@ def centre_gradient(coeffs, R) -> np.ndarray:
     return np.swapaxes(R, 1, 2) @ T1 @ R
 
 
-def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
+def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True, scratch: Scratch | None = None):
     """Model readings and Jacobians for samples with attitudes R (n, 3, 3).
 
     A (K, 3, 3), o (K, 3) nT, b0 (3,) nT, coeffs: the field's basis coefficients (after b0's
@@ -233,7 +258,7 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
     normal equations use).
     """
     n, K = len(R), len(P)
-    m, u, F, L = evaluate_pieces(A, o, b0, coeffs, R, P, local=local, jacobians=jacobians)
+    m, u, F, L = evaluate_pieces(A, o, b0, coeffs, R, P, local=local, jacobians=jacobians, scratch=scratch)
     if not jacobians:
         return m.reshape(n, 3 * K), None, None
     io, fld = layout(K)
@@ -247,26 +272,29 @@ def evaluate(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True):
     return m.reshape(n, 3 * K), Jg.reshape(n, 3 * K, Jg.shape[3]), Jl
 
 
-def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True, field: bool = True):
+def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = True, field: bool = True,
+                    scratch: Scratch | None = None):
     """The model and the nonzero blocks of its Jacobian, per sample i and sensor k:
 
     m (n, K, 3) nT; u (n, K, 3) nT, the body-frame field R_i^T B(R_i p_k), which is
     d m_k[a] / d A_k[a, :] (the o_k columns are the identity); F (n, K, 3, 2 + nf), the field
     columns d m_k / d(b0 tangent, coeffs); L (n, K, 3, 3), d m_k / d(attitude increment), or
     None unless local. F and L are None without jacobians; F is None without field (the attitude
-    Jacobian alone costs a third of a linearisation's pieces).
+    Jacobian alone costs a third of a linearisation's pieces). With a scratch, F and L are its
+    work arrays (overwritten by the next call).
     """
     order = _order_of(len(coeffs))
     n, K = len(R), len(P)
     nf = len(coeffs)
     D, G = _design_matrices(order)
-    M = _monomial_rows(R, P, order).T
+    M = _monomial_rows(R, P, order, scratch).T
     B = b0 + M[:, 1:] @ (D[1:].reshape(-1, 3, 2 + nf)[:, :, 2:] @ coeffs)  # (2x faster than from design)
     if jacobians and field:  # world dB / d(b0 tangent, coeffs): the constant monomial carries b0's tangent
-        design = np.empty((n * K, 3, 2 + nf))
+        design = _work(scratch, "design", (n * K, 3, 2 + nf))
         design[:, :, :2] = tangent(b0).T
         for (m0, m1), (c0, c1), Dn in _design_blocks(order):  # degree n's monomials -> order n's columns
-            design[:, :, c0:c1] = (M[:, m0:m1] @ Dn).reshape(n * K, 3, c1 - c0)
+            block = np.matmul(M[:, m0:m1], Dn, out=_work(scratch, "design block", (n * K, Dn.shape[1])))
+            design[:, :, c0:c1] = block.reshape(n * K, 3, c1 - c0)
     B = B.reshape(n, K, 3)
     u = B @ R  # body-frame field at each sensor, R^T B as rows (n, K, 3)
     m = np.empty((n, K, 3))
@@ -279,12 +307,14 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     if field:
         # A_k R_i^T (n, K, 3, 3) as one matrix product, (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b],
         # made contiguous: the batched products below were 10x slower on the transposed view.
-        AR = np.ascontiguousarray((A.reshape(3 * K, 3) @ R.reshape(3 * n, 3).T).reshape(K, 3, n, 3)
-                                  .transpose(2, 0, 1, 3))
-        F = AR @ design.reshape(n, K, 3, 2 + nf)  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
+        AR = np.matmul(A.reshape(3 * K, 3), R.reshape(3 * n, 3).T, out=_work(scratch, "AR^T", (3 * K, 3 * n)))
+        AR = _copy(AR.reshape(K, 3, n, 3).transpose(2, 0, 1, 3), scratch, "AR")
+        F = np.matmul(AR, design.reshape(n, K, 3, 2 + nf),  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
+                      out=_work(scratch, "F", (n, K, 3, 2 + nf)))
     if local:  # the gradient at the sensors enters only the attitude Jacobian
-        grad = M[:, :G.shape[2]] @ np.tensordot(coeffs, G, axes=1).T  # (nK, 9), world
-        L = _attitude_jacobian(A, u, grad.reshape(n, K, 3, 3), R, P)
+        grad = np.matmul(M[:, :G.shape[2]], np.tensordot(coeffs, G, axes=1).T,  # (nK, 9), world
+                         out=_work(scratch, "grad", (n * K, 9)))
+        L = _attitude_jacobian(A, u, grad.reshape(n, K, 3, 3), R, P, scratch)
     return m, u, F, L
 
 
@@ -303,16 +333,23 @@ def _mm3(X, Y, out, tmp):
     return out
 
 
-def _attitude_jacobian(A, u, grad, R, P):
+def _copy(x, scratch, name):
+    """x as a contiguous array (a work array of the scratch's, or fresh)."""
+    out = _work(scratch, name, x.shape)
+    np.copyto(out, x)
+    return out
+
+
+def _attitude_jacobian(A, u, grad, R, P, scratch=None):
     """L (n, K, 3, 3) = A_k ([u_k]x - R_i^T grad_ik R_i [p_k]x), d m_k / d(attitude increment),
     from u (n, K, 3) and the world gradient at the sensors grad (n, K, 3, 3); computed on
     component-first copies (3, 3, K, n) (_mm3)."""
     n, K = len(R), len(P)
-    gS = np.ascontiguousarray(grad.transpose(2, 3, 1, 0))  # [w, v, k, i]
+    gS = _copy(grad.transpose(2, 3, 1, 0), scratch, "gS")  # [w, v, k, i]
     RS = np.ascontiguousarray(R.transpose(1, 2, 0))  # [w, b, i]
     uS = np.ascontiguousarray(u.transpose(2, 1, 0))  # [b, k, i]
     tmp = np.empty((K, n))
-    T = _mm3(gS, RS, np.empty((3, 3, K, n)), tmp)  # grad R
+    T = _mm3(gS, RS, _work(scratch, "T", (3, 3, K, n)), tmp)  # grad R
     Gb = _mm3(RS.transpose(1, 0, 2), T, gS, tmp)  # R^T grad R (body frame), into gS's memory
     p = [P[:, j, None] for j in range(3)]  # (K, 1) each
     X = T  # [u]x - Gb [p]x, row a of Gb [p]x being Gb[a] x p
@@ -332,18 +369,18 @@ def _attitude_jacobian(A, u, grad, R, P):
     X[2, 0] -= uS[1]
     X[2, 1] += uS[0]
     AS = A.transpose(1, 2, 0)[..., None]  # [a, b, k, 1]
-    LS = _mm3(AS, X, np.empty((3, 3, K, n)), tmp)
-    return np.ascontiguousarray(LS.transpose(3, 2, 0, 1))
+    LS = _mm3(AS, X, _work(scratch, "L components", (3, 3, K, n)), tmp)
+    return _copy(LS.transpose(3, 2, 0, 1), scratch, "L")
 
 
-def _monomial_rows(R, P, order: int) -> np.ndarray:
+def _monomial_rows(R, P, order: int, scratch: Scratch | None = None) -> np.ndarray:
     """[1, the monomials of the sensors' world offsets R_i p_k of degree 1..order] as rows
     (1 + n_mono, n K), degree by degree, one row at a time (contiguous; 20x faster than
     gathering columns)."""
     n, K = len(R), len(P)
     # [axis, (i, k)] m; R_i p_k as one GEMM (the batched product of (n, 3, 3) by (3, K) took 3x as long)
     rT = np.ascontiguousarray((R.reshape(3 * n, 3) @ P.T).reshape(n, 3, K).transpose(1, 0, 2).reshape(3, n * K))
-    MT = np.empty((_design_matrices(order)[0].shape[0], n * K))
+    MT = _work(scratch, "monomials", (_design_matrices(order)[0].shape[0], n * K))
     MT[0] = 1.0
     prev, at = 0, 1
     for parent, axis, _ in _monomials(order)[1:]:
@@ -353,7 +390,7 @@ def _monomial_rows(R, P, order: int) -> np.ndarray:
     return MT
 
 
-def global_product(A, b0, n_coeffs: int, R, P, u, dg) -> np.ndarray:
+def global_product(A, b0, n_coeffs: int, R, P, u, dg, scratch: Scratch | None = None) -> np.ndarray:
     """Jg dg (n, K, 3) nT, the readings' change along a step dg of the globals, without the
     Jacobian: dA_k u_k + do_k + A_k R_i^T dB(R_i p_k), dB the field of b0's tangent step and
     the coefficient step (the model is linear in both). u (n, K, 3) from evaluate_pieces."""
@@ -361,7 +398,7 @@ def global_product(A, b0, n_coeffs: int, R, P, u, dg) -> np.ndarray:
     io, fld = layout(K)
     db0 = tangent(b0).T @ dg[fld:fld + 2]
     out = evaluate_pieces(A, np.zeros((K, 3)), db0, dg[fld + 2:fld + 2 + n_coeffs], R, P, local=False,
-                          jacobians=False)[0]
+                          jacobians=False, scratch=scratch)[0]
     dA = dg[:io].reshape(K, 3, 3)
     for k in range(K):  # one GEMM per sensor (as in evaluate_pieces)
         out[:, k] += u[:, k] @ dA[k].T
@@ -369,7 +406,7 @@ def global_product(A, b0, n_coeffs: int, R, P, u, dg) -> np.ndarray:
     return out
 
 
-def transpose_readings(A, b0, n_coeffs: int, R, P, u, w) -> np.ndarray:
+def transpose_readings(A, b0, n_coeffs: int, R, P, u, w, scratch: Scratch | None = None) -> np.ndarray:
     """Jg^T w (n_global,) for readings-shaped w (n, K, 3) nT, without the Jacobian: the field
     columns as D^T (M^T v), v_ik = R_i A_k^T w_ik the readings pulled back to the world frame
     (a GEMM over the monomials instead of the (n, K, 3, n_field) blocks)."""
@@ -383,13 +420,13 @@ def transpose_readings(A, b0, n_coeffs: int, R, P, u, w) -> np.ndarray:
         g[io + 3 * k:io + 3 + 3 * k] = w[:, k].sum(axis=0)
     wb = np.stack([w[:, k] @ A[k] for k in range(K)], axis=1)  # A_k^T w: body frame (n, K, 3)
     v = (wb @ np.swapaxes(R, 1, 2)).reshape(n * K, 3)  # R_i A_k^T w, world
-    MV = _monomial_rows(R, P, order) @ v  # (1 + n_mono, 3)
+    MV = _monomial_rows(R, P, order, scratch) @ v  # (1 + n_mono, 3)
     g[fld:fld + 2] = tangent(b0) @ MV[0]
     g[fld + 2:] = np.einsum("mi,mif->f", MV[1:], D[1:].reshape(-1, 3, 2 + n_coeffs)[:, :, 2:])
     return g
 
 
-def normal_equations(u, F, L, r, out=None):
+def normal_equations(u, F, L, r, out=None, scratch: Scratch | None = None):
     """J^T J and J^T r of the globals, and the attitude blocks, from evaluate_pieces' blocks and
     the residuals r (n, K, 3) nT, without forming the dense Jacobian (n, 3K, n_global):
 
@@ -408,7 +445,7 @@ def normal_equations(u, F, L, r, out=None):
     # Per sensor, the rows [u_b (3), 1, r_a (3)] over the samples times themselves and times the
     # field columns: U, the sums, J^T r of A_k and o_k, and u^T F, sum F, r^T F in two GEMMs
     # (one pass over F instead of three; design-notes, issue 30).
-    ue = np.empty((K, 7, n))
+    ue = _work(scratch, "ue", (K, 7, n))
     ue[:, :3] = u.transpose(1, 2, 0)
     ue[:, 3] = 1.0
     ue[:, 4:] = r.transpose(1, 2, 0)
@@ -436,10 +473,10 @@ def normal_equations(u, F, L, r, out=None):
     Hll, Hlg, gl = out if out is not None else (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
     # The attitude blocks from component-first copies [a, l, k, i] (contiguous over the samples:
     # 3-7x faster than the batched products and broadcasts of (..., 3) rows; design-notes, issue 30).
-    LS = np.ascontiguousarray(L.transpose(2, 3, 1, 0))  # [a, l, k, i] = d m_k[a] / d phi_l
+    LS = _copy(L.transpose(2, 3, 1, 0), scratch, "LS")  # [a, l, k, i] = d m_k[a] / d phi_l
     uS = np.ascontiguousarray(u.transpose(2, 1, 0))  # [b, k, i]
     rS = np.ascontiguousarray(r.transpose(2, 1, 0))
-    HA = np.empty((3, K, 3, 3, n))  # [l, k, a, b, i] = L_k[a, l] u_k[b]
+    HA = _work(scratch, "HA", (3, K, 3, 3, n))  # [l, k, a, b, i] = L_k[a, l] u_k[b]
     for l_ in range(3):
         for a in range(3):
             for b in range(3):
@@ -448,7 +485,7 @@ def normal_equations(u, F, L, r, out=None):
     Lt = L.transpose(0, 3, 1, 2)  # [i, l, k, a]
     Hlg[:, :, io0:f0] = Lt.reshape(n, 3, 3 * K)
     LfT = np.swapaxes(L.reshape(n, 3 * K, 3), 1, 2)
-    Hlg[:, :, f0:] = LfT @ F.reshape(n, 3 * K, nF)
+    np.matmul(LfT, F.reshape(n, 3 * K, nF), out=Hlg[:, :, f0:])
     prod = np.empty((3, K, n))
     for l_ in range(3):
         np.multiply(LS[:, l_], rS, out=prod)
