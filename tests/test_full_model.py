@@ -298,20 +298,38 @@ def test_reduced_identifiability_from_the_gram_matches_the_qr_singular_values():
     assert got["jac_rank"] == 68
 
 
+def test_ml_joint_blocks_cover_the_samples_once():
+    """chunks(n): consecutive blocks of CHUNK samples from 0 to n; a last block below
+    CHUNK_TAIL x CHUNK joins the one before, so no block is shorter than that unless it is the
+    only one."""
+    from magbench.estimators import ml_joint
+
+    C = ml_joint.CHUNK
+    for n in (1, C - 1, C, C + 1, C + int(ml_joint.CHUNK_TAIL * C), 1080, 10_000, 100_000, 1_000_000):
+        blocks = ml_joint.chunks(n)
+        assert blocks[0].start == 0 and blocks[-1].stop == n
+        assert all(a.stop == b.start for a, b in zip(blocks[:-1], blocks[1:], strict=True))
+        sizes = [b.stop - b.start for b in blocks]
+        assert all(s == C for s in sizes[:-1])
+        assert len(sizes) == 1 or ml_joint.CHUNK_TAIL * C <= sizes[-1] < (1 + ml_joint.CHUNK_TAIL) * C
+    assert len(ml_joint.chunks(1080)) == 1 and len(ml_joint.chunks(C + int(ml_joint.CHUNK_TAIL * C))) == 2
+
+
 def test_ml_joint_is_the_same_whatever_the_jacobian_block_size(monkeypatch):
     """The normal equations and the Schur complement are summed over blocks of CHUNK samples:
-    three blocks of 500, 500 and 80 samples give the fit of one block (dipole-random seed 1,
-    N = 1080) to round-off (the sums' order)."""
+    two blocks of 500 and 580 samples (a last block of 80 joins the one before) give the fit of
+    one block (dipole-random seed 1, N = 1080) to round-off (the sums' order)."""
     from magbench.estimators import ml_joint
 
     data = simulate(scenario.load(SCENARIOS / "dipole-random.yaml"), 1)
     one = make_estimator("ml-joint").fit(data)
     monkeypatch.setattr(ml_joint, "CHUNK", 500)
-    three = make_estimator("ml-joint").fit(data)
-    assert three.iterations == one.iterations
-    assert three.extra["residual_rms_nT"] == pytest.approx(one.extra["residual_rms_nT"], abs=1e-12)  # nT
-    np.testing.assert_allclose(three.params.E13, one.params.E13, rtol=0, atol=1e-9)  # nT
-    assert three.identifiability.jac_rank == one.identifiability.jac_rank == 71
+    assert [(ix.start, ix.stop) for ix in ml_joint.chunks(1080)] == [(0, 500), (500, 1080)]
+    two = make_estimator("ml-joint").fit(data)
+    assert two.iterations == one.iterations
+    assert two.extra["residual_rms_nT"] == pytest.approx(one.extra["residual_rms_nT"], abs=1e-12)  # nT
+    np.testing.assert_allclose(two.params.E13, one.params.E13, rtol=0, atol=1e-9)  # nT
+    assert two.identifiability.jac_rank == one.identifiability.jac_rank == 71
 
 
 def test_schur_identifiability_matches_the_projected_gram():

@@ -90,6 +90,7 @@ STARTS = ("auto", "attitudes", "readings")
 TRIAD_RTOL = 1e-9  # |b x c| below this x |b| |c|: c is parallel to b (the secondary vector says nothing)
 PINV_RTOL = 1e-12  # undamped attitude blocks: eigenvalues below this x the largest are null (round-off ~1e-16)
 CHUNK = 1024  # samples per block of the Jacobian (docs/design-notes.md, "ml-joint: one pass per linearisation")
+CHUNK_TAIL = 0.25  # a last block below this x CHUNK joins the one before (its own pass cost ~14 % at N = 1080)
 # The world frame's gauge is the held first attitude: turning the field and every other attitude
 # by one rotation changes only sample 0's readings, a direction of one sample's curvature along
 # which the iteration's tail contracts ~N times slower (design-notes, 'The world-rotation gauge
@@ -106,6 +107,15 @@ GAUGE_MIN_SAMPLES = 20_000
 COARSE_STEP, COARSE_LEVEL_MIN = 10, 500
 COARSE_MIN_SAMPLES = COARSE_STEP * COARSE_LEVEL_MIN
 WARM_LAM0 = block_lm.LAM_MIN
+
+
+def chunks(n: int) -> list[slice]:
+    """The blocks of samples of every chunked pass: CHUNK samples each, the last one longer by
+    a remainder below CHUNK_TAIL x CHUNK (N = 1080: one block)."""
+    starts = list(range(0, n, CHUNK))
+    if len(starts) > 1 and n - starts[-1] < CHUNK_TAIL * CHUNK:
+        starts.pop()
+    return [slice(s, e) for s, e in zip(starts, starts[1:] + [n], strict=True)]
 
 
 def _centre_and_tensor(m: np.ndarray, P: np.ndarray, cal: RelativeCalibration):
@@ -348,9 +358,8 @@ class MLJoint(Estimator):
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
             m, Rs = np.empty((n, 3 * K)), state[4]
-            for s in range(0, n, CHUNK):
-                m[s:s + CHUNK] = fm.evaluate(*state[:4], Rs[s:s + CHUNK], P, local=False, jacobians=False,
-                                             scratch=scratch)[0]
+            for ix in chunks(n):
+                m[ix] = fm.evaluate(*state[:4], Rs[ix], P, local=False, jacobians=False, scratch=scratch)[0]
             return m
 
         def cost_of(state):
@@ -431,8 +440,7 @@ class MLJoint(Estimator):
         A, o, b0, coeffs, R = state
         n, K = len(R), len(P)
         turn = np.empty((n, 3))
-        for s in range(0, n, CHUNK):
-            ix = slice(s, s + CHUNK)
+        for ix in chunks(n):
             m, _, _, L = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=True, field=False)
             J = L.reshape(-1, 3 * K, 3)
             H = np.swapaxes(J, 1, 2) @ J
@@ -462,17 +470,16 @@ class MLJoint(Estimator):
             keep = (np.empty((n, K, 3)), np.empty((n, K, 3, 3)) if local else None,
                     np.empty((n, 3)) if local else None, np.empty((n, 3)) if local else None)
         u_all, L_all, Dl_all, gl_all = keep
-        c = min(CHUNK, n)
+        c = max(ix.stop - ix.start for ix in chunks(n))
         buf = (np.empty((c, 3, 3)), np.empty((c, 3, ng)), np.empty((c, 3))) if local else None
         H = g = None
 
-        def blocks(s):
-            ix = slice(s, s + CHUNK)
+        def blocks(ix):
             _, u, F, L = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local, scratch=scratch)
-            if L is not None and s == 0:
+            if L is not None and ix.start == 0:
                 L[0] = 0.0
             out = tuple(x[:len(u)] for x in buf) if local else None
-            return ix, u, F, L, fm.normal_equations(u, F, L, r[ix].reshape(-1, K, 3), out=out, scratch=scratch)
+            return u, F, L, fm.normal_equations(u, F, L, r[ix].reshape(-1, K, 3), out=out, scratch=scratch)
 
         def schur_terms(Hll, Hlg, gl, Dl, lam):
             """inv = (Hll + lam D)^-1, Hlg^T inv Hlg and Hlg^T inv gl of a chunk: for lam > 0 as
@@ -487,8 +494,8 @@ class MLJoint(Estimator):
 
         def schur(lam, Dl):
             inv, terms, bc = np.empty((n, 3, 3)), [], np.zeros(ng)
-            for s in range(0, n, CHUNK):
-                ix, *_, (_, _, Hll, Hlg, gl) = blocks(s)
+            for ix in chunks(n):
+                *_, (_, _, Hll, Hlg, gl) = blocks(ix)
                 inv[ix], t, b = schur_terms(Hll, Hlg, gl, Dl[ix], lam)
                 terms.append(t)
                 bc += b
@@ -496,8 +503,8 @@ class MLJoint(Estimator):
 
         inv, terms, bc = (np.empty((n, 3, 3)), [], np.zeros(ng)) if local else (None, None, None)
         terms0 = [] if local and undamped else None
-        for s in range(0, n, CHUNK):
-            ix, u, _, L, (h, gg, Hll, Hlg, gl) = blocks(s)
+        for ix in chunks(n):
+            u, _, L, (h, gg, Hll, Hlg, gl) = blocks(ix)
             H, g = (h, gg) if H is None else (H + h, g + gg)
             u_all[ix] = u
             if local:
@@ -515,13 +522,12 @@ class MLJoint(Estimator):
 
         def jt(w):  # by chunks, as all the passes: the monomials of all samples were 64 MB at N = 10^5
             w = w.reshape(n, K, 3)
-            return sum(fm.transpose_readings(A, b0, nc, R[s:s + CHUNK], P, u_all[s:s + CHUNK], w[s:s + CHUNK],
-                                             scratch) for s in range(0, n, CHUNK))
+            return sum(fm.transpose_readings(A, b0, nc, R[ix], P, u_all[ix], w[ix], scratch) for ix in chunks(n))
 
         def jg(dg):
             out = np.empty((n, K, 3))
-            for s in range(0, n, CHUNK):
-                out[s:s + CHUNK] = fm.global_product(A, b0, nc, R[s:s + CHUNK], P, u_all[s:s + CHUNK], dg, scratch)
+            for ix in chunks(n):
+                out[ix] = fm.global_product(A, b0, nc, R[ix], P, u_all[ix], dg, scratch)
             return out.reshape(n, 3 * K)
 
         def lt(w):  # Jl^T w
