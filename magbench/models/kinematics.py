@@ -44,14 +44,14 @@ class Streams:
 
     def __init__(self, t: np.ndarray, attitudes: Rotation, trajectory: np.ndarray | None = None):
         self.t = np.asarray(t, dtype=float)
-        self._slerp = Slerp(self.t, attitudes)
+        self._attitudes = attitudes
+        self._slerp = None  # made at the first at(): the time-offset fit needs only quaternions_at
         dt = np.diff(self.t)
         # per interval: the body rate (body axes) and the velocity that the interpolants follow
         self._omega = (attitudes[:-1].inv() * attitudes[1:]).as_rotvec() / dt[:, None]
         self._traj = None if trajectory is None else np.asarray(trajectory, dtype=float)
         self._vel = None if trajectory is None else np.diff(self._traj, axis=0) / dt[:, None]
         self._gap = dt > GAP * np.median(dt)
-        self._quat = None  # the samples' quaternions, for quaternions_at (made at its first call)
 
     def _locate(self, tau: float, t: np.ndarray | None):
         """The shifted times t + tau held inside the recorded span, the interval i each falls in,
@@ -67,9 +67,8 @@ class Streams:
         what at() gives, on the same geodesic q_i exp(omega_i (t + tau - t_i)), without
         scipy's Rotation objects (their composition costs ~0.8 us a rotation, ~50x numpy's)."""
         tq, i, in_gap = self._locate(tau, t)
-        if self._quat is None:
-            self._quat = self._slerp(self.t).as_quat()
-        return quat_multiply(self._quat[i], quat_from_rotvec(self._omega[i] * (tq - self.t[i])[:, None])), in_gap
+        q = self._attitudes.as_quat()  # the samples' (Slerp's at its knots, to round-off)
+        return quat_multiply(q[i], quat_from_rotvec(self._omega[i] * (tq - self.t[i])[:, None])), in_gap
 
     def at(self, tau: float, t: np.ndarray | None = None) -> Shifted:
         """The streams at the times t + tau (t defaults to the recording's own)."""
@@ -78,6 +77,8 @@ class Streams:
         if self._traj is not None:
             pos = np.column_stack([np.interp(tq, self.t, self._traj[:, a]) for a in range(3)])
             vel = self._vel[i]
+        if self._slerp is None:
+            self._slerp = Slerp(self.t, self._attitudes)
         return Shifted(self._slerp(tq), self._omega[i], pos, vel, in_gap)
 
 
