@@ -355,10 +355,11 @@ class MLJoint(Estimator):
         n, K = len(y), len(P)
 
         scratch = fm.Scratch()  # the chunks' work arrays, for every pass of this fit
+        parts = chunks(n)
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
             m, Rs = np.empty((n, 3 * K)), state[4]
-            for ix in chunks(n):
+            for ix in parts:
                 m[ix] = fm.evaluate(*state[:4], Rs[ix], P, local=False, jacobians=False, scratch=scratch)[0]
             return m
 
@@ -470,7 +471,8 @@ class MLJoint(Estimator):
             keep = (np.empty((n, K, 3)), np.empty((n, K, 3, 3)) if local else None,
                     np.empty((n, 3)) if local else None, np.empty((n, 3)) if local else None)
         u_all, L_all, Dl_all, gl_all = keep
-        c = max(ix.stop - ix.start for ix in chunks(n))
+        parts = chunks(n)  # the blocks of every pass below
+        c = max(ix.stop - ix.start for ix in parts)
         buf = (np.empty((c, 3, 3)), np.empty((c, 3, ng)), np.empty((c, 3))) if local else None
         H = g = None
 
@@ -489,12 +491,12 @@ class MLJoint(Estimator):
             field: the turn about B)."""
             M = Hll + lam * np.einsum("na,ab->nab", Dl, np.eye(3))
             Ci, inv = block_lm.pseudo_factor3(M, PINV_RTOL) if lam == 0 else block_lm.cholesky_inverse3(M)
-            W = np.matmul(Ci, Hlg, out=None if scratch is None else scratch("W", Hlg.shape)).reshape(-1, ng)
+            W = np.matmul(Ci, Hlg, out=fm.work_array(scratch, "W", Hlg.shape)).reshape(-1, ng)
             return inv, W.T @ W, W.T @ (Ci @ gl[:, :, None]).reshape(-1)
 
         def schur(lam, Dl):
             inv, terms, bc = np.empty((n, 3, 3)), [], np.zeros(ng)
-            for ix in chunks(n):
+            for ix in parts:
                 *_, (_, _, Hll, Hlg, gl) = blocks(ix)
                 inv[ix], t, b = schur_terms(Hll, Hlg, gl, Dl[ix], lam)
                 terms.append(t)
@@ -503,7 +505,7 @@ class MLJoint(Estimator):
 
         inv, terms, bc = (np.empty((n, 3, 3)), [], np.zeros(ng)) if local else (None, None, None)
         terms0 = [] if local and undamped else None
-        for ix in chunks(n):
+        for ix in parts:
             u, _, L, (h, gg, Hll, Hlg, gl) = blocks(ix)
             H, g = (h, gg) if H is None else (H + h, g + gg)
             u_all[ix] = u
@@ -522,11 +524,11 @@ class MLJoint(Estimator):
 
         def jt(w):  # by chunks, as all the passes: the monomials of all samples were 64 MB at N = 10^5
             w = w.reshape(n, K, 3)
-            return sum(fm.transpose_readings(A, b0, nc, R[ix], P, u_all[ix], w[ix], scratch) for ix in chunks(n))
+            return sum(fm.transpose_readings(A, b0, nc, R[ix], P, u_all[ix], w[ix], scratch) for ix in parts)
 
         def jg(dg):
             out = np.empty((n, K, 3))
-            for ix in chunks(n):
+            for ix in parts:
                 out[ix] = fm.global_product(A, b0, nc, R[ix], P, u_all[ix], dg, scratch)
             return out.reshape(n, 3 * K)
 

@@ -51,7 +51,8 @@ class Scratch:
         return buf[:size].reshape(shape)
 
 
-def _work(scratch: Scratch | None, name: str, shape: tuple[int, ...]) -> np.ndarray:
+def work_array(scratch: Scratch | None, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """scratch(name, shape), or a fresh array without a scratch."""
     return np.empty(shape) if scratch is None else scratch(name, shape)
 
 
@@ -290,10 +291,10 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     M = _monomial_rows(R, P, order, scratch).T
     B = b0 + M[:, 1:] @ (D[1:].reshape(-1, 3, 2 + nf)[:, :, 2:] @ coeffs)  # (2x faster than from design)
     if jacobians and field:  # world dB / d(b0 tangent, coeffs): the constant monomial carries b0's tangent
-        design = _work(scratch, "design", (n * K, 3, 2 + nf))
+        design = work_array(scratch, "design", (n * K, 3, 2 + nf))
         design[:, :, :2] = tangent(b0).T
         for (m0, m1), (c0, c1), Dn in _design_blocks(order):  # degree n's monomials -> order n's columns
-            block = np.matmul(M[:, m0:m1], Dn, out=_work(scratch, "design block", (n * K, Dn.shape[1])))
+            block = np.matmul(M[:, m0:m1], Dn, out=work_array(scratch, "design block", (n * K, Dn.shape[1])))
             design[:, :, c0:c1] = block.reshape(n * K, 3, c1 - c0)
     B = B.reshape(n, K, 3)
     u = B @ R  # body-frame field at each sensor, R^T B as rows (n, K, 3)
@@ -307,13 +308,13 @@ def evaluate_pieces(A, o, b0, coeffs, R, P, *, local: bool, jacobians: bool = Tr
     if field:
         # A_k R_i^T (n, K, 3, 3) as one matrix product, (A_k R_i^T)[a, w] = sum_b A_k[a, b] R_i[w, b],
         # made contiguous: the batched products below were 10x slower on the transposed view.
-        AR = np.matmul(A.reshape(3 * K, 3), R.reshape(3 * n, 3).T, out=_work(scratch, "AR^T", (3 * K, 3 * n)))
+        AR = np.matmul(A.reshape(3 * K, 3), R.reshape(3 * n, 3).T, out=work_array(scratch, "AR^T", (3 * K, 3 * n)))
         AR = _copy(AR.reshape(K, 3, n, 3).transpose(2, 0, 1, 3), scratch, "AR")
         F = np.matmul(AR, design.reshape(n, K, 3, 2 + nf),  # field columns A_k R_i^T dB/d(b0 tangent, coeffs)
-                      out=_work(scratch, "F", (n, K, 3, 2 + nf)))
+                      out=work_array(scratch, "F", (n, K, 3, 2 + nf)))
     if local:  # the gradient at the sensors enters only the attitude Jacobian
         grad = np.matmul(M[:, :G.shape[2]], np.tensordot(coeffs, G, axes=1).T,  # (nK, 9), world
-                         out=_work(scratch, "grad", (n * K, 9)))
+                         out=work_array(scratch, "grad", (n * K, 9)))
         L = _attitude_jacobian(A, u, grad.reshape(n, K, 3, 3), R, P, scratch)
     return m, u, F, L
 
@@ -335,7 +336,7 @@ def _mm3(X, Y, out, tmp):
 
 def _copy(x, scratch, name):
     """x as a contiguous array (a work array of the scratch's, or fresh)."""
-    out = _work(scratch, name, x.shape)
+    out = work_array(scratch, name, x.shape)
     np.copyto(out, x)
     return out
 
@@ -349,7 +350,7 @@ def _attitude_jacobian(A, u, grad, R, P, scratch=None):
     RS = np.ascontiguousarray(R.transpose(1, 2, 0))  # [w, b, i]
     uS = np.ascontiguousarray(u.transpose(2, 1, 0))  # [b, k, i]
     tmp = np.empty((K, n))
-    T = _mm3(gS, RS, _work(scratch, "T", (3, 3, K, n)), tmp)  # grad R
+    T = _mm3(gS, RS, work_array(scratch, "T", (3, 3, K, n)), tmp)  # grad R
     Gb = _mm3(RS.transpose(1, 0, 2), T, gS, tmp)  # R^T grad R (body frame), into gS's memory
     p = [P[:, j, None] for j in range(3)]  # (K, 1) each
     X = T  # [u]x - Gb [p]x, row a of Gb [p]x being Gb[a] x p
@@ -369,7 +370,7 @@ def _attitude_jacobian(A, u, grad, R, P, scratch=None):
     X[2, 0] -= uS[1]
     X[2, 1] += uS[0]
     AS = A.transpose(1, 2, 0)[..., None]  # [a, b, k, 1]
-    LS = _mm3(AS, X, _work(scratch, "L components", (3, 3, K, n)), tmp)
+    LS = _mm3(AS, X, work_array(scratch, "L components", (3, 3, K, n)), tmp)
     return _copy(LS.transpose(3, 2, 0, 1), scratch, "L")
 
 
@@ -380,7 +381,7 @@ def _monomial_rows(R, P, order: int, scratch: Scratch | None = None) -> np.ndarr
     n, K = len(R), len(P)
     # [axis, (i, k)] m; R_i p_k as one GEMM (the batched product of (n, 3, 3) by (3, K) took 3x as long)
     rT = np.ascontiguousarray((R.reshape(3 * n, 3) @ P.T).reshape(n, 3, K).transpose(1, 0, 2).reshape(3, n * K))
-    MT = _work(scratch, "monomials", (_design_matrices(order)[0].shape[0], n * K))
+    MT = work_array(scratch, "monomials", (_design_matrices(order)[0].shape[0], n * K))
     MT[0] = 1.0
     prev, at = 0, 1
     for parent, axis, _ in _monomials(order)[1:]:
@@ -445,7 +446,7 @@ def normal_equations(u, F, L, r, out=None, scratch: Scratch | None = None):
     # Per sensor, the rows [u_b (3), 1, r_a (3)] over the samples times themselves and times the
     # field columns: U, the sums, J^T r of A_k and o_k, and u^T F, sum F, r^T F in two GEMMs
     # (one pass over F instead of three; design-notes, issue 30).
-    ue = _work(scratch, "ue", (K, 7, n))
+    ue = work_array(scratch, "ue", (K, 7, n))
     ue[:, :3] = u.transpose(1, 2, 0)
     ue[:, 3] = 1.0
     ue[:, 4:] = r.transpose(1, 2, 0)
@@ -476,7 +477,7 @@ def normal_equations(u, F, L, r, out=None, scratch: Scratch | None = None):
     LS = _copy(L.transpose(2, 3, 1, 0), scratch, "LS")  # [a, l, k, i] = d m_k[a] / d phi_l
     uS = np.ascontiguousarray(u.transpose(2, 1, 0))  # [b, k, i]
     rS = np.ascontiguousarray(r.transpose(2, 1, 0))
-    HA = _work(scratch, "HA", (3, K, 3, 3, n))  # [l, k, a, b, i] = L_k[a, l] u_k[b]
+    HA = work_array(scratch, "HA", (3, K, 3, 3, n))  # [l, k, a, b, i] = L_k[a, l] u_k[b]
     for l_ in range(3):
         for a in range(3):
             for b in range(3):
