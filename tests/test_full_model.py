@@ -13,7 +13,7 @@ from magbench.bench.testing import SCENARIOS, with_changes
 from magbench.estimators import make_estimator
 from magbench.io import scenario
 from magbench.io.estimator_spec import parse_estimator_list
-from magbench.models import full_model as fm
+from magbench.models import full_model as fm, kernels
 from magbench.sim.simulate import simulate
 
 
@@ -386,7 +386,7 @@ def test_ml_joint_identifiability_from_its_last_linearisation_is_the_extra_pass(
     res = make_estimator("ml-joint", {"attitudes": attitudes, "time_offset": False}).fit(data)
     assert res.message.startswith("no step lowers the cost") and extra == []
     state = answer[0][0]
-    want = real_pass(*state, data.positions, attitudes == "estimate")
+    want = real_pass(*state, data.positions, attitudes == "estimate", None, kernels.library("full_model"))  # as the fit
     assert dataclasses.asdict(res.identifiability) == want
     assert res.identifiability.jac_rank == 71
 

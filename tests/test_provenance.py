@@ -55,9 +55,9 @@ def test_cached_builtins_are_reused_until_an_estimator_source_changes(tmp_path, 
     assert json.loads((stored / "run.json").read_text())["magbench"]["source_hash"] == edited
 
 
-def test_source_hash_covers_modules_and_templates_only(tmp_path):
+def test_source_hash_covers_modules_kernels_and_templates_only(tmp_path):
     files = {p.relative_to(provenance.PACKAGE).as_posix() for p in provenance.source_files()}
-    assert {"cli.py", "estimators/vmf.py", "report/templates/index.html.j2"} <= files
+    assert {"cli.py", "estimators/vmf.py", "models/full_model.c", "report/templates/index.html.j2"} <= files
     assert not [f for f in files if "__pycache__" in f or f.startswith("scenarios/")]
     copy = tmp_path / "magbench"
     shutil.copytree(provenance.PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
@@ -65,7 +65,10 @@ def test_source_hash_covers_modules_and_templates_only(tmp_path):
     (copy / "notes.txt").write_text("not source")
     assert provenance.source_hash(copy) == before
     (copy / "report" / "templates" / "index.html.j2").write_text("changed")
-    assert provenance.source_hash(copy) != before
+    changed = provenance.source_hash(copy)
+    assert changed != before
+    (copy / "models" / "full_model.c").write_text("/* changed */")
+    assert provenance.source_hash(copy) != changed
 
 
 def _git(root, *args):

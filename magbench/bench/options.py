@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io.recordings import data_dir as env_data_dir
+from ..models import kernels
 
 DEBUG_ENV = "MAGBENCH_DEBUG"
 
@@ -35,7 +36,9 @@ class RunOptions:
     @classmethod
     def from_env(cls, **given) -> RunOptions:
         """The documented defaults: data_dir from MAGBENCH_DATA, debug from MAGBENCH_DEBUG (read here,
-        once, at the top of a run); keywords given (not None) win."""
+        once, at the top of a run); keywords given (not None) win. $MAGBENCH_KERNEL is checked here
+        too: a bad value is one error, not a failed trial per fit."""
+        kernels.choice()
         defaults = {"data_dir": env_data_dir(), "debug": bool(os.environ.get(DEBUG_ENV))}
         return cls(**{**defaults, **{k: v for k, v in given.items() if v is not None}})
 

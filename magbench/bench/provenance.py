@@ -19,17 +19,18 @@ import sys
 from pathlib import Path
 
 from .. import __version__
+from ..models import kernels
 from .locations import checkout
 
 PACKAGES = ("numpy", "scipy", "casadi", "pandas", "magpylib", "matplotlib")
 PACKAGE = Path(__file__).resolve().parents[1]  # the magbench package folder
-SOURCE_GLOBS = ("**/*.py", "report/templates/*")
+SOURCE_GLOBS = ("**/*.py", "**/*.c", "report/templates/*")
 
 
 def source_files(package: Path | None = None) -> list[Path]:
     """The files whose content is magbench's behaviour (package: default the magbench folder
-    running): every .py module and the HTML templates (the bundled scenarios are keyed by their
-    own digest, not here)."""
+    running): every .py module, the compiled kernels' C sources and the HTML templates (the
+    bundled scenarios are keyed by their own digest, not here)."""
     package = PACKAGE if package is None else package
     files = {p for g in SOURCE_GLOBS for p in package.glob(g)
              if p.is_file() and "__pycache__" not in p.parts and p.relative_to(package).parts[0] != "scenarios"}
@@ -125,6 +126,7 @@ def collect(*, seeds: list[int], digest: str, started: str, resumed: int = 0,
         "python": platform.python_version(),
         "packages": packages(),
         "blas": _blas(),
+        "kernels": {"full_model": kernels.status("full_model")},  # compiled ('c') or the numpy code
         "machine": {"cpu": _cpu(), "cores": os.cpu_count(), "platform": platform.platform()},
         "command": list(sys.argv if argv is None else argv),
         "seeds": list(seeds),

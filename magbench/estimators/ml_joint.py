@@ -66,7 +66,7 @@ import numpy as np
 
 from ..analysis.crlb import schur_identifiability
 from ..analysis.streams import stream_offset
-from ..models import full_model as fm
+from ..models import full_model as fm, kernels
 from ..models.geometry import is_cross
 from ..models.kinematics import is_continuous
 from ..models.tensor import RelativeCalibration, array_tensor, invariants
@@ -334,7 +334,8 @@ class MLJoint(Estimator):
             # and undamped Schur terms are the identifiability pass's, bit for bit
             ident = schur_identifiability(last["Hgg"], last["terms0"] if local else ())
         else:
-            ident = self._identifiability(A, o, b0, coeffs, R, P, local, last.get("keep"))
+            ident = self._identifiability(A, o, b0, coeffs, R, P, local, last.get("keep"),
+                                          kernels.library("full_model"))
         G_model = fm.centre_gradient(coeffs, R)
         rms = float(np.sqrt(2 * cost / y.size))
         return CalibrationResult(
@@ -343,6 +344,7 @@ class MLJoint(Estimator):
             identifiability=Identifiability.of(ident), time_offsets=offsets,
             extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
                    "field_order": fm._order_of(len(coeffs)), "start": start, "coarse_levels": coarse,
+                   "kernel": kernels.status("full_model"),
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
 
     def _minimize(self, y, P, state, local: bool, lam0: float, monitor=None, identify: bool = True,
@@ -356,8 +358,11 @@ class MLJoint(Estimator):
 
         scratch = fm.Scratch()  # the chunks' work arrays, for every pass of this fit
         parts = chunks(n)
+        lib = kernels.library("full_model")  # None: the numpy code
 
         def model(state):  # by blocks: the monomials of all samples at once were 64 MB at N = 10^5
+            if lib is not None:  # the kernel keeps no per-sample temporaries: all samples at once
+                return fm.Fused(lib, state[2], state[3]).readings(state[0], state[1], state[4], P).reshape(n, 3 * K)
             m, Rs = np.empty((n, 3 * K)), state[4]
             for ix in parts:
                 m[ix] = fm.evaluate(*state[:4], Rs[ix], P, local=False, jacobians=False, scratch=scratch)[0]
@@ -375,7 +380,7 @@ class MLJoint(Estimator):
             # a pass that is likely the last also forms the undamped Schur terms: then the
             # identifiability needs no pass of its own
             system, keep, terms0 = self._linearise(state, P, r, local, lam, last.get("keep"),
-                                                   local and likely_last and identify, scratch)
+                                                   local and likely_last and identify, scratch, lib)
             last.update(state=state, Hgg=system.Hgg, terms0=terms0, keep=keep)
             return system
 
@@ -452,7 +457,7 @@ class MLJoint(Estimator):
         return A, o, b0, coeffs, R @ Rotation.from_rotvec(turn).as_matrix()
 
     @staticmethod
-    def _linearise(state, P, r, local, lam: float, keep=None, undamped: bool = False, scratch=None):
+    def _linearise(state, P, r, local, lam: float, keep=None, undamped: bool = False, scratch=None, lib=None):
         """The ReducedSystem at the current point, in one pass over chunks of CHUNK samples:
         full_model's Jacobian blocks of a chunk give its share of J^T J, J^T r, the attitude
         blocks and, for the damping lam the solver tries first, the Schur complement's terms;
@@ -463,7 +468,8 @@ class MLJoint(Estimator):
         world frame's gauge). keep: the previous call's per-sample arrays, refilled (fresh
         ones cost page faults every iteration). undamped: also the Schur terms for lam = 0
         (the identifiability's). scratch: the chunks' work arrays (full_model.Scratch), reused by
-        every pass. Returns (system, keep, the undamped terms or None)."""
+        every pass. lib: the compiled kernel (full_model.Fused; with attitudes estimated), or None
+        for the numpy code. Returns (system, keep, the undamped terms or None)."""
         A, o, b0, coeffs, R = state
         n, K = len(R), len(P)
         ng = fm.layout(K)[1] + 2 + len(coeffs)  # A, o (12 K), b0's tangent (2), the field coefficients
@@ -475,8 +481,14 @@ class MLJoint(Estimator):
         c = max(ix.stop - ix.start for ix in parts)
         buf = (np.empty((c, 3, 3)), np.empty((c, 3, ng)), np.empty((c, 3))) if local else None
         H = g = None
+        fused = fm.Fused(lib, b0, coeffs) if lib is not None and local else None
 
         def blocks(ix):
+            if fused is not None:
+                u, F, L, Hll, Hlg, gl = fused.pieces(A, R[ix], P, r[ix], ix.start == 0,
+                                                     tuple(x[:ix.stop - ix.start] for x in buf), scratch)
+                h, gg, *_ = fm.normal_equations(u, F, None, r[ix].reshape(-1, K, 3), scratch=scratch)
+                return u, F, L, (h, gg, Hll, Hlg, gl)
             _, u, F, L = fm.evaluate_pieces(A, o, b0, coeffs, R[ix], P, local=local, scratch=scratch)
             if L is not None and ix.start == 0:
                 L[0] = 0.0
@@ -521,15 +533,16 @@ class MLJoint(Estimator):
                     terms0.append(t if lam == 0 else schur_terms(Hll, Hlg, gl, D, 0.0)[1])
         first = (lam, (inv, terms, bc)) if local else None
         nc = len(coeffs)
+        light = [slice(0, n)] if lib is not None else parts  # the kernel keeps no per-sample temporaries
 
         def jt(w):  # by chunks, as all the passes: the monomials of all samples were 64 MB at N = 10^5
             w = w.reshape(n, K, 3)
-            return sum(fm.transpose_readings(A, b0, nc, R[ix], P, u_all[ix], w[ix], scratch) for ix in parts)
+            return sum(fm.transpose_readings(A, b0, nc, R[ix], P, u_all[ix], w[ix], scratch, lib) for ix in light)
 
         def jg(dg):
             out = np.empty((n, K, 3))
-            for ix in parts:
-                out[ix] = fm.global_product(A, b0, nc, R[ix], P, u_all[ix], dg, scratch)
+            for ix in light:
+                out[ix] = fm.global_product(A, b0, nc, R[ix], P, u_all[ix], dg, scratch, lib)
             return out.reshape(n, 3 * K)
 
         def lt(w):  # Jl^T w
@@ -585,9 +598,10 @@ class MLJoint(Estimator):
         return A, o, b, c, turned
 
     @staticmethod
-    def _identifiability(A, o, b0, coeffs, R, P, local, keep=None) -> dict:
+    def _identifiability(A, o, b0, coeffs, R, P, local, keep=None, lib=None) -> dict:
         """Rank and condition of the Jacobian with the attitudes eliminated, from the ng x ng
         Schur complement of one more linearisation (undamped); keep: the fit's per-sample
         arrays, refilled instead of allocated again (43 MB at N = 10^5, the fit's peak)."""
-        system, *_ = MLJoint._linearise((A, o, b0, coeffs, R), P, np.zeros((len(R), 3 * len(P))), local, 0.0, keep)
+        system, *_ = MLJoint._linearise((A, o, b0, coeffs, R), P, np.zeros((len(R), 3 * len(P))), local, 0.0, keep,
+                                        lib=lib)
         return schur_identifiability(system.Hgg, system.first[1][1] if local else ())

@@ -22,6 +22,7 @@ unknown): a body-side rotation increment, R_i -> R_i (I + [phi]x) (3, rad).
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import math
 from functools import lru_cache
@@ -391,15 +392,19 @@ def _monomial_rows(R, P, order: int, scratch: Scratch | None = None) -> np.ndarr
     return MT
 
 
-def global_product(A, b0, n_coeffs: int, R, P, u, dg, scratch: Scratch | None = None) -> np.ndarray:
+def global_product(A, b0, n_coeffs: int, R, P, u, dg, scratch: Scratch | None = None, lib=None) -> np.ndarray:
     """Jg dg (n, K, 3) nT, the readings' change along a step dg of the globals, without the
     Jacobian: dA_k u_k + do_k + A_k R_i^T dB(R_i p_k), dB the field of b0's tangent step and
-    the coefficient step (the model is linear in both). u (n, K, 3) from evaluate_pieces."""
+    the coefficient step (the model is linear in both). u (n, K, 3) from evaluate_pieces; lib:
+    the compiled kernel (Fused), or None for numpy."""
     K = len(P)
     io, fld = layout(K)
     db0 = tangent(b0).T @ dg[fld:fld + 2]
-    out = evaluate_pieces(A, np.zeros((K, 3)), db0, dg[fld + 2:fld + 2 + n_coeffs], R, P, local=False,
-                          jacobians=False, scratch=scratch)[0]
+    dc = dg[fld + 2:fld + 2 + n_coeffs]
+    if lib is not None:
+        out = Fused(lib, db0, dc).readings(A, np.zeros((K, 3)), R, P)
+    else:
+        out = evaluate_pieces(A, np.zeros((K, 3)), db0, dc, R, P, local=False, jacobians=False, scratch=scratch)[0]
     dA = dg[:io].reshape(K, 3, 3)
     for k in range(K):  # one GEMM per sensor (as in evaluate_pieces)
         out[:, k] += u[:, k] @ dA[k].T
@@ -407,21 +412,28 @@ def global_product(A, b0, n_coeffs: int, R, P, u, dg, scratch: Scratch | None = 
     return out
 
 
-def transpose_readings(A, b0, n_coeffs: int, R, P, u, w, scratch: Scratch | None = None) -> np.ndarray:
+def transpose_readings(A, b0, n_coeffs: int, R, P, u, w, scratch: Scratch | None = None, lib=None) -> np.ndarray:
     """Jg^T w (n_global,) for readings-shaped w (n, K, 3) nT, without the Jacobian: the field
     columns as D^T (M^T v), v_ik = R_i A_k^T w_ik the readings pulled back to the world frame
-    (a GEMM over the monomials instead of the (n, K, 3, n_field) blocks)."""
+    (a GEMM over the monomials instead of the (n, K, 3, n_field) blocks). lib: the compiled
+    kernel (fm_transpose), or None for numpy."""
     n, K, _ = w.shape
     order = _order_of(n_coeffs)
     D = _design_matrices(order)[0]
     io, fld = layout(K)
     g = np.empty(fld + 2 + n_coeffs)
-    for k in range(K):
-        g[9 * k:9 * k + 9] = (w[:, k].T @ u[:, k]).ravel()
-        g[io + 3 * k:io + 3 + 3 * k] = w[:, k].sum(axis=0)
-    wb = np.stack([w[:, k] @ A[k] for k in range(K)], axis=1)  # A_k^T w: body frame (n, K, 3)
-    v = (wb @ np.swapaxes(R, 1, 2)).reshape(n * K, 3)  # R_i A_k^T w, world
-    MV = _monomial_rows(R, P, order, scratch) @ v  # (1 + n_mono, 3)
+    if lib is not None:
+        MV = np.empty((len(D), 3))
+        gA, go = g[:io], g[io:fld]
+        _kernel_call(lib, "fm_transpose", n, K, len(D), *_kernel_tables(order)[:2], _c(A), _c(R), _c(P), _c(u),
+                     _c(w), gA, go, MV)
+    else:
+        for k in range(K):
+            g[9 * k:9 * k + 9] = (w[:, k].T @ u[:, k]).ravel()
+            g[io + 3 * k:io + 3 + 3 * k] = w[:, k].sum(axis=0)
+        wb = np.stack([w[:, k] @ A[k] for k in range(K)], axis=1)  # A_k^T w: body frame (n, K, 3)
+        v = (wb @ np.swapaxes(R, 1, 2)).reshape(n * K, 3)  # R_i A_k^T w, world
+        MV = _monomial_rows(R, P, order, scratch) @ v  # (1 + n_mono, 3)
     g[fld:fld + 2] = tangent(b0) @ MV[0]
     g[fld + 2:] = np.einsum("mi,mif->f", MV[1:], D[1:].reshape(-1, 3, 2 + n_coeffs)[:, :, 2:])
     return g
@@ -495,6 +507,83 @@ def normal_equations(u, F, L, r, out=None, scratch: Scratch | None = None):
             np.multiply(LS[:, l_], LS[:, l2], out=prod)
             Hll[:, l_, l2] = Hll[:, l2, l_] = prod.sum(axis=(0, 1))
     return H, g, Hll, Hlg, gl
+
+
+@lru_cache(maxsize=None)
+def _kernel_tables(order: int):
+    """The field's design for the compiled kernel (full_model.c): the monomials' absolute parent
+    and axis indices, D (n_mono, 3, 2 + nf) with its per-monomial nonzero column range (c0, c1)
+    (the constant monomial: b0's two tangent columns), and G (nf, 9, nmg)."""
+    D, G = _design_matrices(order)
+    parent, axis, prev, at = [0], [0], 0, 1
+    for par, ax, _ in _monomials(order)[1:]:
+        parent += [prev + p for p in par]
+        axis += list(ax)
+        prev, at = at, at + len(par)
+    c0, c1 = [0], [2]
+    for (m0, m1), (a, b), _ in _design_blocks(order):
+        c0 += [a] * (m1 - m0)
+        c1 += [b] * (m1 - m0)
+    D3 = D.reshape(len(D), 3, -1)
+    ints = [np.array(x, dtype=np.intc) for x in (parent, axis, c0, c1)]
+    return (*ints, D3, G)
+
+
+class Fused:
+    """The model at one field point (b0 (3,) nT, coeffs) through the compiled kernel full_model.c
+    (models.kernels): the readings, and a linearisation's per-sample pieces, in one C call a
+    chunk instead of ~150 numpy calls (docs/design-notes.md, "A compiled kernel for ml-joint").
+    The same numbers as evaluate_pieces and normal_equations to round-off (tests/test_kernels.py).
+    lib: kernels.library("full_model")."""
+
+    def __init__(self, lib, b0: np.ndarray, coeffs: np.ndarray):
+        self.lib, self.b0 = lib, np.asarray(b0, dtype=float)
+        self.parent, self.axis, self.c0, self.c1, self.D3, G = _kernel_tables(_order_of(len(coeffs)))
+        self.Bc = np.empty((len(self.D3), 3))  # B = sum_m M_m Bc[m]
+        self.Bc[0] = b0
+        self.Bc[1:] = self.D3[1:, :, 2:] @ coeffs
+        self.Gc = np.ascontiguousarray(np.tensordot(coeffs, G, axes=1).T)  # (nmg, 9)
+
+    def readings(self, A, o, R, P, u: np.ndarray | None = None) -> np.ndarray:
+        """m (n, K, 3) nT, A_k R_i^T B(R_i p_k) + o_k; u (n, K, 3) nT, the body-frame fields, filled
+        when given."""
+        n, K = len(R), len(P)
+        m = np.empty((n, K, 3))
+        _kernel_call(self.lib, "fm_model", n, K, len(self.Bc), self.parent, self.axis, self.Bc, _c(A), _c(o), _c(R),
+                     _c(P), m, u)
+        return m
+
+    def pieces(self, A, R, P, r, hold_first: bool, out=None, scratch: Scratch | None = None):
+        """(u, F, L, Hll, Hlg, gl) as evaluate_pieces(..., local=True) and normal_equations give
+        them, for residuals r (n, 3K) nT; hold_first: sample 0's L is zero (the held attitude).
+        out: (Hll, Hlg, gl) to fill (contiguous); u, F, L are the scratch's work arrays."""
+        n, K = len(R), len(P)
+        nF = self.D3.shape[2]
+        ng = 12 * K + nF
+        D = self.D3.copy()
+        D[0, :, :2] = tangent(self.b0).T
+        Hll, Hlg, gl = out if out is not None else (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
+        u, F, L = (work_array(scratch, name, shape) for name, shape in
+                   (("u", (n, K, 3)), ("F", (n, K, 3, nF)), ("L", (n, K, 3, 3))))
+        _kernel_call(self.lib, "fm_linearise", n, K, len(self.Bc), self.parent, self.axis, self.Bc, nF, D, self.c0,
+                     self.c1, len(self.Gc), self.Gc, _c(A), _c(R), _c(P), _c(r), int(hold_first), u, F, L, Hll, Hlg,
+                     gl)
+        return u, F, L, Hll, Hlg, gl
+
+
+def _kernel_call(lib, fn: str, *args) -> None:
+    """lib.fn(*args), arrays passed as pointers (each must be C-contiguous float64 or intc)."""
+    for a in args:
+        if isinstance(a, np.ndarray) and not (a.flags.c_contiguous and a.dtype in (np.float64, np.intc)):
+            raise ValueError(f"{fn}: an argument is not a contiguous float64 or int array")
+    ptr = [a.ctypes.data_as(ctypes.POINTER(ctypes.c_int if a.dtype == np.intc else ctypes.c_double))
+           if isinstance(a, np.ndarray) else a for a in args]
+    if getattr(lib, fn)(*ptr) != 0:
+        raise MemoryError(f"{fn}: the kernel's work arrays could not be allocated")
+
+
+def _c(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float)
 
 
 def _order_of(n_coeffs: int) -> int:
