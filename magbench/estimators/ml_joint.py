@@ -277,7 +277,10 @@ class MLJoint(Estimator):
                              "not exact)")
 
     def _prepare(self, data):
-        """The start: attitudes (recorded, or from the readings), |b0|, b0, A = I, o = 0."""
+        """The start: attitudes (recorded, or from the readings), |b0|, b0, A = I, o = 0; and the
+        compiled kernel, built here at the process's first fit (~1 s, then from the cache): the
+        solver's construction, in build_s."""
+        kernels.library("full_model")
         if self.start == "readings" or (self.start == "auto" and data.attitudes is None):
             if self.attitudes == "fixed":
                 raise EstimatorInputError(f"{self.name}: attitudes='fixed' needs recorded attitudes "
