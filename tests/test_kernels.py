@@ -131,3 +131,13 @@ def test_a_built_kernel_is_kept_in_the_cache(lib, monkeypatch, tmp_path):
         assert [p.stat().st_mtime_ns for p in (tmp_path / "kernels").glob("full_model-*.so")] == [stamp]
     finally:
         kernels._build.cache_clear()
+
+
+def test_the_kernel_refuses_an_array_of_the_wrong_shape(lib):
+    """The C code indexes by the sizes it is given: a wrong shape is refused before the call."""
+    A, o, b0, coeffs, R, P, r = _point(np.random.default_rng(0), 4, 3, 10)
+    fused = fm.Fused(lib, b0, coeffs)
+    with pytest.raises(ValueError, match=r"^the kernel's R: shape \(10, 9\), expected \(10, 3, 3\)$"):
+        fused.readings(A, o, R.reshape(10, 9), P)
+    with pytest.raises(ValueError, match=r"^the kernel's r: shape \(10, 11\), expected \(10, 12\)$"):
+        fused.pieces(A, R, P, r[:, :11], hold_first=True)

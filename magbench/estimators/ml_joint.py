@@ -25,7 +25,9 @@ eliminates the attitude blocks by their Schur complements (3 x 3 inverses, O(N))
 (docs/design-notes.md, 'ml-joint: one pass per linearisation'). The iteration loop, its damping
 rule and the step's geodesic acceleration (its second-order correction along the step, from two
 more model evaluations: 7 iterations instead of 8-22 here) are in solvers/block_lm.py. Nothing
-is dense in N; only the model's second derivative along the step is differenced. From
+is dense in N; only the model's second derivative along the step is differenced. The per-sample
+pieces (the model, its Jacobian blocks, the attitude blocks, Jg^T w) run in the compiled kernel
+full_model.c where it builds (models/kernels.py; ~0.6x the numpy code's time), else in numpy. From
 COARSE_MIN_SAMPLES = 5000 samples the fit starts from its own fit on every 10th sample (and that
 one from every 100th, while a level keeps 500 samples): the passes over all samples are 3 instead
 of 7, and the cold start's local minima (3 of 20 seeds at 10^4 random attitudes, 5 of 20 at

@@ -425,8 +425,8 @@ def transpose_readings(A, b0, n_coeffs: int, R, P, u, w, scratch: Scratch | None
     if lib is not None:
         MV = np.empty((len(D), 3))
         gA, go = g[:io], g[io:fld]
-        _kernel_call(lib, "fm_transpose", n, K, len(D), *_kernel_tables(order)[:2], _c(A), _c(R), _c(P), _c(u),
-                     _c(w), gA, go, MV)
+        A, R, P, u, w = _checked(A=(A, (K, 3, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)), u=(u, (n, K, 3)), w=(w, (n, K, 3)))
+        _kernel_call(lib, "fm_transpose", n, K, len(D), *_kernel_tables(order)[:2], A, R, P, u, w, gA, go, MV)
     else:
         for k in range(K):
             g[9 * k:9 * k + 9] = (w[:, k].T @ u[:, k]).ravel()
@@ -537,20 +537,21 @@ class Fused:
     lib: kernels.library("full_model")."""
 
     def __init__(self, lib, b0: np.ndarray, coeffs: np.ndarray):
-        self.lib, self.b0 = lib, np.asarray(b0, dtype=float)
-        self.parent, self.axis, self.c0, self.c1, self.D3, G = _kernel_tables(_order_of(len(coeffs)))
+        self.lib, self.b0, self.coeffs = lib, np.asarray(b0, dtype=float), np.asarray(coeffs, dtype=float)
+        self.parent, self.axis, self.c0, self.c1, self.D3, self.G = _kernel_tables(_order_of(len(coeffs)))
         self.Bc = np.empty((len(self.D3), 3))  # B = sum_m M_m Bc[m]
         self.Bc[0] = b0
-        self.Bc[1:] = self.D3[1:, :, 2:] @ coeffs
-        self.Gc = np.ascontiguousarray(np.tensordot(coeffs, G, axes=1).T)  # (nmg, 9)
+        self.Bc[1:] = self.D3[1:, :, 2:] @ self.coeffs
 
     def readings(self, A, o, R, P, u: np.ndarray | None = None) -> np.ndarray:
         """m (n, K, 3) nT, A_k R_i^T B(R_i p_k) + o_k; u (n, K, 3) nT, the body-frame fields, filled
         when given."""
         n, K = len(R), len(P)
+        A, o, R, P = _checked(A=(A, (K, 3, 3)), o=(o, (K, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)))
+        if u is not None:
+            _checked(u=(u, (n, K, 3)))
         m = np.empty((n, K, 3))
-        _kernel_call(self.lib, "fm_model", n, K, len(self.Bc), self.parent, self.axis, self.Bc, _c(A), _c(o), _c(R),
-                     _c(P), m, u)
+        _kernel_call(self.lib, "fm_model", n, K, len(self.Bc), self.parent, self.axis, self.Bc, A, o, R, P, m, u)
         return m
 
     def pieces(self, A, R, P, r, hold_first: bool, out=None, scratch: Scratch | None = None):
@@ -560,14 +561,17 @@ class Fused:
         n, K = len(R), len(P)
         nF = self.D3.shape[2]
         ng = 12 * K + nF
+        A, R, P, r = _checked(A=(A, (K, 3, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)), r=(r, (n, 3 * K)))
         D = self.D3.copy()
         D[0, :, :2] = tangent(self.b0).T
-        Hll, Hlg, gl = out if out is not None else (np.empty((n, 3, 3)), np.empty((n, 3, ng)), np.empty((n, 3)))
+        Gc = np.ascontiguousarray(np.tensordot(self.coeffs, self.G, axes=1).T)  # (nmg, 9): the world gradient
+        shapes = ((n, 3, 3), (n, 3, ng), (n, 3))
+        Hll, Hlg, gl = (_checked(Hll=(out[0], shapes[0]), Hlg=(out[1], shapes[1]), gl=(out[2], shapes[2]))
+                        if out is not None else [np.empty(s) for s in shapes])
         u, F, L = (work_array(scratch, name, shape) for name, shape in
                    (("u", (n, K, 3)), ("F", (n, K, 3, nF)), ("L", (n, K, 3, 3))))
         _kernel_call(self.lib, "fm_linearise", n, K, len(self.Bc), self.parent, self.axis, self.Bc, nF, D, self.c0,
-                     self.c1, len(self.Gc), self.Gc, _c(A), _c(R), _c(P), _c(r), int(hold_first), u, F, L, Hll, Hlg,
-                     gl)
+                     self.c1, len(Gc), Gc, A, R, P, r, int(hold_first), u, F, L, Hll, Hlg, gl)
         return u, F, L, Hll, Hlg, gl
 
 
@@ -584,6 +588,17 @@ def _kernel_call(lib, fn: str, *args) -> None:
 
 def _c(x) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=float)
+
+
+def _checked(**arrays) -> list[np.ndarray]:
+    """Each name=(array, shape) as a contiguous float64 array of that shape (the kernel indexes by
+    the sizes it is given: a wrong shape would read or write out of bounds), else ValueError."""
+    out = []
+    for name, (x, shape) in arrays.items():
+        if np.shape(x) != shape:
+            raise ValueError(f"the kernel's {name}: shape {np.shape(x)}, expected {shape}")
+        out.append(_c(x))
+    return out
 
 
 def _order_of(n_coeffs: int) -> int:
