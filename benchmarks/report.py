@@ -18,6 +18,7 @@ LM. Without it, the targets show the time-to-stop ratio and say it is not their 
 """
 
 import argparse
+import collections
 import json
 import math
 import platform
@@ -319,11 +320,16 @@ def _verdict(ok: bool) -> str:
     return "met" if ok else "not met"
 
 
-def issue30_targets(rows, scaling, extra, memory, units_row, growths=()) -> None:
+def issue30_targets(rows, scaling, extra, memory, units_row, growths=(), kernels=None) -> None:
     """Issue 30's 'done when', each as measured in this run (the time and its × ref), or 'not
     measured' with the command that measures it; growths: the µs-per-sample growth of every
-    run given (the verdict is the last run's, as the scaling table)."""
+    run given (the verdict is the last run's, as the scaling table); kernels: how many ml-joint
+    rows ran with each kernel ({'c' or 'numpy': count})."""
     print("\n## Issue 30's targets (speed at the arithmetic limit), as measured here\n")
+    if kernels:
+        names = {"c": "the compiled kernel (full_model.c)", "numpy": "the numpy code"}
+        print("ml-joint ran with " + ", ".join(f"{names.get(k, k)} in {n} row(s)" for k, n in sorted(kernels.items()))
+              + " (extra_info 'kernel').\n")
     ml = {n: (med, status, it) for label, n, med, status, it in scaling if label == "ml-joint"}
     for n, limit, env in ((100_000, 2.0, "MAGBENCH_BENCH_1E6"), (1_000_000, 25.0, "MAGBENCH_BENCH_ML_1E6")):
         power = f"10^{round(math.log10(n))}"
@@ -515,7 +521,9 @@ def main(paths: list[str], memory_path: str | None = None, tts_path: str | None 
         if m["label"] in ("ti-newton", "ti-casadi") and m["n"] == 1_000_000:
             print(f"- N = 10^6, memory ≤ 2 GB: **{'met' if m['peak_rss_mb'] <= 2048 else 'not met'}, "
                   f"{m['peak_rss_mb']:.0f} MB** peak resident ({m['label']}; process, with the simulated data).")
-    issue30_targets(rows, scaling, tables30, memory, units, [x for x in map(ml_joint_growth, paths) if x])
+    kernels = collections.Counter(b["extra_info"]["kernel"] for b in doc["benchmarks"]
+                                  if b["extra_info"].get("label") == "ml-joint" and "kernel" in b["extra_info"])
+    issue30_targets(rows, scaling, tables30, memory, units, [x for x in map(ml_joint_growth, paths) if x], kernels)
     print("\n## Scaling with N (random attitudes)\n")
     print("| estimator | N | median solve (s) | × ref | µs per sample | status | iterations |")
     print("|---|---|---|---|---|---|---|")

@@ -34,6 +34,8 @@ def test_fit_dipole_1080(benchmark, dipole_data, label):
     rounds = 3 if slow else rounds_for(est.fit, dipole_data)
     res = benchmark.pedantic(est.fit, args=(dipole_data,), rounds=rounds, warmup_rounds=1, iterations=1)
     benchmark.extra_info.update(status=res.status, iterations=res.iterations)
+    if "kernel" in res.extra:  # ml-joint: the compiled kernel ('c') or the numpy code
+        benchmark.extra_info["kernel"] = res.extra["kernel"]
 
 
 @pytest.mark.parametrize("label", ["ti-newton", "ti-sym"])
@@ -91,7 +93,7 @@ def test_scaling_ml_joint(benchmark, n):
         res = benchmark.pedantic(est.fit, args=(data,), rounds=rounds, iterations=1)
     # from ml_joint.COARSE_MIN_SAMPLES the fit starts from coarse levels: (samples, iterations) each
     benchmark.extra_info.update(status=res.status, iterations=res.iterations,
-                                coarse_levels=res.extra["coarse_levels"])
+                                coarse_levels=res.extra["coarse_levels"], kernel=res.extra["kernel"])
 
 
 @pytest.mark.parametrize("label", ["sphere-fit", "attitude-fit", "scalar-fit", "sphere-fit[model=scale-offset]"])

@@ -12,22 +12,33 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from magbench.analysis import crlb
+from magbench.analysis.streams import stream_offset
 from magbench.bench.testing import SCENARIOS
 from magbench.errors import MagbenchInputError
 from magbench.estimators import make_estimator
 from magbench.io import scenario
 from magbench.models import full_model as fm, kernels
+from magbench.models.kinematics import Streams, offset_rotvecs, quat_conjugate, quat_multiply, quat_to_rotvec
 from magbench.sim.simulate import simulate
 
 RTOL = 1e-13  # of the largest entry (see the module docstring)
 
 
+def _library(name):
+    lib, reason = kernels._build(name)
+    if lib is None:
+        pytest.skip(f"the compiled kernel {name}.c cannot be built here: {reason}")
+    return lib
+
+
 @pytest.fixture
 def lib():
-    lib, reason = kernels._build("full_model")
-    if lib is None:
-        pytest.skip(f"the compiled kernel cannot be built here: {reason}")
-    return lib
+    return _library("full_model")
+
+
+@pytest.fixture
+def kin():
+    return _library("kinematics")
 
 
 def _point(rng, K, order, n):
@@ -141,3 +152,45 @@ def test_the_kernel_refuses_an_array_of_the_wrong_shape(lib):
         fused.readings(A, o, R.reshape(10, 9), P)
     with pytest.raises(ValueError, match=r"^the kernel's r: shape \(10, 11\), expected \(10, 12\)$"):
         fused.pieces(A, R, P, r[:, :11], hold_first=True)
+
+
+def test_kernel_turn_equals_scipy(lib):
+    """fm_turn: R_i exp([phi_i]x), small and large angles (the series below 1e-3 rad)."""
+    rng = np.random.default_rng(2)
+    R = Rotation.random(64, random_state=3).as_matrix()
+    phi = rng.standard_normal((64, 3)) * np.repeat([1e-5, 1e-3, 0.1, 2.0], 16)[:, None]
+    assert _close(fm.turn(R, phi, lib), fm.turn(R, phi), 1.0)
+
+
+def test_kinematics_kernel_equals_the_quaternion_functions(kin):
+    """kin_shifted and kin_residual against Streams.quaternions_at and the numpy quaternion
+    products, on a stream with a gap (the interval longer than GAP median intervals)."""
+    rng = np.random.default_rng(5)
+    t = np.cumsum(np.r_[0.0, np.full(39, 0.05), 0.5, np.full(39, 0.05)])
+    rec = Rotation.from_rotvec(np.cumsum(0.05 * rng.standard_normal((80, 3)), axis=0))
+    F = (Rotation.from_rotvec(0.01 * rng.standard_normal((80, 3))) * rec).as_quat()
+    streams = Streams(t, rec)
+    for tau in (-0.07, 0.0, 0.013):
+        S_want, gap_want = streams.quaternions_at(tau, t)
+        S, K, gap = streams.offset_products(kin, tau, t, F)
+        assert _close(S, S_want, 1.0) and np.array_equal(gap, gap_want) and gap.any()
+        P = quat_multiply(F, quat_conjugate(S_want))
+        assert _close(K, P.T @ P, len(P))
+        Q = np.linalg.eigh(K)[1][:, -1]
+        want = quat_to_rotvec(quat_multiply(quat_multiply(quat_conjugate(F), Q), S_want))
+        want[gap_want] = 0.0
+        assert _close(offset_rotvecs(kin, F, Q, S, gap), want, np.abs(want).max())
+
+
+def test_the_time_offset_fit_is_the_same_with_either_kernel(kin, monkeypatch):
+    """stream_offset on attitude-delay.yaml (100 Hz): tau within Brent's xatol, 1e-6 of the median
+    sample interval (1e-8 s; round-off in the objective can move its last steps that far), and
+    its standard error within 1e-6 relative."""
+    data = simulate(scenario.load(SCENARIOS / "attitude-delay.yaml"), 1)
+    fitted = data.truth.attitudes if data.truth.attitudes is not None else data.attitudes
+    out = {}
+    for mode in ("numpy", "c"):
+        monkeypatch.setenv(kernels.KERNEL_ENV, mode)
+        out[mode] = stream_offset(data.t, data.attitudes, fitted, 0.2)
+    assert abs(out["c"][0] - out["numpy"][0]) <= 1e-6 * np.median(np.diff(data.t))
+    assert out["c"][1] == pytest.approx(out["numpy"][1], rel=1e-6)

@@ -14,7 +14,8 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from ..models.kinematics import Streams, quat_conjugate, quat_multiply, quat_to_rotvec, tau_grid
+from ..models import kernels
+from ..models.kinematics import Streams, offset_rotvecs, quat_conjugate, quat_multiply, quat_to_rotvec, tau_grid
 from .stats import cluster_se
 
 
@@ -29,8 +30,13 @@ def stream_offset(t: np.ndarray, recorded: Rotation, fitted: Rotation, bound_s: 
     streams = Streams(t, recorded)
     F = fitted.as_quat()
     F_inv = quat_conjugate(F)
+    lib = kernels.library("kinematics")  # None: the numpy code
 
     def residual(tau: float) -> np.ndarray:  # quaternion arrays: Rotation's products cost 50x (kinematics)
+        if lib is not None:  # the same residual in two compiled passes (~20x faster at N = 1080)
+            S, K, in_gap = streams.offset_products(lib, tau, t, F)
+            Q = np.linalg.eigh(K)[1][:, -1]  # the mean of F S^-1, as Rotation.mean takes it
+            return offset_rotvecs(lib, F, Q, S, in_gap).ravel()
         S, in_gap = streams.quaternions_at(tau, t)
         Q = Rotation.from_quat(quat_multiply(F, quat_conjugate(S))).mean().as_quat()
         r = quat_to_rotvec(quat_multiply(quat_multiply(F_inv, Q), S))

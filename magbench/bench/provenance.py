@@ -126,7 +126,7 @@ def collect(*, seeds: list[int], digest: str, started: str, resumed: int = 0,
         "python": platform.python_version(),
         "packages": packages(),
         "blas": _blas(),
-        "kernels": {"full_model": kernels.status("full_model")},  # compiled ('c') or the numpy code
+        "kernels": {name: kernels.status(name) for name in kernels.SIGNATURES},  # compiled ('c') or numpy
         "machine": {"cpu": _cpu(), "cores": os.cpu_count(), "platform": platform.platform()},
         "command": list(sys.argv if argv is None else argv),
         "seeds": list(seeds),

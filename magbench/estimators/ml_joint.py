@@ -280,9 +280,10 @@ class MLJoint(Estimator):
 
     def _prepare(self, data):
         """The start: attitudes (recorded, or from the readings), |b0|, b0, A = I, o = 0; and the
-        compiled kernel, built here at the process's first fit (~1 s, then from the cache): the
-        solver's construction, in build_s."""
-        kernels.library("full_model")
+        compiled kernels, built here at the process's first fit (~1.4 s, then from the cache):
+        the solver's construction, in build_s."""
+        for name in ("full_model", "kinematics"):  # the fit's; the time-offset report's
+            kernels.library(name)
         if self.start == "readings" or (self.start == "auto" and data.attitudes is None):
             if self.attitudes == "fixed":
                 raise EstimatorInputError(f"{self.name}: attitudes='fixed' needs recorded attitudes "
@@ -349,7 +350,7 @@ class MLJoint(Estimator):
             identifiability=Identifiability.of(ident), time_offsets=offsets,
             extra={"residual_rms_nT": rms, "b0_nT": b0.tolist(), "field_coeffs": coeffs.tolist(),
                    "field_order": fm._order_of(len(coeffs)), "start": start, "coarse_levels": coarse,
-                   "kernel": kernels.status("full_model"),
+                   "kernel": kernels.status("full_model"),  # full_model.c or numpy; run.json lists every kernel
                    "attitudes": Rotation.from_matrix(R).as_quat(scalar_first=True)})
 
     def _minimize(self, y, P, state, local: bool, lam0: float, monitor=None, identify: bool = True,
@@ -390,7 +391,7 @@ class MLJoint(Estimator):
             return system
 
         def update(state, dg, dl, scale=1.0):
-            return self._update(*state, dg, dl, scale)
+            return self._update(*state, dg, dl, scale, lib)
 
         def gauge(state):  # candidates only, not the acceleration's probes of the model
             return self._gauge_step(state, y[0], P)
@@ -444,7 +445,6 @@ class MLJoint(Estimator):
         turn about B is invisible: that direction is left alone, as a pseudo-inverse would): at
         10^5 samples a damping of 1e-3 x the diagonal left the start 0.22 of the cost above the
         minimum, against 1.2e-3 without. y (n, 3K) nT."""
-        from scipy.spatial.transform import Rotation
 
         if not local:
             return state
@@ -459,7 +459,7 @@ class MLJoint(Estimator):
             g = np.einsum("nra,nr->na", J, y[ix] - m.reshape(-1, 3 * K))
             turn[ix] = (block_lm.cholesky_inverse3(H)[1] @ g[:, :, None])[:, :, 0]
         turn[0] = 0.0
-        return A, o, b0, coeffs, R @ Rotation.from_rotvec(turn).as_matrix()
+        return A, o, b0, coeffs, fm.turn(R, turn, kernels.library("full_model"))
 
     @staticmethod
     def _linearise(state, P, r, local, lam: float, keep=None, undamped: bool = False, scratch=None, lib=None):
@@ -561,10 +561,9 @@ class MLJoint(Estimator):
         return system, keep, terms0
 
     @staticmethod
-    def _update(A, o, b0, coeffs, R, dg, dl, scale: float = 1.0):
-        """The state moved by scale times the step (dg, dl); attitudes turn by rotation vectors."""
-        from scipy.spatial.transform import Rotation
-
+    def _update(A, o, b0, coeffs, R, dg, dl, scale: float = 1.0, lib=None):
+        """The state moved by scale times the step (dg, dl); attitudes turn by rotation vectors
+        (full_model.turn; lib: the compiled kernel or None)."""
         dg = scale * dg
         K = len(A)
         io, fld = fm.layout(K)
@@ -575,7 +574,7 @@ class MLJoint(Estimator):
         b0 = b * (np.linalg.norm(b0) / np.linalg.norm(b))
         coeffs = coeffs + dg[fld + 2:]
         if dl is not None:
-            R = R @ Rotation.from_rotvec(scale * dl).as_matrix()
+            R = fm.turn(R, scale * dl, lib)
         return A, o, b0, coeffs, R
 
     @staticmethod

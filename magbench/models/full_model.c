@@ -10,6 +10,7 @@
    (Bc[0] = b0). The field columns of the world design: Dw[w][c] = sum_m M[m] Dd[m][w][c], nonzero
    for c in c0[m] .. c1[m] - 1 (Dd[0] holds b0's tangent columns). The world gradient at the sensor:
    grad[w][v] = sum_{m < nmg} M[m] Gc[m][3 w + v]. */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -270,5 +271,26 @@ int fm_transpose(int n, int K, int nm, const int *parent, const int *axis, const
         }
     }
     free(M);
+    return 0;
+}
+
+/* out_i = R_i exp([phi_i]x) (n, 3, 3): each attitude turned by its body-side rotation vector phi_i
+   (rad), through the unit quaternion [sin(a/2) phi/a, cos(a/2)] (the series of sin(a/2)/a below
+   a = 1e-3, as kinematics.quat_from_rotvec) and its matrix (as scipy's Rotation.as_matrix). */
+int fm_turn(int n, const double *R, const double *phi, double *out)
+{
+    for (int i = 0; i < n; i++) {
+        const double *p = phi + 3 * i, *Ri = R + 9 * i;
+        const double a = sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]), a2 = a * a;
+        const double k = a < 1e-3 ? 0.5 - a2 / 48 + a2 * a2 / 3840 : sin(0.5 * a) / a;
+        const double x = k * p[0], y = k * p[1], z = k * p[2], w = cos(0.5 * a);
+        const double T[9] = {x * x - y * y - z * z + w * w, 2 * (x * y - z * w), 2 * (x * z + y * w),
+                             2 * (x * y + z * w), -x * x + y * y - z * z + w * w, 2 * (y * z - x * w),
+                             2 * (x * z - y * w), 2 * (y * z + x * w), -x * x - y * y + z * z + w * w};
+        double *o = out + 9 * i;
+        for (int r = 0; r < 3; r++)
+            for (int c = 0; c < 3; c++)
+                o[3 * r + c] = Ri[3 * r] * T[c] + Ri[3 * r + 1] * T[3 + c] + Ri[3 * r + 2] * T[6 + c];
+    }
     return 0;
 }

@@ -22,13 +22,14 @@ unknown): a body-side rotation increment, R_i -> R_i (I + [phi]x) (3, rad).
 
 from __future__ import annotations
 
-import ctypes
 import itertools
 import math
 from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import null_space
+
+from . import kernels
 
 
 class Scratch:
@@ -425,8 +426,9 @@ def transpose_readings(A, b0, n_coeffs: int, R, P, u, w, scratch: Scratch | None
     if lib is not None:
         MV = np.empty((len(D), 3))
         gA, go = g[:io], g[io:fld]
-        A, R, P, u, w = _checked(A=(A, (K, 3, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)), u=(u, (n, K, 3)), w=(w, (n, K, 3)))
-        _kernel_call(lib, "fm_transpose", n, K, len(D), *_kernel_tables(order)[:2], A, R, P, u, w, gA, go, MV)
+        A, R, P, u, w = kernels.checked(A=(A, (K, 3, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)), u=(u, (n, K, 3)),
+                                        w=(w, (n, K, 3)))
+        kernels.call(lib, "fm_transpose", n, K, len(D), *_kernel_tables(order)[:2], A, R, P, u, w, gA, go, MV)
     else:
         for k in range(K):
             g[9 * k:9 * k + 9] = (w[:, k].T @ u[:, k]).ravel()
@@ -509,6 +511,21 @@ def normal_equations(u, F, L, r, out=None, scratch: Scratch | None = None):
     return H, g, Hll, Hlg, gl
 
 
+def turn(R, phi, lib=None) -> np.ndarray:
+    """R_i exp([phi_i]x) (n, 3, 3): each body-to-world attitude R (n, 3, 3) turned by its body-side
+    rotation vector phi (n, 3) rad; lib: the compiled kernel (fm_turn), or None for scipy's
+    Rotation (the same numbers to round-off)."""
+    if lib is None:
+        from scipy.spatial.transform import Rotation
+
+        return R @ Rotation.from_rotvec(phi).as_matrix()
+    n = len(R)
+    R, phi = kernels.checked(R=(R, (n, 3, 3)), phi=(phi, (n, 3)))
+    out = np.empty((n, 3, 3))
+    kernels.call(lib, "fm_turn", n, R, phi, out)
+    return out
+
+
 @lru_cache(maxsize=None)
 def _kernel_tables(order: int):
     """The field's design for the compiled kernel (full_model.c): the monomials' absolute parent
@@ -547,11 +564,11 @@ class Fused:
         """m (n, K, 3) nT, A_k R_i^T B(R_i p_k) + o_k; u (n, K, 3) nT, the body-frame fields, filled
         when given."""
         n, K = len(R), len(P)
-        A, o, R, P = _checked(A=(A, (K, 3, 3)), o=(o, (K, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)))
+        A, o, R, P = kernels.checked(A=(A, (K, 3, 3)), o=(o, (K, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)))
         if u is not None:
-            _checked(u=(u, (n, K, 3)))
+            kernels.checked(u=(u, (n, K, 3)))
         m = np.empty((n, K, 3))
-        _kernel_call(self.lib, "fm_model", n, K, len(self.Bc), self.parent, self.axis, self.Bc, A, o, R, P, m, u)
+        kernels.call(self.lib, "fm_model", n, K, len(self.Bc), self.parent, self.axis, self.Bc, A, o, R, P, m, u)
         return m
 
     def pieces(self, A, R, P, r, hold_first: bool, out=None, scratch: Scratch | None = None):
@@ -561,44 +578,20 @@ class Fused:
         n, K = len(R), len(P)
         nF = self.D3.shape[2]
         ng = 12 * K + nF
-        A, R, P, r = _checked(A=(A, (K, 3, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)), r=(r, (n, 3 * K)))
+        A, R, P, r = kernels.checked(A=(A, (K, 3, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)), r=(r, (n, 3 * K)))
         D = self.D3.copy()
         D[0, :, :2] = tangent(self.b0).T
         Gc = np.ascontiguousarray(np.tensordot(self.coeffs, self.G, axes=1).T)  # (nmg, 9): the world gradient
         shapes = ((n, 3, 3), (n, 3, ng), (n, 3))
-        Hll, Hlg, gl = (_checked(Hll=(out[0], shapes[0]), Hlg=(out[1], shapes[1]), gl=(out[2], shapes[2]))
+        Hll, Hlg, gl = (kernels.checked(Hll=(out[0], shapes[0]), Hlg=(out[1], shapes[1]), gl=(out[2], shapes[2]))
                         if out is not None else [np.empty(s) for s in shapes])
         u, F, L = (work_array(scratch, name, shape) for name, shape in
                    (("u", (n, K, 3)), ("F", (n, K, 3, nF)), ("L", (n, K, 3, 3))))
-        _kernel_call(self.lib, "fm_linearise", n, K, len(self.Bc), self.parent, self.axis, self.Bc, nF, D, self.c0,
+        kernels.call(self.lib, "fm_linearise", n, K, len(self.Bc), self.parent, self.axis, self.Bc, nF, D, self.c0,
                      self.c1, len(Gc), Gc, A, R, P, r, int(hold_first), u, F, L, Hll, Hlg, gl)
         return u, F, L, Hll, Hlg, gl
 
 
-def _kernel_call(lib, fn: str, *args) -> None:
-    """lib.fn(*args), arrays passed as pointers (each must be C-contiguous float64 or intc)."""
-    for a in args:
-        if isinstance(a, np.ndarray) and not (a.flags.c_contiguous and a.dtype in (np.float64, np.intc)):
-            raise ValueError(f"{fn}: an argument is not a contiguous float64 or int array")
-    ptr = [a.ctypes.data_as(ctypes.POINTER(ctypes.c_int if a.dtype == np.intc else ctypes.c_double))
-           if isinstance(a, np.ndarray) else a for a in args]
-    if getattr(lib, fn)(*ptr) != 0:
-        raise MemoryError(f"{fn}: the kernel's work arrays could not be allocated")
-
-
-def _c(x) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=float)
-
-
-def _checked(**arrays) -> list[np.ndarray]:
-    """Each name=(array, shape) as a contiguous float64 array of that shape (the kernel indexes by
-    the sizes it is given: a wrong shape would read or write out of bounds), else ValueError."""
-    out = []
-    for name, (x, shape) in arrays.items():
-        if np.shape(x) != shape:
-            raise ValueError(f"the kernel's {name}: shape {np.shape(x)}, expected {shape}")
-        out.append(_c(x))
-    return out
 
 
 def _order_of(n_coeffs: int) -> int:

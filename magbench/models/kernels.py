@@ -1,11 +1,13 @@
 """Compiled kernels: C sources of this package, built with the system's C compiler at first use and
-called through ctypes; numpy code does the same work where no compiler is found.
+called through ctypes; numpy code does the same work where no compiler is found. full_model.c:
+ml-joint's per-sample pieces (full_model.Fused, full_model.turn); kinematics.c: the time-offset
+fit's residual (kinematics.Streams.offset_products, kinematics.offset_rotvecs).
 
 $MAGBENCH_KERNEL chooses: ``auto`` (the default: compiled if it builds, else numpy), ``numpy``, or
 ``c`` (compiled, else an error). A built library is kept in the cache folder ($MAGBENCH_CACHE, else
 the user's cache folder; ``kernels/``), named by a hash of its source, the flags, the compiler's
 version and the CPU's features (``-march=native``), so a changed source or another machine builds
-its own. Building full_model.c takes ~1 s. The compiled and the numpy code agree to round-off
+its own. Building full_model.c takes ~1 s, kinematics.c ~0.3 s. The compiled and the numpy code agree to round-off
 (tests/test_kernels.py); the results say which ran (ml-joint: ``extra['kernel']``).
 """
 
@@ -21,23 +23,33 @@ import tempfile
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import MagbenchInputError
 
 KERNEL_ENV = "MAGBENCH_KERNEL"
 CHOICES = ("auto", "c", "numpy")
 CACHE_ENV = "MAGBENCH_CACHE"  # as magbench.bench.locations.cache()
 FLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
+LIBS = ("-lm",)
 BUILD_TIMEOUT_S = 120.0  # the compiler's limit for one source (~1 s here)
-_DOUBLE, _INT = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
-# ctypes signatures of each library's functions ('d': double *, 'i': int *, 'n': int)
+# ctypes signatures of each library's functions ('d': double *, 'i': int *, 'l': long long *,
+# 'u': unsigned char *, 'n': int), and the numpy dtype of each pointer
 SIGNATURES = {
     "full_model": {
         "fm_model": "nnniiddddddd",
         "fm_linearise": "nnniidndiindddddndddddd",
         "fm_transpose": "nnniidddddddd",
+        "fm_turn": "nddd",
+    },
+    "kinematics": {
+        "kin_shifted": "ndddldddd",
+        "kin_residual": "ndddud",
     },
 }
-_ARG = {"d": _DOUBLE, "i": _INT, "n": ctypes.c_int}
+_C_TYPES = {"d": ctypes.c_double, "i": ctypes.c_int, "l": ctypes.c_longlong, "u": ctypes.c_ubyte}
+_ARG = {**{k: ctypes.POINTER(v) for k, v in _C_TYPES.items()}, "n": ctypes.c_int}
+_DTYPES = {np.dtype(np.float64): "d", np.dtype(np.intc): "i", np.dtype(np.longlong): "l", np.dtype(np.uint8): "u"}
 
 
 def choice() -> str:
@@ -74,13 +86,13 @@ def _build(name: str) -> tuple[ctypes.CDLL | None, str]:
         return None, f"no C compiler ({compiler!r} is not on PATH)"
     try:
         version = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30).stdout
-        key = "\n".join([source.read_text(), " ".join(FLAGS), version, _cpu_features()])
+        key = "\n".join([source.read_text(), " ".join(FLAGS + LIBS), version, _cpu_features()])
         path = _folder() / f"{name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.so"
         if not path.exists():
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=path.parent)  # then renamed: parallel workers
             os.close(fd)
             try:
-                done = subprocess.run([compiler, *FLAGS, "-o", tmp, str(source)], capture_output=True,
+                done = subprocess.run([compiler, *FLAGS, "-o", tmp, str(source), *LIBS], capture_output=True,
                                       text=True, timeout=BUILD_TIMEOUT_S)
                 if done.returncode != 0:
                     lines = (done.stderr.strip() or "no message").splitlines()
@@ -126,3 +138,27 @@ def _cpu_features() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def call(lib, fn: str, *args) -> None:
+    """lib.fn(*args), numpy arrays passed as pointers: each must be C-contiguous, of the dtype its
+    signature names (SIGNATURES); the kernel indexes by the sizes it is given, so the caller checks
+    the shapes (checked()). MemoryError when the kernel could not allocate its work arrays."""
+    for a in args:
+        if isinstance(a, np.ndarray) and not (a.flags.c_contiguous and a.dtype in _DTYPES):
+            raise ValueError(f"{fn}: an argument is not a contiguous float64, intc, int64 or uint8 array")
+    ptr = [a.ctypes.data_as(ctypes.POINTER(_C_TYPES[_DTYPES[a.dtype]])) if isinstance(a, np.ndarray) else a
+           for a in args]
+    if getattr(lib, fn)(*ptr) != 0:
+        raise MemoryError(f"{fn}: the kernel's work arrays could not be allocated")
+
+
+def checked(**arrays) -> list[np.ndarray]:
+    """Each name=(array, shape) as a contiguous float64 array of that shape, else a one-line
+    ValueError naming it (a wrong shape would make the kernel read or write out of bounds)."""
+    out = []
+    for name, (x, shape) in arrays.items():
+        if np.shape(x) != shape:
+            raise ValueError(f"the kernel's {name}: shape {np.shape(x)}, expected {shape}")
+        out.append(np.ascontiguousarray(x, dtype=float))
+    return out

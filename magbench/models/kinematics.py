@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from . import kernels
+
 GAP = 2.0  # an interval longer than GAP median sample intervals is a gap in the stream
 CONTINUOUS_STEP_RAD = 0.1  # rad: a stream turning more between samples is too coarse to shift in time
 
@@ -46,6 +48,7 @@ class Streams:
         self.t = np.asarray(t, dtype=float)
         self._attitudes = attitudes
         self._slerp = None  # made at the first at(): the time-offset fit needs only quaternions_at
+        self._quat = None
         dt = np.diff(self.t)
         # per interval: the body rate (body axes) and the velocity that the interpolants follow
         self._omega = (attitudes[:-1].inv() * attitudes[1:]).as_rotvec() / dt[:, None]
@@ -67,8 +70,28 @@ class Streams:
         what at() gives, on the same geodesic q_i exp(omega_i (t + tau - t_i)), without
         scipy's Rotation objects (their composition costs ~0.8 us a rotation, ~50x numpy's)."""
         tq, i, in_gap = self._locate(tau, t)
-        q = self._attitudes.as_quat()  # the samples' (Slerp's at its knots, to round-off)
+        q = self._quaternions()
         return quat_multiply(q[i], quat_from_rotvec(self._omega[i] * (tq - self.t[i])[:, None])), in_gap
+
+    def offset_products(self, lib, tau: float, t: np.ndarray, F: np.ndarray):
+        """Through the compiled kernel kinematics.c (lib): (S, K, in_gap), S the attitudes at
+        t + tau as quaternions_at gives them, K (4, 4) = sum_i P_i P_i^T with P_i = F_i S_i^-1 (F
+        (N, 4) unit quaternions, scalar last), whose top eigenvector is the mean of the P_i
+        (scipy's Rotation.mean)."""
+        tq, i, in_gap = self._locate(tau, t)
+        n = len(tq)
+        S, K = np.empty((n, 4)), np.empty((4, 4))
+        (F,) = kernels.checked(F=(F, (n, 4)))
+        kernels.call(lib, "kin_shifted", n, self._quaternions(), self._omega, self.t, i.astype(np.longlong),
+                     np.ascontiguousarray(tq), F, S, K)
+        return S, K, in_gap
+
+    def _quaternions(self) -> np.ndarray:
+        """The recorded attitudes as quaternions (N, 4), scalar last (Slerp's at its knots, to
+        round-off), taken once."""
+        if self._quat is None:
+            self._quat = np.ascontiguousarray(self._attitudes.as_quat())
+        return self._quat
 
     def at(self, tau: float, t: np.ndarray | None = None) -> Shifted:
         """The streams at the times t + tau (t defaults to the recording's own)."""
@@ -123,6 +146,17 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     a2 = a * a
     k = np.where(small, 2 + a2 / 12 + 7 * a2 * a2 / 2880, a / np.where(small, 1.0, np.sin(0.5 * a)))
     return k * v
+
+
+def offset_rotvecs(lib, F: np.ndarray, Q: np.ndarray, S: np.ndarray, in_gap: np.ndarray) -> np.ndarray:
+    """The rotation vectors (N, 3) rad of F_i^-1 Q S_i (unit quaternions, scalar last; Q (4,)),
+    zero where in_gap, through the compiled kernel kinematics.c (lib): quat_to_rotvec of
+    quat_multiply(quat_multiply(quat_conjugate(F), Q), S) to round-off."""
+    n = len(F)
+    F, Q, S = kernels.checked(F=(F, (n, 4)), Q=(Q, (4,)), S=(S, (n, 4)))
+    r = np.empty((n, 3))
+    kernels.call(lib, "kin_residual", n, F, Q, S, np.ascontiguousarray(in_gap, dtype=np.uint8), r)
+    return r
 
 
 def tau_grid(t: np.ndarray, bound_s: float) -> np.ndarray:
