@@ -20,6 +20,7 @@ from magbench.io import scenario
 from magbench.models import full_model as fm, kernels
 from magbench.models.kinematics import Streams, offset_rotvecs, quat_conjugate, quat_multiply, quat_to_rotvec
 from magbench.sim.simulate import simulate
+from magbench.solvers import block_lm
 
 RTOL = 1e-13  # of the largest entry (see the module docstring)
 
@@ -194,3 +195,20 @@ def test_the_time_offset_fit_is_the_same_with_either_kernel(kin, monkeypatch):
         out[mode] = stream_offset(data.t, data.attitudes, fitted, 0.2)
     assert abs(out["c"][0] - out["numpy"][0]) <= 1e-6 * np.median(np.diff(data.t))
     assert out["c"][1] == pytest.approx(out["numpy"][1], rel=1e-6)
+
+
+def test_kernel_schur_pieces_equal_numpy(lib):
+    """fm_schur: the damped blocks' inverse, W = C^-1 Hlg and C^-1 gl against
+    block_lm.cholesky_inverse3 and numpy's products; a block that is not positive definite raises
+    LinAlgError, as there."""
+    A, o, b0, coeffs, R, P, r = _point(np.random.default_rng(8), 4, 3, 70)
+    _, u, F, L = fm.evaluate_pieces(A, o, b0, coeffs, R, P, local=True)
+    _, _, Hll, Hlg, gl = fm.normal_equations(u, F, L, r.reshape(-1, 4, 3))
+    D, lam = np.einsum("naa->na", Hll).copy(), 1e-3
+    Ci, inv = block_lm.cholesky_inverse3(Hll + lam * np.einsum("na,ab->nab", D, np.eye(3)))
+    got = fm.schur_pieces(lib, Hll, Hlg, gl, D, lam)
+    for g, w in zip(got, (inv, Ci @ Hlg, (Ci @ gl[:, :, None])[:, :, 0]), strict=True):
+        assert _close(g, w)
+    Hll[5], D[5] = -np.eye(3), 1.0  # M = (lam - 1) I there
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+        fm.schur_pieces(lib, Hll, Hlg, gl, D, lam)

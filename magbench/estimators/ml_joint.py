@@ -506,6 +506,10 @@ class MLJoint(Estimator):
             half the cost of Hlg^T (inv Hlg)); lam = 0 (identifiability) with pseudo-inverses
             as C^T C (block_lm.pseudo_factor3): an attitude block may be singular (a uniform
             field: the turn about B)."""
+            if lam > 0 and lib is not None:
+                inv, W, c = fm.schur_pieces(lib, Hll, Hlg, gl, Dl, lam, scratch)
+                W = W.reshape(-1, ng)
+                return inv, W.T @ W, W.T @ c.reshape(-1)
             M = Hll + lam * np.einsum("na,ab->nab", Dl, np.eye(3))
             Ci, inv = block_lm.pseudo_factor3(M, PINV_RTOL) if lam == 0 else block_lm.cholesky_inverse3(M)
             W = np.matmul(Ci, Hlg, out=fm.work_array(scratch, "W", Hlg.shape)).reshape(-1, ng)

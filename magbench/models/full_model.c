@@ -294,3 +294,43 @@ int fm_turn(int n, const double *R, const double *phi, double *out)
     }
     return 0;
 }
+
+/* The damped attitude blocks' Schur pieces (ml_joint's schur_terms for lam > 0): per sample
+   M = Hll + lam diag(D) (Hll (n, 3, 3), D (n, 3)), the inverse Ci of its Cholesky factor (lower
+   triangular, Ci^T Ci = M^-1; closed form, as block_lm.cholesky_inverse3), inv = M^-1 (n, 3, 3),
+   W = Ci Hlg (n, 3, ng) and c = Ci gl (n, 3). Returns 0, or 2 when a block is not positive
+   definite. */
+int fm_schur(int n, int ng, const double *Hll, const double *Hlg, const double *gl, const double *D, double lam,
+             double *inv, double *W, double *c)
+{
+    for (int i = 0; i < n; i++) {
+        const double *m = Hll + 9 * i, *d = D + 3 * i;
+        const double c00 = sqrt(m[0] + lam * d[0]);
+        const double c10 = m[3] / c00, c20 = m[6] / c00;
+        const double c11 = sqrt(m[4] + lam * d[1] - c10 * c10);
+        const double c21 = (m[7] - c20 * c10) / c11;
+        const double c22 = sqrt(m[8] + lam * d[2] - c20 * c20 - c21 * c21);
+        if (!(c00 > 0) || !(c11 > 0) || !(c22 > 0) || !isfinite(c22)) return 2;
+        const double i00 = 1.0 / c00, i11 = 1.0 / c11, i22 = 1.0 / c22;
+        const double i10 = -c10 * i00 * i11, i21 = -c21 * i11 * i22, i20 = -(c20 * i00 + c21 * i10) * i22;
+        double *v = inv + 9 * i;
+        v[0] = i00 * i00 + i10 * i10 + i20 * i20;
+        v[1] = v[3] = i10 * i11 + i20 * i21;
+        v[2] = v[6] = i20 * i22;
+        v[4] = i11 * i11 + i21 * i21;
+        v[5] = v[7] = i21 * i22;
+        v[8] = i22 * i22;
+        const double *h0 = Hlg + (size_t)i * 3 * ng, *h1 = h0 + ng, *h2 = h1 + ng;
+        double *w0 = W + (size_t)i * 3 * ng, *w1 = w0 + ng, *w2 = w1 + ng;
+        for (int j = 0; j < ng; j++) {
+            w0[j] = i00 * h0[j];
+            w1[j] = i10 * h0[j] + i11 * h1[j];
+            w2[j] = i20 * h0[j] + i21 * h1[j] + i22 * h2[j];
+        }
+        const double *g = gl + 3 * i;
+        c[3 * i] = i00 * g[0];
+        c[3 * i + 1] = i10 * g[0] + i11 * g[1];
+        c[3 * i + 2] = i20 * g[0] + i21 * g[1] + i22 * g[2];
+    }
+    return 0;
+}

@@ -526,6 +526,19 @@ def turn(R, phi, lib=None) -> np.ndarray:
     return out
 
 
+def schur_pieces(lib, Hll, Hlg, gl, D, lam: float, scratch: Scratch | None = None):
+    """(inv, W, c) of the damped attitude blocks M = Hll + lam diag(D) (lam > 0; Hll (n, 3, 3),
+    Hlg (n, 3, ng), gl (n, 3), D (n, 3)) through the compiled kernel (fm_schur): inv = M^-1, W =
+    C^-1 Hlg and c = C^-1 gl, C M's Cholesky factor (so Hlg^T inv Hlg = W^T W); LinAlgError when a
+    block is not positive definite, as block_lm.cholesky_inverse3. W is the scratch's "W"."""
+    n, ng = Hlg.shape[0], Hlg.shape[2]
+    Hll, Hlg, gl, D = kernels.checked(Hll=(Hll, (n, 3, 3)), Hlg=(Hlg, (n, 3, ng)), gl=(gl, (n, 3)), D=(D, (n, 3)))
+    inv, W, c = np.empty((n, 3, 3)), work_array(scratch, "W", (n, 3, ng)), np.empty((n, 3))
+    if kernels.call(lib, "fm_schur", n, ng, Hll, Hlg, gl, D, float(lam), inv, W, c) == 2:
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
+    return inv, W, c
+
+
 @lru_cache(maxsize=None)
 def _kernel_tables(order: int):
     """The field's design for the compiled kernel (full_model.c): the monomials' absolute parent

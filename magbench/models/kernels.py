@@ -34,13 +34,14 @@ FLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 LIBS = ("-lm",)
 BUILD_TIMEOUT_S = 120.0  # the compiler's limit for one source (~1 s here)
 # ctypes signatures of each library's functions ('d': double *, 'i': int *, 'l': long long *,
-# 'u': unsigned char *, 'n': int), and the numpy dtype of each pointer
+# 'u': unsigned char *, 'n': int, 'f': double), and the numpy dtype of each pointer
 SIGNATURES = {
     "full_model": {
         "fm_model": "nnniiddddddd",
         "fm_linearise": "nnniidndiindddddndddddd",
         "fm_transpose": "nnniidddddddd",
         "fm_turn": "nddd",
+        "fm_schur": "nnddddfddd",
     },
     "kinematics": {
         "kin_shifted": "ndddldddd",
@@ -48,7 +49,7 @@ SIGNATURES = {
     },
 }
 _C_TYPES = {"d": ctypes.c_double, "i": ctypes.c_int, "l": ctypes.c_longlong, "u": ctypes.c_ubyte}
-_ARG = {**{k: ctypes.POINTER(v) for k, v in _C_TYPES.items()}, "n": ctypes.c_int}
+_ARG = {**{k: ctypes.POINTER(v) for k, v in _C_TYPES.items()}, "n": ctypes.c_int, "f": ctypes.c_double}
 _DTYPES = {np.dtype(np.float64): "d", np.dtype(np.intc): "i", np.dtype(np.longlong): "l", np.dtype(np.uint8): "u"}
 
 
@@ -140,17 +141,20 @@ def _cpu_features() -> str:
     return platform.processor() or platform.machine()
 
 
-def call(lib, fn: str, *args) -> None:
+def call(lib, fn: str, *args) -> int:
     """lib.fn(*args), numpy arrays passed as pointers: each must be C-contiguous, of the dtype its
     signature names (SIGNATURES); the kernel indexes by the sizes it is given, so the caller checks
-    the shapes (checked()). MemoryError when the kernel could not allocate its work arrays."""
+    the shapes (checked()). Returns the kernel's status: 0, or a code its source documents;
+    MemoryError for 1 (its work arrays could not be allocated)."""
     for a in args:
         if isinstance(a, np.ndarray) and not (a.flags.c_contiguous and a.dtype in _DTYPES):
             raise ValueError(f"{fn}: an argument is not a contiguous float64, intc, int64 or uint8 array")
     ptr = [a.ctypes.data_as(ctypes.POINTER(_C_TYPES[_DTYPES[a.dtype]])) if isinstance(a, np.ndarray) else a
            for a in args]
-    if getattr(lib, fn)(*ptr) != 0:
+    status = getattr(lib, fn)(*ptr)
+    if status == 1:
         raise MemoryError(f"{fn}: the kernel's work arrays could not be allocated")
+    return status
 
 
 def checked(**arrays) -> list[np.ndarray]:
