@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy.linalg import null_space
@@ -590,11 +590,9 @@ class Fused:
         out: (Hll, Hlg, gl) to fill (contiguous); u, F, L are the scratch's work arrays."""
         n, K = len(R), len(P)
         nF = self.D3.shape[2]
-        ng = 12 * K + nF
+        ng = layout(K)[1] + nF
         A, R, P, r = kernels.checked(A=(A, (K, 3, 3)), R=(R, (n, 3, 3)), P=(P, (K, 3)), r=(r, (n, 3 * K)))
-        D = self.D3.copy()
-        D[0, :, :2] = tangent(self.b0).T
-        Gc = np.ascontiguousarray(np.tensordot(self.coeffs, self.G, axes=1).T)  # (nmg, 9): the world gradient
+        D, Gc = self._jacobian_tables
         shapes = ((n, 3, 3), (n, 3, ng), (n, 3))
         Hll, Hlg, gl = (kernels.checked(Hll=(out[0], shapes[0]), Hlg=(out[1], shapes[1]), gl=(out[2], shapes[2]))
                         if out is not None else [np.empty(s) for s in shapes])
@@ -604,7 +602,13 @@ class Fused:
                      self.c1, len(Gc), Gc, A, R, P, r, int(hold_first), u, F, L, Hll, Hlg, gl)
         return u, F, L, Hll, Hlg, gl
 
-
+    @cached_property
+    def _jacobian_tables(self):
+        """(D with b0's tangent columns in its constant row, Gc (nmg, 9) the world gradient per
+        monomial): the point's, made once for every chunk's pieces()."""
+        D = self.D3.copy()
+        D[0, :, :2] = tangent(self.b0).T
+        return D, np.ascontiguousarray(np.tensordot(self.coeffs, self.G, axes=1).T)
 
 
 def _order_of(n_coeffs: int) -> int:
